@@ -1,0 +1,1 @@
+//! Instruction-following agents (issue: follower agent).

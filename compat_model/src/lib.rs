@@ -1,0 +1,1 @@
+//! The instruction-trajectory compatibility model (issue: compatibility model).

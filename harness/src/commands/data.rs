@@ -1,0 +1,156 @@
+//! `vln-bench data stats|verify`: what the data directory holds and whether it is intact.
+
+use std::collections::{BTreeMap, HashSet};
+
+use anyhow::Result;
+use r2r::boxes::load_scan_boxes;
+use r2r::categories::Categories;
+use r2r::connectivity::{load_graphs, read_scans};
+use r2r::manifest::{verify, ChecksumSource};
+use r2r::{Dataset, Split};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::Globals;
+use crate::timing::Timer;
+
+/// Subcommands of `vln-bench data`.
+#[derive(Debug, clap::Subcommand)]
+pub enum DataCommand {
+    /// Count scans, viewpoints, edges, paths, instructions and annotated objects
+    Stats {
+        /// Print one JSON object instead of a table
+        #[arg(long)]
+        json: bool,
+    },
+    /// Check that every expected file is present and matches its checksum
+    Verify,
+}
+
+pub fn run(g: &Globals, cmd: DataCommand) -> Result<()> {
+    match cmd {
+        DataCommand::Stats { json } => stats(g, json),
+        DataCommand::Verify => verify_cmd(g),
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct SplitStats {
+    paths: usize,
+    instructions: usize,
+    scans: usize,
+}
+
+#[derive(Debug, Serialize)]
+struct Stats {
+    scans: usize,
+    included_viewpoints: usize,
+    navigable_edges: usize,
+    splits: BTreeMap<Split, SplitStats>,
+    annotated_objects: usize,
+    object_annotations: usize,
+    unmapped_object_names: usize,
+}
+
+fn stats(g: &Globals, json: bool) -> Result<()> {
+    let mut timer = Timer::new(g.timing);
+    let data = g.data()?;
+    let scans = read_scans(&data)?;
+    let graphs = load_graphs(&data, &scans)?;
+    timer.phase("load graphs");
+    let mut splits = BTreeMap::new();
+    for split in Split::ALL {
+        let d = Dataset::load(&data, split)?;
+        splits.insert(
+            split,
+            SplitStats {
+                paths: d.paths.len(),
+                instructions: d.num_instructions(),
+                scans: d.scans().len(),
+            },
+        );
+    }
+    timer.phase("load splits");
+    let categories = Categories::load(&data)?;
+    let per_scan: Vec<(usize, usize, usize)> = graphs
+        .par_iter()
+        .map(|(_, graph)| -> Result<_> {
+            let boxes = load_scan_boxes(&data, graph)?;
+            let mut ids = HashSet::new();
+            let mut annotations = 0;
+            let mut unmapped = 0;
+            for objects in &boxes {
+                for o in objects {
+                    ids.insert(o.id);
+                    annotations += 1;
+                    if categories.class_of(&o.name).is_none() {
+                        unmapped += 1;
+                    }
+                }
+            }
+            Ok((ids.len(), annotations, unmapped))
+        })
+        .collect::<Result<_>>()?;
+    timer.phase("load boxes and categories");
+    let stats = Stats {
+        scans: graphs.len(),
+        included_viewpoints: graphs.values().map(|g| g.len()).sum(),
+        navigable_edges: graphs.values().map(|g| g.num_edges()).sum(),
+        splits,
+        annotated_objects: per_scan.iter().map(|s| s.0).sum(),
+        object_annotations: per_scan.iter().map(|s| s.1).sum(),
+        unmapped_object_names: per_scan.iter().map(|s| s.2).sum(),
+    };
+    if json {
+        println!("{}", serde_json::to_string_pretty(&stats)?);
+    } else {
+        println!("data dir: {}", data.root().display());
+        println!("scans: {}", stats.scans);
+        println!("included viewpoints: {}", stats.included_viewpoints);
+        println!("navigable edges: {}", stats.navigable_edges);
+        println!(
+            "{:<11} {:>6} {:>13} {:>6}",
+            "split", "paths", "instructions", "scans"
+        );
+        for (split, s) in &stats.splits {
+            println!(
+                "{:<11} {:>6} {:>13} {:>6}",
+                split.name(),
+                s.paths,
+                s.instructions,
+                s.scans
+            );
+        }
+        println!(
+            "annotated objects: {} ({} viewpoint-object annotations, {} with an unmapped category)",
+            stats.annotated_objects, stats.object_annotations, stats.unmapped_object_names
+        );
+    }
+    timer.total();
+    Ok(())
+}
+
+fn verify_cmd(g: &Globals) -> Result<()> {
+    let data = g.data()?;
+    let report = verify(&data)?;
+    let source = match report.source {
+        ChecksumSource::DataDir => "the data dir's MANIFEST.sha256",
+        ChecksumSource::Pinned => "the pinned checksums (the data dir has no MANIFEST.sha256)",
+    };
+    if report.ok() {
+        println!("ok: {} files present and matching {source}", report.checked);
+        return Ok(());
+    }
+    for m in &report.missing {
+        eprintln!("missing: {m}");
+    }
+    for m in &report.mismatched {
+        eprintln!("checksum mismatch: {m}");
+    }
+    anyhow::bail!(
+        "{}: {} files missing and {} changed (checked against {source}); refill it with `vln-bench data fetch`",
+        data.root().display(),
+        report.missing.len(),
+        report.mismatched.len()
+    )
+}

@@ -1,0 +1,93 @@
+//! `vln-bench eval`: the official R2R metrics of a leaderboard-format file.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+use r2r::connectivity::load_graphs;
+use r2r::metrics::{score, EpisodeMetrics, Summary};
+use r2r::submission::{read_predictions, resolve};
+use r2r::{Dataset, Split};
+use rayon::prelude::*;
+
+use super::Globals;
+use crate::report::{print_summary, write_per_episode, Format};
+use crate::timing::Timer;
+
+/// Arguments of `vln-bench eval`.
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// The split the predictions answer: train, val_seen or val_unseen
+    #[arg(long)]
+    split: String,
+    /// Predictions in the leaderboard format
+    /// `[{"instr_id": "<path_id>_<k>", "trajectory": [[viewpoint, heading, elevation], ...]}]`
+    predictions: PathBuf,
+    /// Also write one CSV row of metrics per episode
+    #[arg(long, value_name = "OUT.csv")]
+    per_episode: Option<PathBuf>,
+    /// Output format
+    #[arg(long, value_enum, default_value = "json")]
+    format: Format,
+    /// Score a subset: instructions without a prediction are left out (and counted)
+    #[arg(long)]
+    allow_missing: bool,
+}
+
+pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
+    let mut timer = Timer::new(g.timing);
+    let split: Split = args.split.parse()?;
+    if !split.has_gold() {
+        bail!(
+            "the test split has no gold paths, so it cannot be scored here; submit {} to the R2R leaderboard",
+            args.predictions.display()
+        );
+    }
+    let data = g.data()?;
+    // The predictions are parsed while the split and its graphs load.
+    let (loaded, predictions) = rayon::join(
+        || -> Result<_> {
+            let dataset = Dataset::load(&data, split)?;
+            let graphs = load_graphs(&data, &dataset.scans())?;
+            Ok((dataset, graphs))
+        },
+        || read_predictions(&args.predictions),
+    );
+    let (dataset, graphs) = loaded?;
+    // Ends with the process: handing tens of thousands of small allocations back to the
+    // allocator would only add to the wall time.
+    let dataset = std::mem::ManuallyDrop::new(dataset);
+    let predictions = predictions?;
+    timer.phase("load split, graphs and predictions");
+    let resolved = resolve(
+        &args.predictions,
+        &predictions,
+        &dataset,
+        &graphs,
+        args.allow_missing,
+    )?;
+    timer.phase("check trajectories");
+    let scored: Vec<(String, EpisodeMetrics)> = resolved
+        .entries
+        .par_iter()
+        .map(|r| {
+            let graph = &graphs[&r.episode.path.scan];
+            (r.episode.instr_id(), score(graph, &r.reference, &r.nodes))
+        })
+        .collect();
+    timer.phase("score");
+    if !resolved.missing.is_empty() {
+        eprintln!(
+            "note: {} of {} instructions of {split} have no prediction and were not scored",
+            resolved.missing.len(),
+            dataset.num_instructions()
+        );
+    }
+    let summary = Summary::of(scored.iter().map(|(_, m)| m));
+    if let Some(path) = &args.per_episode {
+        write_per_episode(path, scored.iter().map(|(id, m)| (id.clone(), m)))?;
+    }
+    print_summary(&format!("{split}"), &summary, args.format)?;
+    timer.total();
+    std::mem::forget((scored, resolved, predictions, graphs));
+    Ok(())
+}

@@ -1,0 +1,28 @@
+//! The R2R environment: everything a VLN agent's world consists of, without any learning.
+//!
+//! - [`data_dir`]: where the data lives; [`manifest`]: which files, their checksums and
+//!   upstream URLs.
+//! - [`connectivity`] and [`navgraph`]: the Matterport3D navigation graphs.
+//! - [`splits`]: the R2R instructions and gold paths.
+//! - [`boxes`] and [`categories`]: REVERIE's annotated objects and their mpcat40 classes.
+//! - [`geometry`]: the simulator's camera conventions.
+//! - [`metrics`] and [`submission`]: the official metrics and the leaderboard format.
+//! - [`synthetic`]: a tiny world written in the real file formats, for tests.
+
+pub mod boxes;
+pub mod categories;
+pub mod connectivity;
+pub mod data_dir;
+pub mod error;
+pub mod geometry;
+pub mod manifest;
+pub mod metrics;
+pub mod navgraph;
+pub mod splits;
+pub mod submission;
+pub mod synthetic;
+
+pub use data_dir::DataDir;
+pub use error::{Error, Result};
+pub use navgraph::{NavGraph, Node};
+pub use splits::{Dataset, Episode, R2rPath, Split};

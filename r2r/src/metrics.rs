@@ -1,0 +1,259 @@
+//! The R2R metrics of one episode and their averages.
+//!
+//! Definitions (all distances are shortest-path distances over the [`NavGraph`]):
+//! - NE: distance from the final node to the goal; SR: NE < 3 m.
+//! - Oracle error: the smallest distance of any trajectory node to the goal; OSR: < 3 m.
+//! - TL: the sum of the distances of the moves.
+//! - SPL: SR · d(start, goal) / max(TL, d(start, goal)).
+//! - nDTW: exp(−DTW / (3 · |reference|)), DTW with distances as cost; sDTW: nDTW when
+//!   the final node is within 3 m of the goal (inclusive, as in Ilharco et al. 2019).
+//! - CLS (Jain et al. 2019): PC · LS, PC = mean over reference nodes of exp(−d(r, P)/3),
+//!   LS = EPL / (EPL + |EPL − TL|), EPL = PC · PL, PL the reference length; 0 when EPL
+//!   and TL are both 0.
+//!
+//! Trajectories are node sequences with consecutive repeats already collapsed.
+
+use serde::{Deserialize, Serialize};
+
+use crate::navgraph::{NavGraph, Node};
+
+/// The R2R success radius in metres.
+pub const SUCCESS_RADIUS: f64 = 3.0;
+
+/// The metrics of one episode.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeMetrics {
+    /// Distance of the final node to the goal.
+    pub nav_error: f64,
+    /// Smallest distance of any visited node to the goal.
+    pub oracle_error: f64,
+    /// 1 when `nav_error` < 3 m.
+    pub success: f64,
+    /// 1 when `oracle_error` < 3 m.
+    pub oracle_success: f64,
+    /// Success weighted by path length.
+    pub spl: f64,
+    /// Trajectory length in metres.
+    pub length: f64,
+    /// Normalised dynamic time warping.
+    pub ndtw: f64,
+    /// Success-weighted nDTW.
+    pub sdtw: f64,
+    /// Coverage weighted by length score.
+    pub cls: f64,
+}
+
+/// Scores a trajectory against the reference path. Both must be non-empty node sequences
+/// of `graph`; the trajectory's consecutive repeats must be collapsed.
+pub fn score(graph: &NavGraph, reference: &[Node], trajectory: &[Node]) -> EpisodeMetrics {
+    let (Some(&start), Some(&goal), Some(&last)) =
+        (reference.first(), reference.last(), trajectory.last())
+    else {
+        return EpisodeMetrics::zero();
+    };
+    let d = |a: Node, b: Node| graph.distance(a, b);
+    // The goal and reference nodes come first: their rows are the ones reused.
+    let nav_error = d(goal, last);
+    let oracle_error = trajectory
+        .iter()
+        .map(|&n| d(goal, n))
+        .fold(f64::INFINITY, f64::min);
+    let length = path_length(graph, trajectory);
+    let success = indicator(nav_error < SUCCESS_RADIUS);
+    let shortest = d(start, goal);
+    let denom = length.max(shortest);
+    let spl = if denom > 0.0 {
+        success * shortest / denom
+    } else {
+        success
+    };
+    let ndtw =
+        (-dtw(graph, reference, trajectory) / (SUCCESS_RADIUS * reference.len() as f64)).exp();
+    let sdtw = if nav_error <= SUCCESS_RADIUS {
+        ndtw
+    } else {
+        0.0
+    };
+    EpisodeMetrics {
+        nav_error,
+        oracle_error,
+        success,
+        oracle_success: indicator(oracle_error < SUCCESS_RADIUS),
+        spl,
+        length,
+        ndtw,
+        sdtw,
+        cls: cls(graph, reference, trajectory, length),
+    }
+}
+
+impl EpisodeMetrics {
+    fn zero() -> Self {
+        EpisodeMetrics {
+            nav_error: f64::INFINITY,
+            oracle_error: f64::INFINITY,
+            success: 0.0,
+            oracle_success: 0.0,
+            spl: 0.0,
+            length: 0.0,
+            ndtw: 0.0,
+            sdtw: 0.0,
+            cls: 0.0,
+        }
+    }
+}
+
+fn indicator(b: bool) -> f64 {
+    if b {
+        1.0
+    } else {
+        0.0
+    }
+}
+
+/// Sum of the distances between consecutive nodes. A single move's shortest distance is its
+/// edge length (weights are Euclidean), which needs no shortest-path search.
+pub fn path_length(graph: &NavGraph, nodes: &[Node]) -> f64 {
+    nodes
+        .windows(2)
+        .map(|w| {
+            if graph.is_adjacent(w[0], w[1]) {
+                graph.edge_length(w[0], w[1])
+            } else {
+                graph.distance(w[0], w[1])
+            }
+        })
+        .sum()
+}
+
+/// Dynamic time warping between reference and trajectory with graph distances as cost.
+fn dtw(graph: &NavGraph, reference: &[Node], trajectory: &[Node]) -> f64 {
+    let m = trajectory.len();
+    // One row of the (|R|+1) x (|P|+1) table at a time.
+    let mut prev = vec![f64::INFINITY; m + 1];
+    let mut cur = vec![f64::INFINITY; m + 1];
+    prev[0] = 0.0;
+    for &r in reference {
+        cur[0] = f64::INFINITY;
+        for (j, &p) in trajectory.iter().enumerate() {
+            let best = prev[j].min(prev[j + 1]).min(cur[j]);
+            cur[j + 1] = graph.distance(r, p) + best;
+        }
+        std::mem::swap(&mut prev, &mut cur);
+    }
+    prev[m]
+}
+
+fn cls(graph: &NavGraph, reference: &[Node], trajectory: &[Node], length: f64) -> f64 {
+    let pc = reference
+        .iter()
+        .map(|&r| {
+            let near = trajectory
+                .iter()
+                .map(|&p| graph.distance(r, p))
+                .fold(f64::INFINITY, f64::min);
+            (-near / SUCCESS_RADIUS).exp()
+        })
+        .sum::<f64>()
+        / reference.len() as f64;
+    let epl = pc * path_length(graph, reference);
+    let denom = epl + (epl - length).abs();
+    if denom == 0.0 {
+        0.0
+    } else {
+        pc * epl / denom
+    }
+}
+
+/// Drops consecutive repeats (turning in place does not move the agent).
+pub fn collapse(nodes: impl IntoIterator<Item = Node>) -> Vec<Node> {
+    let mut out: Vec<Node> = Vec::new();
+    for n in nodes {
+        if out.last() != Some(&n) {
+            out.push(n);
+        }
+    }
+    out
+}
+
+/// Averages over episodes, with the key names of the official evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// Number of episodes averaged.
+    pub episodes: usize,
+    /// Mean NE (m).
+    pub nav_error: f64,
+    /// Mean oracle error (m).
+    pub oracle_error: f64,
+    /// SR as a fraction.
+    pub success_rate: f64,
+    /// OSR as a fraction.
+    pub oracle_success_rate: f64,
+    /// Mean SPL.
+    pub spl: f64,
+    /// Mean TL (m).
+    pub length: f64,
+    /// Mean nDTW.
+    pub ndtw: f64,
+    /// Mean sDTW.
+    pub sdtw: f64,
+    /// Mean CLS.
+    pub cls: f64,
+}
+
+impl Summary {
+    /// The mean of each metric over `episodes` (zeros for none).
+    pub fn of<'a>(episodes: impl IntoIterator<Item = &'a EpisodeMetrics>) -> Summary {
+        let mut n = 0usize;
+        let mut s = [0.0f64; 9];
+        for m in episodes {
+            n += 1;
+            for (acc, v) in s.iter_mut().zip(m.values()) {
+                *acc += v;
+            }
+        }
+        let mean = |v: f64| if n == 0 { 0.0 } else { v / n as f64 };
+        Summary {
+            episodes: n,
+            nav_error: mean(s[0]),
+            oracle_error: mean(s[1]),
+            success_rate: mean(s[2]),
+            oracle_success_rate: mean(s[3]),
+            spl: mean(s[4]),
+            length: mean(s[5]),
+            ndtw: mean(s[6]),
+            sdtw: mean(s[7]),
+            cls: mean(s[8]),
+        }
+    }
+}
+
+impl EpisodeMetrics {
+    /// The values in the order of [`EpisodeMetrics::NAMES`].
+    pub fn values(&self) -> [f64; 9] {
+        [
+            self.nav_error,
+            self.oracle_error,
+            self.success,
+            self.oracle_success,
+            self.spl,
+            self.length,
+            self.ndtw,
+            self.sdtw,
+            self.cls,
+        ]
+    }
+
+    /// Column names of the per-episode CSV (after `instr_id`).
+    pub const NAMES: [&'static str; 9] = [
+        "nav_error",
+        "oracle_error",
+        "success",
+        "oracle_success",
+        "spl",
+        "length",
+        "ndtw",
+        "sdtw",
+        "cls",
+    ];
+}

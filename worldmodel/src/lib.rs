@@ -1,0 +1,1 @@
+//! Imagination: the Pathdreamer-style world model (issue: world model).
