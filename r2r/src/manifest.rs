@@ -169,8 +169,9 @@ impl VerifyReport {
     }
 }
 
-/// Checks that every expected file is present and, against the data directory's
-/// `MANIFEST.sha256` where it has one (else the pinned checksums), unchanged.
+/// Checks that every expected file is present and unchanged. A data directory with its own
+/// `MANIFEST.sha256` (the reference copy, a fetched copy, the synthetic world) is checked
+/// against it; one without is checked against the pinned list of the reference data.
 pub fn verify(data: &DataDir) -> Result<VerifyReport> {
     let manifest_file = data.manifest_file();
     let (entries, source) = if manifest_file.is_file() {
@@ -180,12 +181,7 @@ pub fn verify(data: &DataDir) -> Result<VerifyReport> {
     } else {
         (pinned(), ChecksumSource::Pinned)
     };
-    let own: std::collections::HashSet<&str> = entries.iter().map(|e| e.path.as_str()).collect();
-    let mut missing: Vec<String> = pinned()
-        .into_iter()
-        .filter(|e| !own.contains(e.path.as_str()) && !data.root().join(&e.path).is_file())
-        .map(|e| e.path)
-        .collect();
+    let mut missing = Vec::new();
     let results: Vec<(String, Option<bool>)> = entries
         .par_iter()
         .map(|e| {

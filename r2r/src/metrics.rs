@@ -257,3 +257,93 @@ impl EpisodeMetrics {
         "cls",
     ];
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::connectivity::RawViewpoint;
+
+    /// Five viewpoints on a line, 1 m apart, each connected to the next.
+    fn line() -> NavGraph {
+        let n = 5;
+        let raw: Vec<RawViewpoint> = (0..n)
+            .map(|i| RawViewpoint {
+                image_id: format!("v{i}"),
+                pose: vec![
+                    1.0, 0.0, 0.0, i as f64, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.5, 0.0, 0.0, 0.0,
+                    1.0,
+                ],
+                included: true,
+                visible: vec![false; n],
+                // Only the forward direction is listed: the graph is still undirected.
+                unobstructed: (0..n).map(|j| j == i + 1).collect(),
+                height: None,
+            })
+            .collect();
+        NavGraph::from_raw("line", &raw).unwrap()
+    }
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() < 1e-12
+    }
+
+    #[test]
+    fn following_the_reference_is_perfect() {
+        let g = line();
+        let m = score(&g, &[0, 1, 2], &[0, 1, 2]);
+        assert_eq!(m.nav_error, 0.0);
+        assert_eq!((m.success, m.spl, m.ndtw, m.sdtw, m.cls), (1.0, 1.0, 1.0, 1.0, 1.0));
+        assert!(close(m.length, 2.0));
+    }
+
+    #[test]
+    fn stopping_at_the_start_within_three_metres_succeeds() {
+        let g = line();
+        let m = score(&g, &[0, 1, 2], &[0]);
+        assert!(close(m.nav_error, 2.0) && close(m.oracle_error, 2.0));
+        assert_eq!((m.success, m.length), (1.0, 0.0));
+        assert!(close(m.spl, 1.0));
+        // DTW aligns all three reference nodes with the start: 0 + 1 + 2.
+        assert!(close(m.ndtw, (-3.0f64 / 9.0).exp()));
+        let pc = (1.0 + (-1.0f64 / 3.0).exp() + (-2.0f64 / 3.0).exp()) / 3.0;
+        // EPL = 2 PC, TL = 0, so LS = 1/2.
+        assert!(close(m.cls, pc * 0.5));
+    }
+
+    #[test]
+    fn overshooting_costs_spl_and_dtw() {
+        let g = line();
+        let m = score(&g, &[0, 1, 2], &[0, 1, 2, 3, 4]);
+        assert!(close(m.nav_error, 2.0) && close(m.oracle_error, 0.0));
+        assert!(close(m.length, 4.0) && close(m.spl, 0.5));
+        assert!(close(m.ndtw, (-3.0f64 / 9.0).exp()) && close(m.sdtw, m.ndtw));
+        // Ending exactly 3 m from the goal: SR is strict, sDTW's threshold inclusive.
+        let edge = score(&g, &[0, 1], &[0, 1, 2, 3, 4]);
+        assert!(close(edge.nav_error, 3.0));
+        assert_eq!((edge.success, edge.spl, edge.oracle_success), (0.0, 0.0, 1.0));
+        assert!(edge.sdtw > 0.0 && close(edge.sdtw, edge.ndtw));
+        let far = score(&g, &[0], &[0, 1, 2, 3, 4]);
+        assert_eq!((far.success, far.sdtw), (0.0, 0.0));
+    }
+
+    #[test]
+    fn repeats_collapse_and_paths_are_shortest() {
+        assert_eq!(collapse([1, 1, 2, 2, 2, 1, 3]), vec![1, 2, 1, 3]);
+        let g = line();
+        assert_eq!(g.shortest_path(4, 1), vec![4, 3, 2, 1]);
+        assert!(g.is_adjacent(1, 0) && !g.is_adjacent(0, 2));
+        assert!(close(g.distance(0, 4), 4.0));
+        assert_eq!(g.num_edges(), 4);
+    }
+
+    #[test]
+    fn summary_averages_in_order() {
+        let g = line();
+        let a = score(&g, &[0, 1, 2], &[0, 1, 2]);
+        let b = score(&g, &[0, 1], &[0, 1, 2, 3, 4]);
+        let s = Summary::of([&a, &b]);
+        assert_eq!(s.episodes, 2);
+        assert!(close(s.success_rate, 0.5) && close(s.length, 3.0));
+        assert_eq!(Summary::of([]).episodes, 0);
+    }
+}

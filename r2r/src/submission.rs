@@ -187,9 +187,10 @@ fn parse_step(v: &Value) -> std::result::Result<Step, String> {
     })
 }
 
-/// Replaces bare `NaN`, `Infinity` and `-Infinity` outside strings by tagged strings.
+/// Replaces bare `NaN`, `Infinity` and `-Infinity`, and numbers too large for a double,
+/// outside strings by tagged strings holding the original text.
 fn tag_nonfinite(text: &str) -> Cow<'_, str> {
-    const TOKENS: [&str; 3] = ["-Infinity", "Infinity", "NaN"];
+    const WORDS: [&str; 3] = ["-Infinity", "Infinity", "NaN"];
     let bytes = text.as_bytes();
     let mut out = String::new();
     let mut copied = 0;
@@ -207,22 +208,38 @@ fn tag_nonfinite(text: &str) -> Cow<'_, str> {
             i += 1;
             continue;
         }
-        if b == b'"' {
+        let token_len = if b == b'"' {
             in_string = true;
-            i += 1;
-            continue;
+            None
+        } else if let Some(word) = WORDS.iter().find(|w| text[i..].starts_with(**w)) {
+            Some(word.len())
+        } else if b == b'-' || b.is_ascii_digit() {
+            let len = bytes[i..]
+                .iter()
+                .take_while(|c| c.is_ascii_digit() || matches!(c, b'-' | b'+' | b'.' | b'e' | b'E'))
+                .count();
+            let overflows = text[i..i + len].parse::<f64>().is_ok_and(|x| x.is_infinite());
+            if overflows {
+                Some(len)
+            } else {
+                i += len;
+                continue;
+            }
+        } else {
+            None
+        };
+        match token_len {
+            Some(len) => {
+                out.push_str(&text[copied..i]);
+                out.push('"');
+                out.push_str(&NONFINITE_TAG.replace('\u{1}', "\\u0001"));
+                out.push_str(&text[i..i + len]);
+                out.push('"');
+                i += len;
+                copied = i;
+            }
+            None => i += 1,
         }
-        if let Some(tok) = TOKENS.iter().find(|t| text[i..].starts_with(**t)) {
-            out.push_str(&text[copied..i]);
-            out.push('"');
-            out.push_str(&NONFINITE_TAG.replace('\u{1}', "\\u0001"));
-            out.push_str(tok);
-            out.push('"');
-            i += tok.len();
-            copied = i;
-            continue;
-        }
-        i += 1;
     }
     if copied == 0 {
         return Cow::Borrowed(text);

@@ -1,0 +1,468 @@
+//! `vln-bench eval`: agreement with an independent implementation on the real data, the
+//! gold-path numbers, and a one-line error with exit code 2 for every kind of bad input.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use common::{assert_one_line_error, real_data, run, stdout};
+use r2r::connectivity::load_graphs;
+use r2r::{DataDir, Dataset, NavGraph, Split};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde_json::{json, Value};
+
+fn path_str(p: &Path) -> &str {
+    p.to_str().expect("utf-8 temp path")
+}
+
+/// Trajectories of every kind the official evaluation sees: random walks, early stops,
+/// gold prefixes, overshoots, turning in place, shortest paths elsewhere.
+fn random_predictions(
+    dataset: &Dataset,
+    graphs: &BTreeMap<String, NavGraph>,
+    seed: u64,
+    every: usize,
+) -> Vec<Value> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut out = Vec::new();
+    for (i, ep) in dataset.episodes().enumerate() {
+        if i % every != 0 {
+            continue;
+        }
+        let g = &graphs[&ep.path.scan];
+        let gold: Vec<u32> = ep.path.path.iter().map(|v| g.node(v).unwrap()).collect();
+        let mut nodes: Vec<u32> = match rng.random_range(0..6) {
+            0 => vec![gold[0]],
+            1 => gold[..rng.random_range(1..=gold.len())].to_vec(),
+            2 => gold.clone(),
+            3 => {
+                let target = rng.random_range(0..g.len() as u32);
+                g.shortest_path(gold[0], target)
+            }
+            _ => {
+                let mut prefix = gold[..rng.random_range(1..=gold.len())].to_vec();
+                for _ in 0..rng.random_range(0..8) {
+                    let here = *prefix.last().unwrap();
+                    let nb = g.neighbors(here);
+                    if nb.is_empty() {
+                        break;
+                    }
+                    prefix.push(nb[rng.random_range(0..nb.len())]);
+                }
+                prefix
+            }
+        };
+        if nodes.is_empty() {
+            nodes.push(gold[0]);
+        }
+        let mut traj = Vec::new();
+        for n in nodes {
+            // Sometimes turn in place: the same viewpoint twice with different headings.
+            let repeats = if rng.random_bool(0.2) { 2 } else { 1 };
+            for _ in 0..repeats {
+                traj.push(json!([g.id(n), rng.random_range(0.0..6.28), 0.0]));
+            }
+        }
+        out.push(json!({"instr_id": ep.instr_id(), "trajectory": traj}));
+    }
+    out
+}
+
+fn parse_csv(text: &str) -> BTreeMap<String, Vec<f64>> {
+    text.lines()
+        .skip(1)
+        .filter(|l| !l.is_empty() && !l.starts_with("summary "))
+        .map(|l| {
+            let mut cols = l.split(',');
+            let id = cols.next().unwrap().to_string();
+            (id, cols.map(|c| c.parse::<f64>().unwrap()).collect())
+        })
+        .collect()
+}
+
+#[test]
+fn eval_agrees_with_an_independent_implementation_on_real_data() {
+    let data_root = real_data();
+    let data = DataDir::open(&data_root).expect("real data (set VLN_BENCH_DATA)");
+    let tmp = tempfile::tempdir().unwrap();
+    for (split, every) in [
+        (Split::Train, 7),
+        (Split::ValSeen, 1),
+        (Split::ValUnseen, 1),
+    ] {
+        let dataset = Dataset::load(&data, split).unwrap();
+        let graphs = load_graphs(&data, &dataset.scans()).unwrap();
+        let preds = random_predictions(&dataset, &graphs, 17 + split as u64, every);
+        let pred_file = tmp.path().join(format!("{split}.json"));
+        std::fs::write(&pred_file, serde_json::to_vec(&preds).unwrap()).unwrap();
+        let csv_file = tmp.path().join(format!("{split}.csv"));
+        let mut args = vec![
+            "--data-dir",
+            path_str(&data_root),
+            "eval",
+            "--split",
+            split.name(),
+            path_str(&pred_file),
+            "--per-episode",
+            path_str(&csv_file),
+        ];
+        if every > 1 {
+            args.push("--allow-missing");
+        }
+        let out = run(&args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let ours: Value = serde_json::from_str(&stdout(&out)).unwrap();
+        let reference = std::process::Command::new("python3")
+            .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/reference_eval.py"))
+            .args([path_str(&data_root), split.name(), path_str(&pred_file)])
+            .output()
+            .expect("python3 runs the reference implementation");
+        assert!(reference.status.success());
+        let ref_text = stdout(&reference);
+        let ref_rows = parse_csv(&ref_text);
+        let our_rows = parse_csv(&std::fs::read_to_string(&csv_file).unwrap());
+        assert_eq!(ref_rows.len(), preds.len());
+        assert_eq!(our_rows.len(), preds.len());
+        for (id, r) in &ref_rows {
+            let o = &our_rows[id];
+            for (k, (a, b)) in o.iter().zip(r).enumerate() {
+                assert!((a - b).abs() <= 1e-9, "{split} {id} column {k}: {a} vs {b}");
+            }
+        }
+        let ref_summary: Value = serde_json::from_str(
+            ref_text
+                .lines()
+                .find_map(|l| l.strip_prefix("summary "))
+                .unwrap(),
+        )
+        .unwrap();
+        // The keys, in the order printed.
+        let printed = stdout(&out);
+        let mut keys: Vec<&String> = ours.as_object().unwrap().keys().collect();
+        keys.sort_by_key(|k| printed.find(&format!("\"{k}\"")).unwrap());
+        assert_eq!(
+            keys,
+            [
+                "episodes",
+                "nav_error",
+                "oracle_error",
+                "success_rate",
+                "oracle_success_rate",
+                "spl",
+                "length",
+                "ndtw",
+                "sdtw",
+                "cls"
+            ]
+        );
+        for k in keys {
+            let (a, b) = (ours[k].as_f64().unwrap(), ref_summary[k].as_f64().unwrap());
+            assert!((a - b).abs() <= 1e-9, "{split} {k}: {a} vs {b}");
+        }
+    }
+}
+
+fn gold_predictions(dataset: &Dataset) -> Vec<Value> {
+    dataset
+        .episodes()
+        .map(|ep| {
+            let traj: Vec<Value> = ep
+                .path
+                .path
+                .iter()
+                .map(|v| json!([v, ep.path.heading, 0.0]))
+                .collect();
+            json!({"instr_id": ep.instr_id(), "trajectory": traj})
+        })
+        .collect()
+}
+
+#[test]
+fn gold_paths_on_val_unseen_score_perfectly() {
+    let data_root = real_data();
+    let data = DataDir::open(&data_root).unwrap();
+    let dataset = Dataset::load(&data, Split::ValUnseen).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let f = tmp.path().join("gold.json");
+    std::fs::write(&f, serde_json::to_vec(&gold_predictions(&dataset)).unwrap()).unwrap();
+    let out = run(&[
+        "--data-dir",
+        path_str(&data_root),
+        "eval",
+        "--split",
+        "val_unseen",
+        path_str(&f),
+    ]);
+    assert!(out.status.success());
+    let v: Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(v["episodes"], 2349);
+    assert_eq!(v["success_rate"], 1.0);
+    assert_eq!(v["ndtw"], 1.0);
+    assert_eq!(v["cls"], 1.0);
+    assert!((v["spl"].as_f64().unwrap() - 0.99843646).abs() < 1e-8, "{v}");
+    let md = run(&[
+        "--data-dir",
+        path_str(&data_root),
+        "eval",
+        "--split",
+        "val_unseen",
+        path_str(&f),
+        "--format",
+        "md",
+    ]);
+    let text = stdout(&md);
+    assert!(text.contains("| val_unseen | 2349 |") && text.contains("| 99.8 |"), "{text}");
+}
+
+/// A synthetic world and a valid gold submission for its val_seen split.
+struct World {
+    dir: tempfile::TempDir,
+    preds: Vec<Value>,
+}
+
+impl World {
+    fn new() -> Self {
+        let dir = tempfile::tempdir().unwrap();
+        r2r::synthetic::write(dir.path(), 5).unwrap();
+        let data = DataDir::open(dir.path()).unwrap();
+        let preds = gold_predictions(&Dataset::load(&data, Split::ValSeen).unwrap());
+        World { dir, preds }
+    }
+
+    fn data(&self) -> &str {
+        path_str(self.dir.path())
+    }
+
+    /// Runs eval on `text` as the predictions file.
+    fn eval_text(&self, text: &str, extra: &[&str]) -> std::process::Output {
+        let f = self.dir.path().join("preds.json");
+        std::fs::write(&f, text).unwrap();
+        let mut args = vec!["--data-dir", self.data(), "eval", "--split", "val_seen"];
+        args.push(path_str(&f));
+        args.extend(extra);
+        run(&args)
+    }
+
+    fn eval(&self, preds: &[Value]) -> std::process::Output {
+        self.eval_text(&serde_json::to_string(preds).unwrap(), &[])
+    }
+
+    fn graph(&self) -> NavGraph {
+        let data = DataDir::open(self.dir.path()).unwrap();
+        r2r::connectivity::load_graph(&data, "synthA").unwrap()
+    }
+}
+
+#[test]
+fn synthetic_gold_submission_scores_perfectly() {
+    let w = World::new();
+    let out = w.eval(&w.preds);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(v["success_rate"], 1.0);
+    assert_eq!(v["spl"], 1.0);
+    assert_eq!(v["episodes"], 12);
+}
+
+fn expect_error(out: &std::process::Output, needles: &[&str]) {
+    let line = assert_one_line_error(out);
+    for n in needles {
+        assert!(line.contains(n), "{line:?} should mention {n:?}");
+    }
+}
+
+#[test]
+fn not_json_is_an_error() {
+    let w = World::new();
+    expect_error(&w.eval_text("[{\"instr_id\": ", &[]), &["preds.json", "not JSON"]);
+}
+
+#[test]
+fn not_a_list_is_an_error() {
+    let w = World::new();
+    expect_error(&w.eval_text("{\"instr_id\": \"1_0\"}", &[]), &["expected a JSON list", "an object"]);
+}
+
+#[test]
+fn unknown_instr_id_is_an_error() {
+    let w = World::new();
+    let mut p = w.preds.clone();
+    p[3]["instr_id"] = json!("999999_0");
+    expect_error(&w.eval(&p), &["entry 3", "unknown instr_id 999999_0"]);
+}
+
+#[test]
+fn duplicate_instr_id_is_an_error() {
+    let w = World::new();
+    let mut p = w.preds.clone();
+    let dup = p[2].clone();
+    p.push(dup);
+    let id = p[2]["instr_id"].as_str().unwrap().to_string();
+    expect_error(&w.eval(&p), &["duplicate instr_id", &id]);
+}
+
+#[test]
+fn missing_instr_ids_are_an_error_unless_allowed() {
+    let w = World::new();
+    let p = &w.preds[1..];
+    let first = w.preds[0]["instr_id"].as_str().unwrap().to_string();
+    expect_error(&w.eval(p), &["1 of the 12", &first, "--allow-missing"]);
+    let out = w.eval_text(&serde_json::to_string(p).unwrap(), &["--allow-missing"]);
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("1 of 12 instructions"));
+    let v: Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(v["episodes"], 11);
+}
+
+#[test]
+fn empty_trajectory_is_an_error() {
+    let w = World::new();
+    let mut p = w.preds.clone();
+    p[0]["trajectory"] = json!([]);
+    expect_error(&w.eval(&p), &["entry 0", "trajectory is empty"]);
+}
+
+#[test]
+fn wrong_start_is_an_error() {
+    let w = World::new();
+    let mut p = w.preds.clone();
+    let second = p[0]["trajectory"][1].clone();
+    p[0]["trajectory"] = json!([second]);
+    expect_error(&w.eval(&p), &["entry 0", "starts at", "the episode starts at"]);
+}
+
+#[test]
+fn malformed_entries_are_errors() {
+    let w = World::new();
+    for (bad, needle) in [
+        (json!(["abc", 0.0]), "list of 2 items"),
+        (json!("abc"), "found a string"),
+        (json!([1, 0.0, 0.0]), "viewpoint must be a string"),
+        (json!(["abc", "north", 0.0]), "heading must be a number"),
+        (json!({"viewpoint": "abc"}), "found an object"),
+    ] {
+        let mut p = w.preds.clone();
+        p[1]["trajectory"][0] = bad;
+        expect_error(&w.eval(&p), &["entry 1", "step 0", needle]);
+    }
+    let mut p = w.preds.clone();
+    p[1] = json!({"instr_id": p[1]["instr_id"].clone()});
+    expect_error(&w.eval(&p), &["entry 1", "has no trajectory"]);
+    let mut p = w.preds.clone();
+    p[1] = json!({"instr_id": 7, "trajectory": []});
+    expect_error(&w.eval(&p), &["entry 1", "instr_id must be a string"]);
+}
+
+#[test]
+fn a_move_between_non_adjacent_viewpoints_is_an_error() {
+    let w = World::new();
+    let g = w.graph();
+    let mut p = w.preds.clone();
+    let start = p[0]["trajectory"][0][0].as_str().unwrap().to_string();
+    let s = g.node(&start).unwrap();
+    let far = (0..g.len() as u32)
+        .find(|&n| n != s && !g.is_adjacent(s, n))
+        .unwrap();
+    p[0]["trajectory"] = json!([[start, 0.0, 0.0], [g.id(far), 0.0, 0.0]]);
+    expect_error(&w.eval(&p), &["entry 0", "not adjacent", g.id(far)]);
+}
+
+#[test]
+fn unknown_viewpoints_are_errors() {
+    let w = World::new();
+    let mut p = w.preds.clone();
+    p[0]["trajectory"][1][0] = json!("0123456789abcdef0123456789abcdef");
+    expect_error(&w.eval(&p), &["entry 0", "step 1", "0123456789abcdef0123456789abcdef", "not a viewpoint"]);
+}
+
+#[test]
+fn non_finite_headings_are_errors() {
+    let w = World::new();
+    let mut p = w.preds.clone();
+    p[2]["trajectory"][1][1] = json!("MARK");
+    let text = serde_json::to_string(&p).unwrap();
+    let id = w.preds[2]["instr_id"].as_str().unwrap();
+    // Python's json module writes NaN and Infinity as bare words.
+    for word in ["NaN", "Infinity", "-Infinity"] {
+        let out = w.eval_text(&text.replace("\"MARK\"", word), &[]);
+        expect_error(&out, &["entry 2", id, "step 1", "heading is", word, "finite"]);
+    }
+    // A number too large for a double is infinite too.
+    let out = w.eval_text(&text.replace("\"MARK\"", "1e999"), &[]);
+    expect_error(&out, &["entry 2", "step 1"]);
+}
+
+#[test]
+fn unknown_split_is_an_error() {
+    let w = World::new();
+    let f = w.dir.path().join("p.json");
+    std::fs::write(&f, "[]").unwrap();
+    let out = run(&["--data-dir", w.data(), "eval", "--split", "val_unknown", path_str(&f)]);
+    expect_error(&out, &["unknown split \"val_unknown\"", "val_unseen"]);
+}
+
+#[test]
+fn test_split_cannot_be_scored() {
+    let w = World::new();
+    let f = w.dir.path().join("p.json");
+    std::fs::write(&f, "[]").unwrap();
+    let out = run(&["--data-dir", w.data(), "eval", "--split", "test", path_str(&f)]);
+    expect_error(&out, &["test split has no gold paths", "leaderboard"]);
+}
+
+#[test]
+fn missing_or_unreadable_predictions_file_is_an_error() {
+    let w = World::new();
+    let out = run(&["--data-dir", w.data(), "eval", "--split", "val_seen", "/nonexistent/p.json"]);
+    expect_error(&out, &["/nonexistent/p.json", "does not exist"]);
+    // A directory cannot be read as a file.
+    let out = run(&["--data-dir", w.data(), "eval", "--split", "val_seen", w.data()]);
+    expect_error(&out, &[w.data(), "cannot read"]);
+}
+
+#[test]
+fn missing_data_is_an_error_that_says_how_to_get_it() {
+    let out = run(&["--data-dir", "/nonexistent/data", "eval", "--split", "val_seen", "p.json"]);
+    expect_error(&out, &["/nonexistent/data", "does not exist", "data fetch"]);
+    let w = World::new();
+    std::fs::remove_file(w.dir.path().join("R2R/R2R_val_seen.json")).unwrap();
+    let f = w.dir.path().join("p.json");
+    std::fs::write(&f, "[]").unwrap();
+    let out = run(&["--data-dir", w.data(), "eval", "--split", "val_seen", path_str(&f)]);
+    expect_error(&out, &["missing data file", "R2R_val_seen.json", "data fetch"]);
+    let w = World::new();
+    std::fs::remove_file(w.dir.path().join("connectivity/synthA_connectivity.json")).unwrap();
+    let out = run(&["--data-dir", w.data(), "eval", "--split", "val_seen", path_str(&f)]);
+    expect_error(&out, &["missing data file", "synthA_connectivity.json"]);
+    let w = World::new();
+    std::fs::write(w.dir.path().join("connectivity/synthA_connectivity.json"), "[{").unwrap();
+    let out = run(&["--data-dir", w.data(), "eval", "--split", "val_seen", path_str(&f)]);
+    expect_error(&out, &["synthA_connectivity.json", "not valid"]);
+}
+
+#[test]
+fn per_episode_csv_has_the_documented_header() {
+    let w = World::new();
+    let f = w.dir.path().join("preds.json");
+    std::fs::write(&f, serde_json::to_string(&w.preds).unwrap()).unwrap();
+    let csv = w.dir.path().join("out.csv");
+    let out = run(&[
+        "--data-dir",
+        w.data(),
+        "eval",
+        "--split",
+        "val_seen",
+        path_str(&f),
+        "--per-episode",
+        path_str(&csv),
+    ]);
+    assert!(out.status.success());
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(
+        text.lines().next().unwrap(),
+        "instr_id,nav_error,oracle_error,success,oracle_success,spl,length,ndtw,sdtw,cls"
+    );
+    assert_eq!(text.lines().count(), 13);
+}
