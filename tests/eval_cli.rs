@@ -62,7 +62,11 @@ fn random_predictions(
             // Sometimes turn in place: the same viewpoint twice with different headings.
             let repeats = if rng.random_bool(0.2) { 2 } else { 1 };
             for _ in 0..repeats {
-                traj.push(json!([g.id(n), rng.random_range(0.0..6.28), 0.0]));
+                traj.push(json!([
+                    g.id(n),
+                    rng.random_range(0.0..std::f64::consts::TAU),
+                    0.0
+                ]));
             }
         }
         out.push(json!({"instr_id": ep.instr_id(), "trajectory": traj}));
@@ -112,7 +116,11 @@ fn eval_agrees_with_an_independent_implementation_on_real_data() {
             args.push("--allow-missing");
         }
         let out = run(&args);
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let ours: Value = serde_json::from_str(&stdout(&out)).unwrap();
         let reference = std::process::Command::new("python3")
             .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/reference_eval.py"))
@@ -201,7 +209,10 @@ fn gold_paths_on_val_unseen_score_perfectly() {
     assert_eq!(v["success_rate"], 1.0);
     assert_eq!(v["ndtw"], 1.0);
     assert_eq!(v["cls"], 1.0);
-    assert!((v["spl"].as_f64().unwrap() - 0.99843646).abs() < 1e-8, "{v}");
+    assert!(
+        (v["spl"].as_f64().unwrap() - 0.99843646).abs() < 1e-8,
+        "{v}"
+    );
     let md = run(&[
         "--data-dir",
         path_str(&data_root),
@@ -213,7 +224,10 @@ fn gold_paths_on_val_unseen_score_perfectly() {
         "md",
     ]);
     let text = stdout(&md);
-    assert!(text.contains("| val_unseen | 2349 |") && text.contains("| 99.8 |"), "{text}");
+    assert!(
+        text.contains("| val_unseen | 2349 |") && text.contains("| 99.8 |"),
+        "{text}"
+    );
 }
 
 /// A synthetic world and a valid gold submission for its val_seen split.
@@ -245,6 +259,18 @@ impl World {
         run(&args)
     }
 
+    /// Runs eval on val_seen with the predictions file `f`.
+    fn eval_file(&self, f: &Path) -> std::process::Output {
+        run(&[
+            "--data-dir",
+            self.data(),
+            "eval",
+            "--split",
+            "val_seen",
+            path_str(f),
+        ])
+    }
+
     fn eval(&self, preds: &[Value]) -> std::process::Output {
         self.eval_text(&serde_json::to_string(preds).unwrap(), &[])
     }
@@ -259,7 +285,11 @@ impl World {
 fn synthetic_gold_submission_scores_perfectly() {
     let w = World::new();
     let out = w.eval(&w.preds);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: Value = serde_json::from_str(&stdout(&out)).unwrap();
     assert_eq!(v["success_rate"], 1.0);
     assert_eq!(v["spl"], 1.0);
@@ -276,13 +306,19 @@ fn expect_error(out: &std::process::Output, needles: &[&str]) {
 #[test]
 fn not_json_is_an_error() {
     let w = World::new();
-    expect_error(&w.eval_text("[{\"instr_id\": ", &[]), &["preds.json", "not JSON"]);
+    expect_error(
+        &w.eval_text("[{\"instr_id\": ", &[]),
+        &["preds.json", "not JSON"],
+    );
 }
 
 #[test]
 fn not_a_list_is_an_error() {
     let w = World::new();
-    expect_error(&w.eval_text("{\"instr_id\": \"1_0\"}", &[]), &["expected a JSON list", "an object"]);
+    expect_error(
+        &w.eval_text("{\"instr_id\": \"1_0\"}", &[]),
+        &["expected a JSON list", "an object"],
+    );
 }
 
 #[test]
@@ -330,7 +366,10 @@ fn wrong_start_is_an_error() {
     let mut p = w.preds.clone();
     let second = p[0]["trajectory"][1].clone();
     p[0]["trajectory"] = json!([second]);
-    expect_error(&w.eval(&p), &["entry 0", "starts at", "the episode starts at"]);
+    expect_error(
+        &w.eval(&p),
+        &["entry 0", "starts at", "the episode starts at"],
+    );
 }
 
 #[test]
@@ -374,7 +413,15 @@ fn unknown_viewpoints_are_errors() {
     let w = World::new();
     let mut p = w.preds.clone();
     p[0]["trajectory"][1][0] = json!("0123456789abcdef0123456789abcdef");
-    expect_error(&w.eval(&p), &["entry 0", "step 1", "0123456789abcdef0123456789abcdef", "not a viewpoint"]);
+    expect_error(
+        &w.eval(&p),
+        &[
+            "entry 0",
+            "step 1",
+            "0123456789abcdef0123456789abcdef",
+            "not a viewpoint",
+        ],
+    );
 }
 
 #[test]
@@ -387,7 +434,10 @@ fn non_finite_headings_are_errors() {
     // Python's json module writes NaN and Infinity as bare words.
     for word in ["NaN", "Infinity", "-Infinity"] {
         let out = w.eval_text(&text.replace("\"MARK\"", word), &[]);
-        expect_error(&out, &["entry 2", id, "step 1", "heading is", word, "finite"]);
+        expect_error(
+            &out,
+            &["entry 2", id, "step 1", "heading is", word, "finite"],
+        );
     }
     // A number too large for a double is infinite too.
     let out = w.eval_text(&text.replace("\"MARK\"", "1e999"), &[]);
@@ -399,7 +449,14 @@ fn unknown_split_is_an_error() {
     let w = World::new();
     let f = w.dir.path().join("p.json");
     std::fs::write(&f, "[]").unwrap();
-    let out = run(&["--data-dir", w.data(), "eval", "--split", "val_unknown", path_str(&f)]);
+    let out = run(&[
+        "--data-dir",
+        w.data(),
+        "eval",
+        "--split",
+        "val_unknown",
+        path_str(&f),
+    ]);
     expect_error(&out, &["unknown split \"val_unknown\"", "val_unseen"]);
 }
 
@@ -408,37 +465,72 @@ fn test_split_cannot_be_scored() {
     let w = World::new();
     let f = w.dir.path().join("p.json");
     std::fs::write(&f, "[]").unwrap();
-    let out = run(&["--data-dir", w.data(), "eval", "--split", "test", path_str(&f)]);
+    let out = run(&[
+        "--data-dir",
+        w.data(),
+        "eval",
+        "--split",
+        "test",
+        path_str(&f),
+    ]);
     expect_error(&out, &["test split has no gold paths", "leaderboard"]);
 }
 
 #[test]
 fn missing_or_unreadable_predictions_file_is_an_error() {
     let w = World::new();
-    let out = run(&["--data-dir", w.data(), "eval", "--split", "val_seen", "/nonexistent/p.json"]);
+    let out = run(&[
+        "--data-dir",
+        w.data(),
+        "eval",
+        "--split",
+        "val_seen",
+        "/nonexistent/p.json",
+    ]);
     expect_error(&out, &["/nonexistent/p.json", "does not exist"]);
     // A directory cannot be read as a file.
-    let out = run(&["--data-dir", w.data(), "eval", "--split", "val_seen", w.data()]);
+    let out = run(&[
+        "--data-dir",
+        w.data(),
+        "eval",
+        "--split",
+        "val_seen",
+        w.data(),
+    ]);
     expect_error(&out, &[w.data(), "cannot read"]);
 }
 
 #[test]
 fn missing_data_is_an_error_that_says_how_to_get_it() {
-    let out = run(&["--data-dir", "/nonexistent/data", "eval", "--split", "val_seen", "p.json"]);
+    let out = run(&[
+        "--data-dir",
+        "/nonexistent/data",
+        "eval",
+        "--split",
+        "val_seen",
+        "p.json",
+    ]);
     expect_error(&out, &["/nonexistent/data", "does not exist", "data fetch"]);
     let w = World::new();
     std::fs::remove_file(w.dir.path().join("R2R/R2R_val_seen.json")).unwrap();
     let f = w.dir.path().join("p.json");
     std::fs::write(&f, "[]").unwrap();
-    let out = run(&["--data-dir", w.data(), "eval", "--split", "val_seen", path_str(&f)]);
-    expect_error(&out, &["missing data file", "R2R_val_seen.json", "data fetch"]);
+    let out = w.eval_file(&f);
+    expect_error(
+        &out,
+        &["missing data file", "R2R_val_seen.json", "data fetch"],
+    );
     let w = World::new();
     std::fs::remove_file(w.dir.path().join("connectivity/synthA_connectivity.json")).unwrap();
-    let out = run(&["--data-dir", w.data(), "eval", "--split", "val_seen", path_str(&f)]);
+    let out = w.eval_file(&f);
     expect_error(&out, &["missing data file", "synthA_connectivity.json"]);
     let w = World::new();
-    std::fs::write(w.dir.path().join("connectivity/synthA_connectivity.json"), "[{").unwrap();
-    let out = run(&["--data-dir", w.data(), "eval", "--split", "val_seen", path_str(&f)]);
+    std::fs::write(
+        w.dir.path().join("connectivity/synthA_connectivity.json"),
+        "[{",
+    )
+    .unwrap();
+    let out = w.eval_file(&f);
     expect_error(&out, &["synthA_connectivity.json", "not valid"]);
 }
 

@@ -24,14 +24,19 @@ impl DataDir {
     /// Picks the data directory: `explicit` (from `--data-dir`), else `$VLN_BENCH_DATA`,
     /// else `./data`; it must exist.
     pub fn resolve(explicit: Option<&Path>) -> Result<Self> {
-        let root = match explicit {
+        Self::open(Self::locate(explicit))
+    }
+
+    /// The directory [`DataDir::resolve`] would choose, whether or not it exists (the target
+    /// of `data fetch`).
+    pub fn locate(explicit: Option<&Path>) -> PathBuf {
+        match explicit {
             Some(p) => p.to_path_buf(),
             None => match std::env::var_os(DATA_ENV) {
                 Some(v) if !v.is_empty() => PathBuf::from(v),
                 _ => PathBuf::from("data"),
             },
-        };
-        Self::open(root)
+        }
     }
 
     /// Opens `root` as a data directory; it must exist.

@@ -18,6 +18,8 @@ pub mod geometry;
 pub mod manifest;
 pub mod metrics;
 pub mod navgraph;
+pub mod objects;
+pub mod observation;
 pub mod splits;
 pub mod submission;
 pub mod synthetic;

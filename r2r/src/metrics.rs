@@ -292,7 +292,10 @@ mod tests {
         let g = line();
         let m = score(&g, &[0, 1, 2], &[0, 1, 2]);
         assert_eq!(m.nav_error, 0.0);
-        assert_eq!((m.success, m.spl, m.ndtw, m.sdtw, m.cls), (1.0, 1.0, 1.0, 1.0, 1.0));
+        assert_eq!(
+            (m.success, m.spl, m.ndtw, m.sdtw, m.cls),
+            (1.0, 1.0, 1.0, 1.0, 1.0)
+        );
         assert!(close(m.length, 2.0));
     }
 
@@ -320,7 +323,10 @@ mod tests {
         // Ending exactly 3 m from the goal: SR is strict, sDTW's threshold inclusive.
         let edge = score(&g, &[0, 1], &[0, 1, 2, 3, 4]);
         assert!(close(edge.nav_error, 3.0));
-        assert_eq!((edge.success, edge.spl, edge.oracle_success), (0.0, 0.0, 1.0));
+        assert_eq!(
+            (edge.success, edge.spl, edge.oracle_success),
+            (0.0, 0.0, 1.0)
+        );
         assert!(edge.sdtw > 0.0 && close(edge.sdtw, edge.ndtw));
         let far = score(&g, &[0], &[0, 1, 2, 3, 4]);
         assert_eq!((far.success, far.sdtw), (0.0, 0.0));

@@ -218,7 +218,9 @@ fn tag_nonfinite(text: &str) -> Cow<'_, str> {
                 .iter()
                 .take_while(|c| c.is_ascii_digit() || matches!(c, b'-' | b'+' | b'.' | b'e' | b'E'))
                 .count();
-            let overflows = text[i..i + len].parse::<f64>().is_ok_and(|x| x.is_infinite());
+            let overflows = text[i..i + len]
+                .parse::<f64>()
+                .is_ok_and(|x| x.is_infinite());
             if overflows {
                 Some(len)
             } else {

@@ -4,10 +4,22 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-/// The binary under test.
+/// The binary under test, with an environment that cannot leak into the test: no data
+/// dir, cache or proxy from the caller.
 pub fn bin() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_vln-bench"));
-    c.env_remove("VLN_BENCH_DATA");
+    for v in [
+        "VLN_BENCH_DATA",
+        "VLN_BENCH_CACHE",
+        "http_proxy",
+        "HTTP_PROXY",
+        "https_proxy",
+        "HTTPS_PROXY",
+        "all_proxy",
+        "ALL_PROXY",
+    ] {
+        c.env_remove(v);
+    }
     c
 }
 
@@ -24,10 +36,26 @@ pub fn run(args: &[&str]) -> Output {
     bin().args(args).output().expect("the binary runs")
 }
 
+/// Asserts the run succeeded, showing its output if not.
+pub fn assert_ok(out: &Output) {
+    assert!(
+        out.status.success(),
+        "exit {:?}\nstdout: {}\nstderr: {}",
+        out.status.code(),
+        stdout(out),
+        stderr(out)
+    );
+}
+
+/// Standard error as text.
+pub fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).to_string()
+}
+
 /// Asserts the run failed the way every bad input must: exit code 2, exactly one line on
 /// stderr starting with `error:`, no panic; returns that line.
 pub fn assert_one_line_error(out: &Output) -> String {
-    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    let stderr = stderr(out);
     assert_eq!(out.status.code(), Some(2), "exit code; stderr: {stderr}");
     assert!(!stderr.contains("panicked"), "panic: {stderr}");
     let lines: Vec<&str> = stderr.lines().collect();

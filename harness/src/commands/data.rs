@@ -1,4 +1,5 @@
-//! `vln-bench data stats|verify`: what the data directory holds and whether it is intact.
+//! `vln-bench data stats|verify|fetch`: what the data directory holds, whether it is intact,
+//! and filling it.
 
 use std::collections::{BTreeMap, HashSet};
 
@@ -7,11 +8,12 @@ use r2r::boxes::load_scan_boxes;
 use r2r::categories::Categories;
 use r2r::connectivity::{load_graphs, read_scans};
 use r2r::manifest::{verify, ChecksumSource};
-use r2r::{Dataset, Split};
+use r2r::{DataDir, Dataset, Split};
 use rayon::prelude::*;
 use serde::Serialize;
 
 use super::Globals;
+use crate::fetch::{fetch, Source};
 use crate::timing::Timer;
 
 /// Subcommands of `vln-bench data`.
@@ -25,13 +27,39 @@ pub enum DataCommand {
     },
     /// Check that every expected file is present and matches its checksum
     Verify,
+    /// Fill the data directory (created if needed), checksum-verified and resumable
+    ///
+    /// Files come from their pinned upstream URLs, or from `--from`: a local copy of a data
+    /// directory or the base URL of a mirror with the same layout. The checksums are the
+    /// source's MANIFEST.sha256 where it has one, else the pinned ones. Files already present
+    /// with the right checksum are skipped; an interrupted download continues from its
+    /// `.part` file.
+    Fetch {
+        /// A local data directory or an http(s):// mirror base URL [default: the pinned
+        /// upstream URLs]
+        #[arg(long, value_name = "DIR|URL")]
+        from: Option<String>,
+    },
 }
 
+/// Runs one `vln-bench data` subcommand.
 pub fn run(g: &Globals, cmd: DataCommand) -> Result<()> {
     match cmd {
         DataCommand::Stats { json } => stats(g, json),
         DataCommand::Verify => verify_cmd(g),
+        DataCommand::Fetch { from } => fetch_cmd(g, from.as_deref()),
     }
+}
+
+fn fetch_cmd(g: &Globals, from: Option<&str>) -> Result<()> {
+    let mut timer = Timer::new(g.timing);
+    // Chosen like every data directory, but it need not exist yet.
+    let target = DataDir::unchecked(DataDir::locate(g.data_dir.as_deref()));
+    let report = fetch(target.root(), &Source::from_arg(from))?;
+    timer.phase("fetch");
+    println!("{}", report.summary(target.root()));
+    timer.total();
+    Ok(())
 }
 
 #[derive(Debug, Serialize)]

@@ -8,6 +8,8 @@ use r2r::DataDir;
 
 mod data;
 mod eval;
+mod obs;
+mod render;
 
 /// R2R benchmark and look-ahead planning harness with a Pathdreamer-style world model.
 #[derive(Debug, Parser)]
@@ -44,6 +46,11 @@ enum Command {
     /// Inspect, verify or fetch the data
     #[command(subcommand)]
     Data(data::DataCommand),
+    /// Ground-truth observations: the object map of every scan
+    #[command(subcommand)]
+    Obs(obs::ObsCommand),
+    /// Draw the ground-truth semantic panorama of a viewpoint, or a strip along a path
+    Render(render::RenderArgs),
 }
 
 /// Runs the parsed command line.
@@ -52,5 +59,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Eval(args) => eval::run(g, args),
         Command::Data(cmd) => data::run(g, cmd),
+        Command::Obs(cmd) => obs::run(g, cmd),
+        Command::Render(args) => render::run(g, args),
     }
 }

@@ -1,0 +1,121 @@
+//! `vln-bench obs build`: the ground-truth panoramas and features of every included
+//! viewpoint, timed, cached, and optionally drawn.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use r2r::categories::Categories;
+use r2r::observation::annotations::Annotations;
+use r2r::observation::painting::Layers;
+use r2r::observation::pano::PanoSize;
+use r2r::observation::store::{default_cache_dir, GroundTruth, ObsSettings, Origin};
+use rayon::prelude::*;
+
+use crate::commands::Globals;
+use crate::render::{render, Row};
+
+/// Arguments of `vln-bench obs build`.
+#[derive(Debug, clap::Args)]
+pub struct BuildArgs {
+    /// Which annotations to paint: `own`, or `far:<metres>` [default: far:4, chosen by
+    /// `obs grounding`]
+    #[arg(long)]
+    layers: Option<String>,
+    /// Cache the result in DIR [default: $VLN_BENCH_CACHE; no caching when unset]
+    #[arg(long, value_name = "DIR")]
+    cache: Option<PathBuf>,
+    /// Also draw every viewpoint's panorama into DIR/<scan>/<viewpoint>.png
+    #[arg(long, value_name = "DIR")]
+    render: Option<PathBuf>,
+}
+
+pub fn run(g: &Globals, args: BuildArgs) -> Result<()> {
+    let layers: Layers = match &args.layers {
+        Some(l) => l.parse().map_err(anyhow::Error::msg)?,
+        None => ObsSettings::default().layers,
+    };
+    let settings = ObsSettings {
+        layers,
+        ..ObsSettings::default()
+    };
+    let data = g.data()?;
+    let categories = Categories::load(&data)?;
+    let cache = args.cache.clone().or_else(default_cache_dir);
+    let start = Instant::now();
+    let (gt, origin) = GroundTruth::load_or_build(&data, &categories, settings, cache.as_deref())?;
+    let secs = start.elapsed().as_secs_f64();
+    let what = match &origin {
+        Origin::Built(None) => "built (not cached)".to_string(),
+        Origin::Built(Some(f)) => format!("built and cached in {}", f.display()),
+        Origin::Cached(f) => format!("read from the cache {}", f.display()),
+    };
+    println!(
+        "ground truth of {} viewpoints in {} scans ({}x{} panoramas, layers {layers}, and their features): {what} in {secs:.2} s",
+        gt.num_viewpoints(),
+        gt.scans().count(),
+        settings.size.height,
+        settings.size.width,
+    );
+    if let Some(dir) = &args.render {
+        render_all(g, dir, settings, &categories)?;
+    }
+    Ok(())
+}
+
+/// Draws every included viewpoint at 256x128.
+fn render_all(
+    g: &Globals,
+    dir: &std::path::Path,
+    settings: ObsSettings,
+    categories: &Categories,
+) -> Result<()> {
+    let data = g.data()?;
+    let annotations = Annotations::load(&data, categories)?;
+    let graphs = annotations.graphs();
+    let size = PanoSize {
+        height: 128,
+        width: 256,
+    };
+    let total: usize = graphs.values().map(|g| g.len()).sum();
+    let bar = ProgressBar::new(total as u64).with_style(
+        ProgressStyle::with_template("rendering {bar:40} {pos}/{len} viewpoints, eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let start = Instant::now();
+    let mut written = 0;
+    for (scan, graph) in graphs {
+        let out = dir.join(scan);
+        std::fs::create_dir_all(&out)
+            .with_context(|| format!("cannot create {}", out.display()))?;
+        let panos = annotations.paint(scan, graph.ids(), ObsSettings { size, ..settings })?;
+        graph
+            .ids()
+            .par_iter()
+            .zip(&panos)
+            .map(|(vp, pano)| -> Result<()> {
+                let img = render(
+                    &[Row {
+                        caption: format!("{scan} {vp}"),
+                        pano,
+                    }],
+                    categories,
+                );
+                let file = out.join(format!("{vp}.png"));
+                img.save(&file)
+                    .with_context(|| format!("cannot write {}", file.display()))?;
+                bar.inc(1);
+                Ok(())
+            })
+            .collect::<Result<()>>()?;
+        written += panos.len();
+    }
+    bar.finish_and_clear();
+    println!(
+        "rendered {written} of {total} viewpoints into {} in {:.1} s",
+        dir.display(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}

@@ -1,0 +1,93 @@
+//! `vln-bench render`: a picture of the ground-truth semantic panorama of a viewpoint, or a
+//! strip of them along a path.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use r2r::categories::Categories;
+use r2r::observation::annotations::Annotations;
+use r2r::observation::painting::Layers;
+use r2r::observation::pano::PanoSize;
+use r2r::observation::store::ObsSettings;
+
+use super::Globals;
+use crate::render::{render, Row};
+
+/// Arguments of `vln-bench render`.
+#[derive(Debug, clap::Args)]
+pub struct RenderArgs {
+    /// The building
+    #[arg(long)]
+    scan: String,
+    /// One viewpoint
+    #[arg(long, conflicts_with = "path", required_unless_present = "path")]
+    viewpoint: Option<String>,
+    /// A path: viewpoints separated by commas, drawn one under another
+    #[arg(long, value_delimiter = ',')]
+    path: Vec<String>,
+    /// The PNG to write
+    #[arg(long)]
+    out: PathBuf,
+    /// Width of each panorama in pixels (its height is half)
+    #[arg(long, default_value_t = 512)]
+    width: usize,
+    /// Which annotations to draw: `own`, or `far:<metres>` to add objects seen from visible
+    /// viewpoints within that distance [default: far:4, chosen by `obs grounding`]
+    #[arg(long)]
+    layers: Option<String>,
+}
+
+pub fn run(g: &Globals, args: RenderArgs) -> Result<()> {
+    if !(16..=4096).contains(&args.width) || !args.width.is_multiple_of(2) {
+        bail!(
+            "--width {} must be an even number of pixels in 16..=4096",
+            args.width
+        );
+    }
+    let layers: Layers = match &args.layers {
+        Some(l) => l.parse().map_err(anyhow::Error::msg)?,
+        None => ObsSettings::default().layers,
+    };
+    let viewpoints: Vec<String> = match &args.viewpoint {
+        Some(v) => vec![v.clone()],
+        None => args.path.clone(),
+    };
+    if viewpoints.is_empty() {
+        bail!("--path names no viewpoints");
+    }
+    let data = g.data()?;
+    let categories = Categories::load(&data)?;
+    let settings = ObsSettings {
+        size: PanoSize {
+            height: args.width / 2,
+            width: args.width,
+        },
+        layers,
+    };
+    let panos = Annotations::load(&data, &categories)?.paint(&args.scan, &viewpoints, settings)?;
+    let rows: Vec<Row<'_>> = viewpoints
+        .iter()
+        .zip(&panos)
+        .enumerate()
+        .map(|(i, (v, p))| Row {
+            caption: if viewpoints.len() > 1 {
+                format!("{} step {i}: {v}", args.scan)
+            } else {
+                format!("{} {v}  (layers: {layers})", args.scan)
+            },
+            pano: p,
+        })
+        .collect();
+    let img = render(&rows, &categories);
+    img.save(&args.out)
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    println!(
+        "wrote {} ({}x{}, {} panorama{})",
+        args.out.display(),
+        img.width(),
+        img.height(),
+        rows.len(),
+        if rows.len() == 1 { "" } else { "s" }
+    );
+    Ok(())
+}

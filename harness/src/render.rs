@@ -1,0 +1,137 @@
+//! Pictures of semantic panoramas: the classes in the mpcat40 palette, the depth below, a
+//! legend of the classes present and heading ticks, one panorama or a strip along a path.
+
+use font8x8::{UnicodeFonts, BASIC_FONTS};
+use image::{Rgb, RgbImage};
+use r2r::categories::{Categories, NUM_CLASSES};
+use r2r::observation::pano::SemanticPano;
+
+/// Depth that maps to black in the depth image; nearer is brighter.
+const FAR_M: f32 = 6.0;
+const MARGIN: u32 = 8;
+const TICKS_H: u32 = 14;
+const LABEL_H: u32 = 14;
+const BG: Rgb<u8> = Rgb([250, 250, 250]);
+const INK: Rgb<u8> = Rgb([20, 20, 20]);
+/// Void is drawn grey rather than the palette's white, so that it stands out from the page.
+const VOID: Rgb<u8> = Rgb([205, 205, 205]);
+
+/// One row of a picture: a panorama and its caption.
+pub struct Row<'a> {
+    /// Caption above the panorama.
+    pub caption: String,
+    /// The panorama.
+    pub pano: &'a SemanticPano,
+}
+
+/// Draws the rows one under another (classes, then depth), with heading ticks over each
+/// and one legend of all the classes present at the bottom.
+pub fn render(rows: &[Row<'_>], categories: &Categories) -> RgbImage {
+    let w = rows.iter().map(|r| r.pano.size.width).max().unwrap_or(0) as u32;
+    let h = rows.iter().map(|r| r.pano.size.height).max().unwrap_or(0) as u32;
+    let mut counts = [0usize; NUM_CLASSES];
+    for r in rows {
+        for &c in &r.pano.class {
+            if let Some(n) = counts.get_mut(c as usize) {
+                *n += 1;
+            }
+        }
+    }
+    let present: Vec<usize> = (1..NUM_CLASSES).filter(|&c| counts[c] > 0).collect();
+    let legend_cols = ((w + MARGIN) / 170).max(1);
+    let legend_rows = (present.len() as u32 + 1).div_ceil(legend_cols);
+    let row_h = LABEL_H + TICKS_H + 2 * h + 4;
+    let width = w + 2 * MARGIN;
+    let height = MARGIN + rows.len() as u32 * (row_h + MARGIN) + legend_rows * 14 + MARGIN;
+    let mut img = RgbImage::from_pixel(width, height.max(1), BG);
+    let mut y = MARGIN;
+    for r in rows {
+        text(&mut img, MARGIN, y, &r.caption, INK);
+        y += LABEL_H;
+        ticks(&mut img, MARGIN, y, w);
+        y += TICKS_H;
+        draw_pano(&mut img, MARGIN, y, r.pano, categories);
+        y += 2 * h + 4 + MARGIN;
+    }
+    let total: usize = counts[1..].iter().sum::<usize>().max(1);
+    let mut entries: Vec<(Rgb<u8>, String)> = present
+        .iter()
+        .map(|&c| {
+            (
+                Rgb(categories.color(c as u8)),
+                format!(
+                    "{} {:.0}%",
+                    categories.name(c as u8),
+                    100.0 * counts[c] as f64 / total as f64
+                ),
+            )
+        })
+        .collect();
+    entries.push((VOID, "void (nothing annotated)".to_string()));
+    for (i, (color, label)) in entries.iter().enumerate() {
+        let col = i as u32 % legend_cols;
+        let row = i as u32 / legend_cols;
+        let (x0, y0) = (MARGIN + col * 170, y + row * 14);
+        fill(&mut img, x0, y0, 10, 10, *color);
+        text(&mut img, x0 + 14, y0 + 1, label, INK);
+    }
+    img
+}
+
+fn draw_pano(img: &mut RgbImage, x0: u32, y0: u32, pano: &SemanticPano, cats: &Categories) {
+    let (w, h) = (pano.size.width as u32, pano.size.height as u32);
+    for (i, (&c, &d)) in pano.class.iter().zip(&pano.depth).enumerate() {
+        let (x, y) = (i as u32 % w, i as u32 / w);
+        let color = if c == 0 { VOID } else { Rgb(cats.color(c)) };
+        put(img, x0 + x, y0 + y, color);
+        let g = if c == 0 {
+            0
+        } else {
+            (255.0 * (1.0 - (d / FAR_M).clamp(0.0, 1.0))) as u8
+        };
+        put(img, x0 + x, y0 + h + 4 + y, Rgb([g, g, g]));
+    }
+}
+
+/// A tick every 30° of heading, labelled every 90° (heading clockwise from +y, so the
+/// panorama's left edge looks along +y).
+fn ticks(img: &mut RgbImage, x0: u32, y0: u32, w: u32) {
+    for deg in (0..360).step_by(30) {
+        let x = x0 + (deg as f64 / 360.0 * w as f64).round() as u32;
+        let len = if deg % 90 == 0 { 5 } else { 3 };
+        fill(img, x, y0 + TICKS_H - len, 1, len, INK);
+        if deg % 90 == 0 {
+            text(img, x + 2, y0, &format!("{deg}"), INK);
+        }
+    }
+}
+
+fn fill(img: &mut RgbImage, x0: u32, y0: u32, w: u32, h: u32, c: Rgb<u8>) {
+    for y in y0..y0 + h {
+        for x in x0..x0 + w {
+            put(img, x, y, c);
+        }
+    }
+}
+
+fn put(img: &mut RgbImage, x: u32, y: u32, c: Rgb<u8>) {
+    if x < img.width() && y < img.height() {
+        img.put_pixel(x, y, c);
+    }
+}
+
+/// Draws `s` in the 8x8 bitmap font; characters without a glyph are skipped.
+fn text(img: &mut RgbImage, x0: u32, y0: u32, s: &str, c: Rgb<u8>) {
+    for (i, ch) in s.chars().enumerate() {
+        let Some(glyph) = BASIC_FONTS.get(ch) else {
+            continue;
+        };
+        for (dy, bits) in glyph.iter().enumerate() {
+            for dx in 0..8 {
+                if bits & (1 << dx) != 0 {
+                    put(img, x0 + i as u32 * 8 + dx, y0 + dy as u32, c);
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,155 @@
+//! Ground-truth panoramas on the synthetic world, whose objects are cubes at known places.
+
+use nalgebra::Vector3;
+use r2r::categories::Categories;
+use r2r::connectivity::load_graph;
+use r2r::observation::features::{view_features, FEATURE_DIM};
+use r2r::observation::painting::Layers;
+use r2r::observation::pano::PanoSize;
+use r2r::observation::store::{GroundTruth, ObsSettings, Origin};
+use r2r::DataDir;
+
+fn world() -> (tempfile::TempDir, r2r::synthetic::SyntheticWorld) {
+    let tmp = tempfile::tempdir().unwrap();
+    let w = r2r::synthetic::write(tmp.path(), 3).unwrap();
+    (tmp, w)
+}
+
+fn own() -> ObsSettings {
+    ObsSettings {
+        size: PanoSize::DEFAULT,
+        layers: Layers::Own,
+    }
+}
+
+#[test]
+fn objects_appear_in_their_direction_at_their_distance() {
+    let (tmp, w) = world();
+    let data = DataDir::open(tmp.path()).unwrap();
+    let cats = Categories::load(&data).unwrap();
+    let gt = GroundTruth::build(&data, &cats, own()).unwrap();
+    assert_eq!(gt.num_viewpoints(), 18);
+    let g = load_graph(&data, "synthA").unwrap();
+    let mut checked = 0;
+    for node in 0..g.len() as u32 {
+        let eye = Vector3::from(g.position(node));
+        let pano = gt.pano("synthA", node).unwrap();
+        // The nearest object within the annotation radius is never hidden by another.
+        let Some(o) = w.objects[0]
+            .iter()
+            .filter(|o| (Vector3::from(o.centre) - eye).norm() < 2.5)
+            .min_by(|a, b| {
+                let da = (Vector3::from(a.centre) - eye).norm();
+                let db = (Vector3::from(b.centre) - eye).norm();
+                da.total_cmp(&db)
+            })
+        else {
+            continue;
+        };
+        let dir = Vector3::from(o.centre) - eye;
+        let p = pano.size.pixel_of_direction(&dir);
+        let class = cats.class_of(o.name).unwrap();
+        assert_eq!(pano.class[p], class, "node {node}, object {}", o.id);
+        assert_eq!(u32::from(pano.instance[p]), o.id);
+        assert!((f64::from(pano.depth[p]) - dir.norm()).abs() < 0.3);
+        checked += 1;
+    }
+    assert!(checked >= 6, "only {checked} viewpoints checked");
+    let f = gt.features("synthA", 0).unwrap();
+    assert_eq!(f.len(), FEATURE_DIM);
+    assert!(f.iter().any(|&x| x > 0.0));
+    let again = view_features(gt.pano("synthA", 0).unwrap(), gt.frusta());
+    assert_eq!(f, again.as_slice());
+}
+
+#[test]
+fn the_far_layer_adds_objects_of_visible_viewpoints() {
+    let (tmp, _) = world();
+    let data = DataDir::open(tmp.path()).unwrap();
+    let cats = Categories::load(&data).unwrap();
+    let near = GroundTruth::build(&data, &cats, own()).unwrap();
+    let far = GroundTruth::build(
+        &data,
+        &cats,
+        ObsSettings {
+            layers: Layers::OwnAndFar { radius_m: 4.5 },
+            ..own()
+        },
+    )
+    .unwrap();
+    let painted = |gt: &GroundTruth| -> usize {
+        (0..12)
+            .map(|n| {
+                gt.pano("synthA", n)
+                    .unwrap()
+                    .class
+                    .iter()
+                    .filter(|&&c| c != 0)
+                    .count()
+            })
+            .sum()
+    };
+    assert!(painted(&far) > painted(&near));
+    // Own objects keep their pixels: the far layer only paints behind them or into void.
+    for n in 0..12 {
+        let (a, b) = (
+            near.pano("synthA", n).unwrap(),
+            far.pano("synthA", n).unwrap(),
+        );
+        for p in 0..a.class.len() {
+            if a.class[p] != 0 {
+                assert!(b.depth[p] <= a.depth[p]);
+            }
+        }
+    }
+}
+
+#[test]
+fn the_cache_serves_only_matching_settings_and_data() {
+    let (tmp, _) = world();
+    let data = DataDir::open(tmp.path()).unwrap();
+    let cats = Categories::load(&data).unwrap();
+    let cache = tempfile::tempdir().unwrap();
+    let (built, origin) =
+        GroundTruth::load_or_build(&data, &cats, own(), Some(cache.path())).unwrap();
+    let Origin::Built(Some(file)) = origin else {
+        panic!("expected a new cache file, got {origin:?}");
+    };
+    let (read, origin) =
+        GroundTruth::load_or_build(&data, &cats, own(), Some(cache.path())).unwrap();
+    assert_eq!(origin, Origin::Cached(file.clone()));
+    for n in 0..12 {
+        assert_eq!(built.pano("synthA", n), read.pano("synthA", n));
+        assert_eq!(built.features("synthA", n), read.features("synthA", n));
+    }
+    // Other settings: another file.
+    let small = ObsSettings {
+        size: PanoSize {
+            height: 16,
+            width: 32,
+        },
+        ..own()
+    };
+    let (_, origin) = GroundTruth::load_or_build(&data, &cats, small, Some(cache.path())).unwrap();
+    assert!(matches!(origin, Origin::Built(Some(ref f)) if *f != file));
+    // Changed data (here its manifest): another file.
+    let manifest = tmp.path().join("MANIFEST.sha256");
+    let mut text = std::fs::read_to_string(&manifest).unwrap();
+    text.push('\n');
+    std::fs::write(&manifest, text).unwrap();
+    let (_, origin) = GroundTruth::load_or_build(&data, &cats, own(), Some(cache.path())).unwrap();
+    assert!(matches!(origin, Origin::Built(Some(ref f)) if *f != file));
+    // A damaged cache file is rebuilt, not trusted.
+    std::fs::write(&file, b"garbage").unwrap();
+    std::fs::write(
+        &manifest,
+        std::fs::read_to_string(&manifest)
+            .unwrap()
+            .trim_end()
+            .to_string()
+            + "\n",
+    )
+    .unwrap();
+    let (again, _) = GroundTruth::load_or_build(&data, &cats, own(), Some(cache.path())).unwrap();
+    assert_eq!(again.pano("synthA", 3), built.pano("synthA", 3));
+}
