@@ -1,1 +1,6 @@
-//! Instruction-following agents (issue: follower agent).
+//! Instruction-following agents for R2R.
+//!
+//! - [`tokenizer`]: the word-level instruction tokenizer, trained on R2R train instructions
+//!   and shared with the compatibility model.
+
+pub mod tokenizer;

@@ -10,6 +10,7 @@ mod data;
 mod eval;
 mod obs;
 mod render;
+mod train;
 
 /// R2R benchmark and look-ahead planning harness with a Pathdreamer-style world model.
 #[derive(Debug, Parser)]
@@ -51,6 +52,9 @@ enum Command {
     Obs(obs::ObsCommand),
     /// Draw the ground-truth semantic panorama of a viewpoint, or a strip along a path
     Render(render::RenderArgs),
+    /// Train a model
+    #[command(subcommand)]
+    Train(train::TrainCommand),
 }
 
 /// Runs the parsed command line.
@@ -61,5 +65,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Data(cmd) => data::run(g, cmd),
         Command::Obs(cmd) => obs::run(g, cmd),
         Command::Render(args) => render::run(g, args),
+        Command::Train(cmd) => train::run(g, cmd),
     }
 }
