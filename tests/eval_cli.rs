@@ -558,3 +558,21 @@ fn per_episode_csv_has_the_documented_header() {
     );
     assert_eq!(text.lines().count(), 13);
 }
+
+#[test]
+fn nonsense_flags_are_one_line_errors() {
+    for (args, needle) in [
+        (vec!["eval", "--split", "val_seen"], "<PREDICTIONS>"),
+        (
+            vec!["eval", "--split", "val_seen", "p.json", "--format", "xml"],
+            "'xml'",
+        ),
+        (vec!["frobnicate"], "'frobnicate'"),
+        (vec!["eval", "--bogus"], "'--bogus'"),
+    ] {
+        let line = assert_one_line_error(&run(&args));
+        assert!(line.contains(needle), "{line:?} should name {needle}");
+    }
+    let help = run(&["eval", "--help"]);
+    assert!(help.status.success() && stdout(&help).contains("--per-episode"));
+}

@@ -1,1 +1,116 @@
-//! The instruction-trajectory compatibility model (issue: compatibility model).
+//! The instruction-trajectory compatibility model: a text encoder and a trajectory encoder
+//! into one space, score = a learned scale times the cosine of the two embeddings.
+//!
+//! - [`steps`]: what the trajectory encoder reads at each viewpoint (egocentric observation
+//!   sectors, the view in the direction of travel, heading/elevation change, step length).
+//! - [`model`]: the encoders (candle), checkpoints, and the [`Scorer`] implementation.
+//! - [`walks`]: random walks and the hard negatives of training.
+//! - [`distractors`]: the fixed-seed distractor sets of the evaluation, written and read back.
+//! - [`metrics`]: ranks, AUC and progress consistency from score lists.
+//! - [`eval`]: the evaluation of a model on a split; [`train`]: contrastive training.
+//! - [`obs`]: ground-truth or blank observation features of every viewpoint.
+
+pub mod distractors;
+pub mod eval;
+pub mod metrics;
+pub mod model;
+pub mod obs;
+pub mod steps;
+pub mod train;
+pub mod walks;
+
+pub use model::{CompatModel, ModelConfig};
+pub use obs::{ObsKind, Observations};
+
+/// The observation features of one viewpoint: `r2r::observation::features::FEATURE_DIM`
+/// floats (36 views x 41), the same type the follower agent passes around.
+pub use agents::Features;
+
+/// Errors of the compatibility model.
+#[derive(Debug, thiserror::Error)]
+pub enum CompatError {
+    /// A checkpoint or its config could not be read or does not fit the model.
+    #[error("checkpoint {path}: {msg}")]
+    Checkpoint {
+        /// The offending file.
+        path: String,
+        /// What is wrong with it.
+        msg: String,
+    },
+    /// A distractor file could not be read or does not fit the data.
+    #[error("distractor file {path}: {msg}")]
+    Distractors {
+        /// The offending file.
+        path: String,
+        /// What is wrong with it.
+        msg: String,
+    },
+    /// An input to scoring is malformed (a token outside the vocabulary, an empty
+    /// trajectory, features of the wrong size, a node outside the graph).
+    #[error("{0}")]
+    Input(String),
+    /// A tensor operation failed.
+    #[error("tensor: {0}")]
+    Tensor(#[from] candle_core::Error),
+    /// Reading or writing a file failed.
+    #[error("{path}: {msg}")]
+    Io {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        msg: String,
+    },
+    /// The data (graphs, splits, observations) could not be used.
+    #[error(transparent)]
+    Data(#[from] r2r::Error),
+}
+
+impl CompatError {
+    pub(crate) fn io(path: &std::path::Path, e: impl std::fmt::Display) -> Self {
+        CompatError::Io {
+            path: path.display().to_string(),
+            msg: e.to_string(),
+        }
+    }
+}
+
+/// One instruction's embedding, computed once and reused for every scoring call of an
+/// episode.
+#[derive(Debug, Clone)]
+pub struct TextEmbedding {
+    /// Unit-length embedding.
+    pub(crate) unit: Vec<f32>,
+    /// Which model made it, so that an embedding is not scored by another model.
+    pub(crate) model_id: u64,
+}
+
+impl TextEmbedding {
+    /// The unit-length embedding vector.
+    pub fn as_slice(&self) -> &[f32] {
+        &self.unit
+    }
+}
+
+/// A trajectory to score: its viewpoints in order (start first) and the observation
+/// features at each.
+#[derive(Debug, Clone, Copy)]
+pub struct TrajectoryInput<'a> {
+    /// Viewpoints of the graph, start first; consecutive ones need not be checked adjacent.
+    pub nodes: &'a [r2r::Node],
+    /// One [`Features`] per node.
+    pub features: &'a [Features],
+}
+
+/// Scores instructions against trajectories; the look-ahead planner's plug point.
+pub trait Scorer: Sync {
+    /// Embeds the instruction's token ids (from `agents::tokenizer::InstructionTokenizer`).
+    fn embed_instruction(&self, tokens: &[u32]) -> Result<TextEmbedding, CompatError>;
+    /// One score per trajectory (higher = more compatible), batched. A trajectory's score
+    /// does not depend on the other trajectories of the batch.
+    fn score(
+        &self,
+        text: &TextEmbedding,
+        graph: &r2r::NavGraph,
+        trajectories: &[TrajectoryInput<'_>],
+    ) -> Result<Vec<f32>, CompatError>;
+}

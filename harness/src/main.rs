@@ -7,19 +7,49 @@
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+mod bootstrap;
 mod commands;
+mod experiment;
 mod fetch;
+mod models;
+mod planner;
+mod plot;
 mod render;
 mod report;
+mod runs;
 mod timing;
 
-use clap::Parser;
+use clap::Parser as _;
 
 fn main() {
-    let cli = commands::Cli::parse();
+    let cli = match commands::Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() => e.exit(), // --help, --version
+        Err(e) => {
+            eprintln!("{}", clap_one_line(&e));
+            std::process::exit(2);
+        }
+    };
     if let Err(e) = commands::run(cli) {
         eprintln!("error: {}", one_line(&e));
         std::process::exit(2);
+    }
+}
+
+/// clap's message (which spreads over several lines, with a usage section) on one line:
+/// the problem, then the possible values or the usage.
+fn clap_one_line(e: &clap::Error) -> String {
+    let text = e.render().to_string();
+    let kept: Vec<&str> = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with("For more information"))
+        .collect();
+    let line = kept.join(" ");
+    if line.starts_with("error:") {
+        line
+    } else {
+        format!("error: {line}")
     }
 }
 

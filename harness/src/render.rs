@@ -106,7 +106,7 @@ fn ticks(img: &mut RgbImage, x0: u32, y0: u32, w: u32) {
     }
 }
 
-fn fill(img: &mut RgbImage, x0: u32, y0: u32, w: u32, h: u32, c: Rgb<u8>) {
+pub(crate) fn fill(img: &mut RgbImage, x0: u32, y0: u32, w: u32, h: u32, c: Rgb<u8>) {
     for y in y0..y0 + h {
         for x in x0..x0 + w {
             put(img, x, y, c);
@@ -114,14 +114,14 @@ fn fill(img: &mut RgbImage, x0: u32, y0: u32, w: u32, h: u32, c: Rgb<u8>) {
     }
 }
 
-fn put(img: &mut RgbImage, x: u32, y: u32, c: Rgb<u8>) {
+pub(crate) fn put(img: &mut RgbImage, x: u32, y: u32, c: Rgb<u8>) {
     if x < img.width() && y < img.height() {
         img.put_pixel(x, y, c);
     }
 }
 
 /// Draws `s` in the 8x8 bitmap font; characters without a glyph are skipped.
-fn text(img: &mut RgbImage, x0: u32, y0: u32, s: &str, c: Rgb<u8>) {
+pub(crate) fn text(img: &mut RgbImage, x0: u32, y0: u32, s: &str, c: Rgb<u8>) {
     for (i, ch) in s.chars().enumerate() {
         let Some(glyph) = BASIC_FONTS.get(ch) else {
             continue;

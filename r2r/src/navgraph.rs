@@ -6,6 +6,9 @@ use std::collections::VecDeque;
 use rustc_hash::{FxHashMap as HashMap, FxHashSet as HashSet};
 use std::sync::OnceLock;
 
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
 use crate::connectivity::RawViewpoint;
 
 /// Index of a viewpoint inside its [`NavGraph`].
@@ -292,4 +295,30 @@ impl NavGraph {
 
 fn euclidean(p: [f64; 3], q: [f64; 3]) -> f64 {
     ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+}
+
+/// A walk of `len` viewpoints from `start`, never stepping straight back when another move
+/// exists.
+pub fn random_walk(g: &NavGraph, start: Node, len: usize, rng: &mut ChaCha8Rng) -> Vec<Node> {
+    let mut walk = vec![start];
+    while walk.len() < len {
+        let here = walk[walk.len() - 1];
+        let back = walk.len().checked_sub(2).map(|i| walk[i]);
+        let options: Vec<Node> = g
+            .neighbors(here)
+            .iter()
+            .copied()
+            .filter(|&n| Some(n) != back)
+            .collect();
+        let options = if options.is_empty() {
+            g.neighbors(here).to_vec()
+        } else {
+            options
+        };
+        if options.is_empty() {
+            break;
+        }
+        walk.push(options[rng.random_range(0..options.len())]);
+    }
+    walk
 }

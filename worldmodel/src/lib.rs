@@ -1,1 +1,74 @@
-//! Imagination: the Pathdreamer-style world model (issue: world model).
+//! Imagination: the Pathdreamer-style world model at the structure level (semantics and
+//! depth).
+//!
+//! - [`cloud`]: the point-cloud memory of an episode ([`PointCloud`]) and its re-projection
+//!   into a target viewpoint ([`Guidance`]).
+//! - [`baselines`]: the paper's guidance-only and nearest-neighbour baselines.
+//! - [`net`] and [`sg`]: the Structure Generator (candle) and its checkpoints.
+//! - [`train`]: training on random walks over the train scans, teacher forcing then
+//!   recurrent.
+//! - [`eval`]: rollouts along paths and the mIOU of the paper's Table 1 ([`miou`]), and the
+//!   best-of-k diversity measurement.
+//! - [`walks`]: random walks over a navigation graph.
+//!
+//! The planner uses the [`WorldModel`] trait: given the guidance that an episode's point
+//! cloud re-projects into target viewpoints, predict a panorama (class probabilities and
+//! depth) at each.
+
+pub mod baselines;
+pub mod cloud;
+pub mod conv;
+pub mod eval;
+pub mod miou;
+pub mod net;
+pub mod sg;
+pub mod train;
+pub mod walks;
+
+pub use baselines::{GuidanceOnly, NearestNeighbor};
+pub use cloud::{Guidance, PointCloud};
+pub use sg::{Stage, StructureGenerator};
+
+use r2r::observation::pano::SoftPano;
+
+/// Everything that can go wrong in the world model.
+#[derive(Debug, thiserror::Error)]
+pub enum WorldModelError {
+    /// A checkpoint that cannot be read, is truncated, or does not fit the network.
+    #[error("checkpoint {}: {msg}", path.display())]
+    Checkpoint {
+        /// The checkpoint file.
+        path: std::path::PathBuf,
+        /// What was wrong.
+        msg: String,
+    },
+    /// A request that cannot be answered (bad sizes, unknown ids, empty input).
+    #[error("{0}")]
+    Invalid(String),
+    /// A tensor operation failed.
+    #[error("tensor computation failed: {0}")]
+    Candle(#[from] candle_core::Error),
+    /// Loading data failed.
+    #[error(transparent)]
+    Data(#[from] r2r::Error),
+}
+
+/// A world model: predicts the panorama at each target viewpoint from the guidance the
+/// episode's point cloud re-projects there.
+pub trait WorldModel: Sync {
+    /// One predicted panorama per guidance, batched; deterministic (the prior mean, for the
+    /// Structure Generator) unless the implementation documents sampling.
+    fn predict(&self, guidance: &[Guidance]) -> Result<Vec<SoftPano>, WorldModelError>;
+}
+
+impl<T: WorldModel + ?Sized> WorldModel for &T {
+    fn predict(&self, guidance: &[Guidance]) -> Result<Vec<SoftPano>, WorldModelError> {
+        (**self).predict(guidance)
+    }
+}
+
+impl<T: WorldModel + ?Sized + Send> WorldModel for Box<T> {
+    fn predict(&self, guidance: &[Guidance]) -> Result<Vec<SoftPano>, WorldModelError> {
+        (**self).predict(guidance)
+    }
+}

@@ -6,11 +6,19 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 use r2r::DataDir;
 
+mod agent;
+mod compat;
 mod data;
+mod dream;
 mod eval;
+mod merge;
 mod obs;
+mod regress;
 mod render;
+mod reproduce;
+mod run;
 mod train;
+pub(crate) mod worldmodel;
 
 /// R2R benchmark and look-ahead planning harness with a Pathdreamer-style world model.
 #[derive(Debug, Parser)]
@@ -55,6 +63,27 @@ enum Command {
     /// Train a model
     #[command(subcommand)]
     Train(train::TrainCommand),
+    /// The instruction-trajectory compatibility model: evaluation, distractors, timing
+    #[command(subcommand)]
+    Compat(compat::CompatCommand),
+    /// Run an agent (the follower or a trivial one) on a split and score it
+    #[command(subcommand)]
+    Agent(agent::AgentCommand),
+    /// The world model: Table 1 evaluation, diversity, speed, random-walk path files
+    #[command(subcommand)]
+    Worldmodel(worldmodel::WorldmodelCommand),
+    /// Diverse futures along a path: PNG strips of guidance, prior samples and ground truth
+    Dream(dream::DreamArgs),
+    /// Look-ahead planning on a split: the follower proposes, the compatibility model ranks,
+    /// unvisited viewpoints are observed through --obs
+    Run(run::RunArgs),
+    /// Combine the shards of a run
+    Merge(merge::MergeArgs),
+    /// Rerun a fixed subset of planning cells and compare with results/regression
+    Regress(regress::RegressArgs),
+    /// Regenerate the paper's tables into results/ with the paper's numbers beside
+    #[command(subcommand)]
+    Reproduce(reproduce::ReproduceCommand),
 }
 
 /// Runs the parsed command line.
@@ -66,5 +95,13 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Obs(cmd) => obs::run(g, cmd),
         Command::Render(args) => render::run(g, args),
         Command::Train(cmd) => train::run(g, cmd),
+        Command::Compat(cmd) => compat::run(g, cmd),
+        Command::Agent(cmd) => agent::run(g, cmd),
+        Command::Worldmodel(cmd) => worldmodel::run(g, cmd),
+        Command::Dream(args) => dream::run(g, args),
+        Command::Reproduce(cmd) => reproduce::run(g, cmd),
+        Command::Run(args) => run::run(g, args),
+        Command::Merge(args) => merge::run(g, args),
+        Command::Regress(args) => regress::run(g, args),
     }
 }

@@ -8,12 +8,12 @@
 
 use std::collections::BTreeMap;
 
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use super::lexicon::{ClassSet, Lexicon};
-use crate::navgraph::{NavGraph, Node};
+use crate::navgraph::{random_walk, NavGraph, Node};
 use crate::splits::Dataset;
 
 /// Gold and random fractions over the instructions that mention at least one class.
@@ -86,30 +86,4 @@ pub fn measure(
         gold: mean(|a| a.1),
         random: mean(|a| a.2),
     }
-}
-
-/// A walk of `len` viewpoints from `start`, never stepping straight back when another move
-/// exists.
-pub fn random_walk(g: &NavGraph, start: Node, len: usize, rng: &mut ChaCha8Rng) -> Vec<Node> {
-    let mut walk = vec![start];
-    while walk.len() < len {
-        let here = walk[walk.len() - 1];
-        let back = walk.len().checked_sub(2).map(|i| walk[i]);
-        let options: Vec<Node> = g
-            .neighbors(here)
-            .iter()
-            .copied()
-            .filter(|&n| Some(n) != back)
-            .collect();
-        let options = if options.is_empty() {
-            g.neighbors(here).to_vec()
-        } else {
-            options
-        };
-        if options.is_empty() {
-            break;
-        }
-        walk.push(options[rng.random_range(0..options.len())]);
-    }
-    walk
 }

@@ -130,6 +130,33 @@ impl GroundTruth {
         Ok((gt, Origin::Built(Some(file))))
     }
 
+    /// A copy with the panorama of every viewpoint where `replace` says so swapped (and its
+    /// features recomputed): for tests that change what an agent must not see.
+    pub fn with_replaced(
+        &self,
+        replace: impl Fn(&str, Node, &SemanticPano) -> Option<SemanticPano> + Sync,
+    ) -> Self {
+        let scans = self
+            .scans
+            .iter()
+            .map(|(scan, t)| {
+                let panos: Vec<SemanticPano> = t
+                    .panos
+                    .par_iter()
+                    .enumerate()
+                    .map(|(n, p)| replace(scan, n as Node, p).unwrap_or_else(|| p.clone()))
+                    .collect();
+                let features = features_of(&panos, &self.frusta);
+                (scan.clone(), ScanTruth { panos, features })
+            })
+            .collect();
+        GroundTruth {
+            settings: self.settings,
+            frusta: self.frusta.clone(),
+            scans,
+        }
+    }
+
     /// The settings the panoramas were built with.
     pub fn settings(&self) -> ObsSettings {
         self.settings

@@ -1,5 +1,8 @@
 //! `vln-bench train …`: every model the harness ships is trained by one of these commands.
 
+mod agent;
+mod compat;
+mod structure_gen;
 mod tokenizer;
 
 use anyhow::Result;
@@ -11,10 +14,22 @@ use super::Globals;
 pub enum TrainCommand {
     /// Train the word-level instruction tokenizer on the R2R train instructions
     Tokenizer(tokenizer::TokenizerArgs),
+    /// Train the follower agent by imitation learning on R2R train (teacher, then student
+    /// forcing), keeping the checkpoint with the best val_unseen SPL
+    Agent(agent::AgentArgs),
+    /// Train the instruction-trajectory compatibility model (contrastive, hard negatives,
+    /// truncated paths)
+    Compat(compat::CompatArgs),
+    /// Train the world model's Structure Generator on random walks over the train scans
+    /// (teacher forcing, then recurrent)
+    StructureGen(structure_gen::StructureGenArgs),
 }
 
 pub fn run(g: &Globals, cmd: TrainCommand) -> Result<()> {
     match cmd {
         TrainCommand::Tokenizer(args) => tokenizer::run(g, args),
+        TrainCommand::Agent(args) => agent::run(g, args),
+        TrainCommand::Compat(args) => compat::run(g, args),
+        TrainCommand::StructureGen(args) => structure_gen::run(g, args),
     }
 }

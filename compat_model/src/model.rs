@@ -1,0 +1,884 @@
+//! The dual encoder.
+//!
+//! - Text: token embeddings + learned embeddings of the position from the start and from
+//!   the end (instructions name the goal last) → self-attention blocks (padding masked out
+//!   of the keys) → [masked mean, masked max] over tokens → linear → unit vector.
+//! - Trajectory: each step's [`STEP_DIM`](crate::steps::STEP_DIM) numbers → two ReLU layers
+//!   → a forward LSTM over the steps → [its state at the last step, the last step's own
+//!   encoding (the view where the agent stops)] → linear → unit vector.
+//! - Score: `exp(log_scale) · cos`, `log_scale` learned.
+//!
+//! The weights live in a safetensors file beside a JSON file holding the [`ModelConfig`]
+//! and the training record. CPU parameter initialisation in candle cannot be seeded, so the
+//! parameters are drawn here from a seeded generator in a fixed order.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use candle_core::{DType, Device, Tensor, Var, D};
+use candle_nn::VarMap;
+use r2r::NavGraph;
+use rand::Rng;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::steps::{write_steps, STEP_DIM};
+use crate::{CompatError, Scorer, TextEmbedding, TrajectoryInput};
+
+/// The format tag of the JSON file beside a checkpoint.
+pub const FORMAT: &str = "vln-bench compat v1";
+
+/// The architecture.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelConfig {
+    /// Tokenizer vocabulary size (the embedding table's rows).
+    pub vocab_size: usize,
+    /// Instructions are cut to this many tokens.
+    pub max_tokens: usize,
+    /// Token embedding size.
+    pub embed_dim: usize,
+    /// Width of the feed-forward layer of each text block.
+    pub text_hidden: usize,
+    /// Self-attention blocks of the text encoder.
+    pub text_layers: usize,
+    /// Numbers per trajectory step (must be [`STEP_DIM`]).
+    pub step_dim: usize,
+    /// Width of the per-step layers.
+    pub step_hidden: usize,
+    /// Hidden size of the trajectory LSTM.
+    pub traj_hidden: usize,
+    /// Size of the joint space.
+    pub out_dim: usize,
+    /// Dropout on token embeddings and step encodings during training.
+    pub dropout: f32,
+}
+
+impl ModelConfig {
+    /// The shipped architecture for a vocabulary of `vocab_size` tokens.
+    pub fn new(vocab_size: usize) -> Self {
+        ModelConfig {
+            vocab_size,
+            max_tokens: 80,
+            embed_dim: 128,
+            text_hidden: 256,
+            text_layers: 1,
+            step_dim: STEP_DIM,
+            step_hidden: 128,
+            traj_hidden: 128,
+            out_dim: 128,
+            dropout: 0.1,
+        }
+    }
+}
+
+/// The JSON file beside the weights: the architecture and how the weights were trained.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CheckpointMeta {
+    /// [`FORMAT`].
+    pub format: String,
+    /// The architecture.
+    pub config: ModelConfig,
+    /// How it was trained (free-form record written by the trainer).
+    #[serde(default)]
+    pub training: serde_json::Value,
+}
+
+static NEXT_MODEL_ID: AtomicU64 = AtomicU64::new(1);
+
+/// How a parameter is initialised.
+#[derive(Debug, Clone, Copy)]
+enum Init {
+    Uniform(f64),
+    Normal(f64),
+    Const(f64),
+    /// An LSTM bias: 1 on the forget gate's `hidden` entries, 0 elsewhere.
+    ForgetGate(usize),
+}
+
+/// Where parameters come from: drawn from a seeded generator into a [`VarMap`], or taken
+/// from a checkpoint's tensors.
+enum Source<'a> {
+    Init {
+        rng: Box<ChaCha8Rng>,
+        map: &'a VarMap,
+    },
+    Load {
+        tensors: HashMap<String, Tensor>,
+        file: &'a Path,
+    },
+}
+
+impl Source<'_> {
+    fn param(&mut self, name: &str, shape: &[usize], init: Init) -> Result<Tensor, CompatError> {
+        match self {
+            Source::Init { rng, map } => {
+                let n: usize = shape.iter().product();
+                let values: Vec<f32> = (0..n)
+                    .map(|ix| match init {
+                        Init::Uniform(k) => rng.random_range(-k..k) as f32,
+                        Init::Normal(sd) => {
+                            // Box-Muller from two uniforms, so only `rand` is needed.
+                            let u1: f64 = rng.random_range(f64::EPSILON..1.0);
+                            let u2: f64 = rng.random::<f64>();
+                            (sd * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos())
+                                as f32
+                        }
+                        Init::Const(c) => c as f32,
+                        Init::ForgetGate(h) => f32::from(u8::from((h..2 * h).contains(&ix))),
+                    })
+                    .collect();
+                let var = Var::from_tensor(&Tensor::from_vec(values, shape, &Device::Cpu)?)?;
+                let t = var.as_tensor().clone();
+                map.data()
+                    .lock()
+                    .map_err(|_| CompatError::Input("the parameter store is poisoned".into()))?
+                    .insert(name.to_string(), var);
+                Ok(t)
+            }
+            Source::Load { tensors, file } => {
+                let bad = |msg: String| CompatError::Checkpoint {
+                    path: file.display().to_string(),
+                    msg,
+                };
+                let t = tensors
+                    .remove(name)
+                    .ok_or_else(|| bad(format!("tensor {name} is missing")))?;
+                if t.dims() != shape {
+                    return Err(bad(format!(
+                        "tensor {name} has shape {:?}, the config says {shape:?}",
+                        t.dims()
+                    )));
+                }
+                if t.dtype() != DType::F32 {
+                    return Err(bad(format!("tensor {name} is {:?}, not f32", t.dtype())));
+                }
+                Ok(t)
+            }
+        }
+    }
+}
+
+/// A linear layer `x · wᵀ + b`.
+#[derive(Debug, Clone)]
+struct Linear {
+    w: Tensor,
+    b: Tensor,
+}
+
+impl Linear {
+    fn new(src: &mut Source<'_>, name: &str, inp: usize, out: usize) -> Result<Self, CompatError> {
+        let k = 1.0 / (inp as f64).sqrt();
+        Ok(Linear {
+            w: src.param(&format!("{name}.weight"), &[out, inp], Init::Uniform(k))?,
+            b: src.param(&format!("{name}.bias"), &[out], Init::Uniform(k))?,
+        })
+    }
+
+    /// `x` is `[rows, inp]`.
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        x.matmul(&self.w.t()?)?.broadcast_add(&self.b)
+    }
+}
+
+/// An LSTM layer whose steps are masked: where the mask is 0 the state is carried over
+/// unchanged, so padded positions do not change the result.
+#[derive(Debug, Clone)]
+struct Lstm {
+    w_ih: Tensor,
+    w_hh: Tensor,
+    b: Tensor,
+    hidden: usize,
+}
+
+impl Lstm {
+    fn new(
+        src: &mut Source<'_>,
+        name: &str,
+        inp: usize,
+        hidden: usize,
+    ) -> Result<Self, CompatError> {
+        let k = 1.0 / (hidden as f64).sqrt();
+        let w_ih = src.param(
+            &format!("{name}.w_ih"),
+            &[4 * hidden, inp],
+            Init::Uniform(k),
+        )?;
+        let w_hh = src.param(
+            &format!("{name}.w_hh"),
+            &[4 * hidden, hidden],
+            Init::Uniform(k),
+        )?;
+        // Gate order input, forget, cell, output; the forget gate starts open.
+        let b = src.param(
+            &format!("{name}.bias"),
+            &[4 * hidden],
+            Init::ForgetGate(hidden),
+        )?;
+        Ok(Lstm {
+            w_ih,
+            w_hh,
+            b,
+            hidden,
+        })
+    }
+
+    /// Runs over the steps `xs` (each `[batch, inp]`) with `mask` (`[batch, time]`, 1 = real
+    /// step), forward or backward in time. Returns the final state `[batch, hidden]` and,
+    /// when `want_sum`, the sum of the masked outputs.
+    ///
+    /// The steps come as separate tensors, not slices of one `[batch, time, inp]` tensor:
+    /// the backward pass of a slice writes a gradient the size of the whole tensor, once per
+    /// step, which made training ten times slower.
+    fn run(
+        &self,
+        xs: &[Tensor],
+        mask: &Tensor,
+        reverse: bool,
+        want_sum: bool,
+    ) -> candle_core::Result<(Tensor, Option<Tensor>)> {
+        let t = xs.len();
+        let b = mask.dim(0)?;
+        let hs = self.hidden;
+        let wih = self.w_ih.t()?;
+        let whh = self.w_hh.t()?;
+        let mut h = Tensor::zeros((b, hs), DType::F32, mask.device())?;
+        let mut c = h.clone();
+        let mut sum = want_sum.then(|| h.clone());
+        for step in 0..t {
+            let k = if reverse { t - 1 - step } else { step };
+            let gates = (xs[k].matmul(&wih)?.broadcast_add(&self.b)? + h.matmul(&whh)?)?;
+            let sig = candle_nn::ops::sigmoid(&gates.narrow(1, 0, 2 * hs)?)?;
+            let ig = sig.narrow(1, 0, hs)?;
+            let fg = sig.narrow(1, hs, hs)?;
+            let gg = gates.narrow(1, 2 * hs, hs)?.tanh()?;
+            let og = candle_nn::ops::sigmoid(&gates.narrow(1, 3 * hs, hs)?)?;
+            let c_new = ((fg * &c)? + (ig * gg)?)?;
+            let h_new = (og * c_new.tanh()?)?;
+            let m = mask.narrow(1, k, 1)?;
+            c = (&c + (c_new - &c)?.broadcast_mul(&m)?)?;
+            if let Some(s) = sum.as_mut() {
+                *s = (&*s + h_new.broadcast_mul(&m)?)?;
+            }
+            h = (&h + (h_new - &h)?.broadcast_mul(&m)?)?;
+        }
+        Ok((h, sum))
+    }
+}
+
+/// A self-attention block (one head, post-norm): attention, then a ReLU feed-forward
+/// layer, each with a residual connection and layer normalisation. Its cost in tensor
+/// operations does not grow with the instruction's length, unlike a recurrent encoder's.
+#[derive(Debug, Clone)]
+struct Block {
+    qkv: Linear,
+    out: Linear,
+    ff1: Linear,
+    ff2: Linear,
+    norm1: (Tensor, Tensor),
+    norm2: (Tensor, Tensor),
+    dim: usize,
+}
+
+impl Block {
+    fn new(
+        src: &mut Source<'_>,
+        name: &str,
+        dim: usize,
+        hidden: usize,
+    ) -> Result<Self, CompatError> {
+        let norm = |src: &mut Source<'_>, n: &str| -> Result<(Tensor, Tensor), CompatError> {
+            Ok((
+                src.param(&format!("{name}.{n}.weight"), &[dim], Init::Const(1.0))?,
+                src.param(&format!("{name}.{n}.bias"), &[dim], Init::Const(0.0))?,
+            ))
+        };
+        Ok(Block {
+            qkv: Linear::new(src, &format!("{name}.qkv"), dim, 3 * dim)?,
+            out: Linear::new(src, &format!("{name}.out"), dim, dim)?,
+            ff1: Linear::new(src, &format!("{name}.ff1"), dim, hidden)?,
+            ff2: Linear::new(src, &format!("{name}.ff2"), hidden, dim)?,
+            norm1: norm(src, "norm1")?,
+            norm2: norm(src, "norm2")?,
+            dim,
+        })
+    }
+
+    /// `x` is `[batch · time, dim]`, `key_bias` `[batch, 1, time]`.
+    fn forward(
+        &self,
+        x: &Tensor,
+        key_bias: &Tensor,
+        b: usize,
+        t: usize,
+    ) -> candle_core::Result<Tensor> {
+        let d = self.dim;
+        let qkv = self.qkv.forward(x)?.reshape((b, t, 3 * d))?;
+        let q = qkv.narrow(2, 0, d)?.contiguous()?;
+        let k = qkv.narrow(2, d, d)?.contiguous()?;
+        let v = qkv.narrow(2, 2 * d, d)?.contiguous()?;
+        let att = (q.matmul(&k.t()?)? / (d as f64).sqrt())?.broadcast_add(key_bias)?;
+        let att = candle_nn::ops::softmax(&att, D::Minus1)?;
+        let y = att.matmul(&v)?.reshape((b * t, d))?;
+        let x = layer_norm(&(x + self.out.forward(&y)?)?, &self.norm1)?;
+        let f = self.ff2.forward(&self.ff1.forward(&x)?.relu()?)?;
+        layer_norm(&(x + f)?, &self.norm2)
+    }
+}
+
+/// Layer normalisation over the last dimension.
+fn layer_norm(x: &Tensor, (w, b): &(Tensor, Tensor)) -> candle_core::Result<Tensor> {
+    let mean = x.mean_keepdim(D::Minus1)?;
+    let c = x.broadcast_sub(&mean)?;
+    let var = c.sqr()?.mean_keepdim(D::Minus1)?;
+    c.broadcast_div(&(var + 1e-5)?.sqrt()?)?
+        .broadcast_mul(w)?
+        .broadcast_add(b)
+}
+
+/// Token ids, padded: `[batch, time]` ids, the mask and the lengths.
+struct PaddedTokens {
+    ids: Tensor,
+    /// Position of each token from the start, and from the end (0 = last token).
+    from_start: Tensor,
+    from_end: Tensor,
+    mask: Tensor,
+    lengths: Vec<usize>,
+    time: usize,
+}
+
+/// Trajectory steps, padded: `[batch, time, STEP_DIM]`, the mask and a one-hot of the last
+/// step.
+pub(crate) struct PaddedSteps {
+    steps: Tensor,
+    mask: Tensor,
+    last: Tensor,
+}
+
+impl PaddedSteps {
+    /// Builds the step features of every trajectory (each with its own graph).
+    pub(crate) fn build(batch: &[(&NavGraph, TrajectoryInput<'_>)]) -> Result<Self, CompatError> {
+        let n = batch.len();
+        let time = batch
+            .iter()
+            .map(|(_, t)| t.nodes.len())
+            .max()
+            .unwrap_or(1)
+            .max(1);
+        let mut steps = vec![0.0f32; n * time * STEP_DIM];
+        let mut mask = vec![0.0f32; n * time];
+        let mut last = vec![0.0f32; n * time];
+        for (i, (g, traj)) in batch.iter().enumerate() {
+            let len = traj.nodes.len();
+            let start = i * time * STEP_DIM;
+            write_steps(g, traj, &mut steps[start..start + len * STEP_DIM])?;
+            mask[i * time..i * time + len].fill(1.0);
+            last[i * time + len - 1] = 1.0;
+        }
+        let dev = Device::Cpu;
+        Ok(PaddedSteps {
+            steps: Tensor::from_vec(steps, (n, time, STEP_DIM), &dev)?,
+            mask: Tensor::from_vec(mask, (n, time), &dev)?,
+            last: Tensor::from_vec(last, (n, time, 1), &dev)?,
+        })
+    }
+}
+
+/// Dropout with a mask drawn from a seeded generator (candle's own dropout is not seedable).
+fn dropout(x: &Tensor, p: f32, rng: &mut ChaCha8Rng) -> candle_core::Result<Tensor> {
+    if p <= 0.0 {
+        return Ok(x.clone());
+    }
+    let keep = 1.0 / (1.0 - p);
+    let mask: Vec<f32> = (0..x.elem_count())
+        .map(|_| if rng.random::<f32>() < p { 0.0 } else { keep })
+        .collect();
+    x * Tensor::from_vec(mask, x.shape(), x.device())?
+}
+
+fn l2_normalize(x: &Tensor) -> candle_core::Result<Tensor> {
+    let norm = (x.sqr()?.sum_keepdim(D::Minus1)? + 1e-12)?.sqrt()?;
+    x.broadcast_div(&norm)
+}
+
+/// The compatibility model.
+pub struct CompatModel {
+    config: ModelConfig,
+    id: u64,
+    embedding: Tensor,
+    pos_start: Tensor,
+    pos_end: Tensor,
+    text_blocks: Vec<Block>,
+    text_proj: Linear,
+    step1: Linear,
+    step2: Linear,
+    traj: Lstm,
+    traj_proj: Linear,
+    log_scale: Tensor,
+}
+
+impl std::fmt::Debug for CompatModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CompatModel")
+            .field("config", &self.config)
+            .finish()
+    }
+}
+
+impl CompatModel {
+    fn build(config: &ModelConfig, src: &mut Source<'_>) -> Result<Self, CompatError> {
+        if config.step_dim != STEP_DIM {
+            return Err(CompatError::Input(format!(
+                "the model reads {} numbers per step, this build writes {STEP_DIM}",
+                config.step_dim
+            )));
+        }
+        let c = config;
+        let embedding = src.param(
+            "text.embedding",
+            &[c.vocab_size, c.embed_dim],
+            Init::Normal(0.1),
+        )?;
+        let pos_start = src.param(
+            "text.pos_start",
+            &[c.max_tokens, c.embed_dim],
+            Init::Normal(0.1),
+        )?;
+        let pos_end = src.param(
+            "text.pos_end",
+            &[c.max_tokens, c.embed_dim],
+            Init::Normal(0.1),
+        )?;
+        let text_blocks = (0..c.text_layers)
+            .map(|i| Block::new(src, &format!("text.block{i}"), c.embed_dim, c.text_hidden))
+            .collect::<Result<Vec<_>, _>>()?;
+        let text_proj = Linear::new(src, "text.proj", 2 * c.embed_dim, c.out_dim)?;
+        let step1 = Linear::new(src, "traj.step1", c.step_dim, c.step_hidden)?;
+        let step2 = Linear::new(src, "traj.step2", c.step_hidden, c.step_hidden)?;
+        let traj = Lstm::new(src, "traj.lstm", c.step_hidden, c.traj_hidden)?;
+        let traj_proj = Linear::new(src, "traj.proj", c.traj_hidden + c.step_hidden, c.out_dim)?;
+        let log_scale = src.param("log_scale", &[1], Init::Const(10f64.ln()))?;
+        Ok(CompatModel {
+            config: config.clone(),
+            id: NEXT_MODEL_ID.fetch_add(1, Ordering::Relaxed),
+            embedding,
+            pos_start,
+            pos_end,
+            text_blocks,
+            text_proj,
+            step1,
+            step2,
+            traj,
+            traj_proj,
+            log_scale,
+        })
+    }
+
+    /// A freshly initialised model whose parameters are variables of `map`, drawn from a
+    /// generator seeded with `seed`.
+    pub fn init(config: &ModelConfig, map: &VarMap, seed: u64) -> Result<Self, CompatError> {
+        let mut src = Source::Init {
+            rng: Box::new(ChaCha8Rng::seed_from_u64(seed)),
+            map,
+        };
+        Self::build(config, &mut src)
+    }
+
+    /// Loads `<stem>.safetensors` with its `<stem>.json` beside it (`weights` is the
+    /// safetensors file). Every problem is an error naming the file.
+    pub fn load(weights: &Path) -> Result<(Self, CheckpointMeta), CompatError> {
+        let config_file = weights.with_extension("json");
+        let meta_err = |msg: String| CompatError::Checkpoint {
+            path: config_file.display().to_string(),
+            msg,
+        };
+        let text = std::fs::read_to_string(&config_file).map_err(|e| meta_err(e.to_string()))?;
+        let meta: CheckpointMeta = serde_json::from_str(&text)
+            .map_err(|e| meta_err(format!("not a compat config: {e}")))?;
+        if meta.format != FORMAT {
+            return Err(meta_err(format!(
+                "format {:?}, expected {FORMAT:?}",
+                meta.format
+            )));
+        }
+        let weight_err = |msg: String| CompatError::Checkpoint {
+            path: weights.display().to_string(),
+            msg,
+        };
+        if !weights.is_file() {
+            return Err(weight_err(
+                "no such file; train one with `vln-bench train compat`".into(),
+            ));
+        }
+        let tensors = candle_core::safetensors::load(weights, &Device::Cpu)
+            .map_err(|e| weight_err(format!("unreadable ({e})")))?;
+        let mut src = Source::Load {
+            tensors,
+            file: weights,
+        };
+        let model = Self::build(&meta.config, &mut src)?;
+        if let Source::Load { tensors, .. } = &src {
+            if let Some(extra) = tensors.keys().min() {
+                return Err(weight_err(format!(
+                    "holds tensor {extra}, which the config does not have"
+                )));
+            }
+        }
+        Ok((model, meta))
+    }
+
+    /// The architecture.
+    pub fn config(&self) -> &ModelConfig {
+        &self.config
+    }
+
+    /// The current score scale.
+    pub fn scale(&self) -> Result<f32, CompatError> {
+        Ok(self.log_scale.exp()?.reshape(())?.to_scalar::<f32>()?)
+    }
+
+    fn pad_tokens(&self, batch: &[&[u32]]) -> Result<PaddedTokens, CompatError> {
+        let max = self.config.max_tokens;
+        let lengths: Vec<usize> = batch.iter().map(|t| t.len().min(max)).collect();
+        let time = lengths.iter().copied().max().unwrap_or(0).max(1);
+        let mut ids = vec![0u32; batch.len() * time];
+        let mut mask = vec![0.0f32; batch.len() * time];
+        let mut from_start = vec![0u32; batch.len() * time];
+        let mut from_end = vec![0u32; batch.len() * time];
+        for (i, toks) in batch.iter().enumerate() {
+            let len = lengths[i];
+            for j in 0..len {
+                from_start[i * time + j] = j as u32;
+                from_end[i * time + j] = (len - 1 - j) as u32;
+            }
+            for (j, &t) in toks.iter().take(max).enumerate() {
+                if t as usize >= self.config.vocab_size {
+                    return Err(CompatError::Input(format!(
+                        "token id {t} is outside the model's vocabulary of {}",
+                        self.config.vocab_size
+                    )));
+                }
+                ids[i * time + j] = t;
+                mask[i * time + j] = 1.0;
+            }
+        }
+        let dev = Device::Cpu;
+        Ok(PaddedTokens {
+            ids: Tensor::from_vec(ids, (batch.len(), time), &dev)?,
+            from_start: Tensor::from_vec(from_start, batch.len() * time, &dev)?,
+            from_end: Tensor::from_vec(from_end, batch.len() * time, &dev)?,
+            mask: Tensor::from_vec(mask, (batch.len(), time), &dev)?,
+            lengths,
+            time,
+        })
+    }
+
+    /// Unit text embeddings `[batch, out_dim]`; `train` draws dropout masks.
+    pub(crate) fn encode_text(
+        &self,
+        batch: &[&[u32]],
+        train: Option<&mut ChaCha8Rng>,
+    ) -> Result<Tensor, CompatError> {
+        let p = self.pad_tokens(batch)?;
+        let b = batch.len();
+        let (t, e) = (p.time, self.config.embed_dim);
+        let mut x = (self.embedding.index_select(&p.ids.flatten_all()?, 0)?
+            + self.pos_start.index_select(&p.from_start, 0)?)?
+        .add(&self.pos_end.index_select(&p.from_end, 0)?)?;
+        if let Some(rng) = train {
+            x = dropout(&x, self.config.dropout, rng)?;
+        }
+        // Padding is kept out of the attention by a large negative key bias.
+        let key_bias = ((&p.mask - 1.0)? * 1e4)?.reshape((b, 1, t))?;
+        for block in &self.text_blocks {
+            x = block.forward(&x, &key_bias, b, t)?;
+        }
+        let x = x.reshape((b, t, e))?;
+        let m = p.mask.reshape((b, t, 1))?;
+        let inv: Vec<f32> = p.lengths.iter().map(|&l| 1.0 / l.max(1) as f32).collect();
+        let inv = Tensor::from_vec(inv, (b, 1), &Device::Cpu)?;
+        let mean = x.broadcast_mul(&m)?.sum(1)?.broadcast_mul(&inv)?;
+        let max = x.broadcast_add(&((&m - 1.0)? * 1e4)?)?.max(1)?;
+        let pooled = Tensor::cat(&[mean, max], 1)?;
+        Ok(l2_normalize(&self.text_proj.forward(&pooled)?)?)
+    }
+
+    /// Unit trajectory embeddings `[batch, out_dim]` of padded steps.
+    pub(crate) fn encode_steps(
+        &self,
+        p: &PaddedSteps,
+        train: Option<&mut ChaCha8Rng>,
+    ) -> Result<Tensor, CompatError> {
+        let (n, time, _) = p.steps.dims3()?;
+        let mut train = train;
+        let mut xs = Vec::with_capacity(time);
+        let mut last = Tensor::zeros((n, self.config.step_hidden), DType::F32, &Device::Cpu)?;
+        for k in 0..time {
+            let x = self
+                .step1
+                .forward(&p.steps.narrow(1, k, 1)?.squeeze(1)?)?
+                .relu()?;
+            let x = match train.as_deref_mut() {
+                Some(rng) => dropout(&x, self.config.dropout, rng)?,
+                None => x,
+            };
+            let x = self.step2.forward(&x)?.relu()?;
+            last = (last + x.broadcast_mul(&p.last.narrow(1, k, 1)?.squeeze(1)?)?)?;
+            xs.push(x);
+        }
+        let (h, _) = self.traj.run(&xs, &p.mask, false, false)?;
+        let joint = Tensor::cat(&[h, last], 1)?;
+        Ok(l2_normalize(&self.traj_proj.forward(&joint)?)?)
+    }
+
+    /// Unit trajectory embeddings of trajectories that may lie in different scans.
+    pub fn encode_trajectories(
+        &self,
+        batch: &[(&NavGraph, TrajectoryInput<'_>)],
+    ) -> Result<Tensor, CompatError> {
+        if batch.is_empty() {
+            return Ok(Tensor::zeros(
+                (0, self.config.out_dim),
+                DType::F32,
+                &Device::Cpu,
+            )?);
+        }
+        self.encode_steps(&PaddedSteps::build(batch)?, None)
+    }
+
+    /// Unit instruction embeddings of several instructions at once `[batch, out_dim]`.
+    pub fn encode_instructions(&self, batch: &[&[u32]]) -> Result<Tensor, CompatError> {
+        self.encode_text(batch, None)
+    }
+
+    /// The learned log scale (a `[1]` tensor).
+    pub(crate) fn log_scale(&self) -> &Tensor {
+        &self.log_scale
+    }
+}
+
+impl Scorer for CompatModel {
+    fn embed_instruction(&self, tokens: &[u32]) -> Result<TextEmbedding, CompatError> {
+        let unit = self
+            .encode_text(&[tokens], None)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        Ok(TextEmbedding {
+            unit,
+            model_id: self.id,
+        })
+    }
+
+    fn score(
+        &self,
+        text: &TextEmbedding,
+        graph: &NavGraph,
+        trajectories: &[TrajectoryInput<'_>],
+    ) -> Result<Vec<f32>, CompatError> {
+        if text.model_id != self.id || text.unit.len() != self.config.out_dim {
+            return Err(CompatError::Input(
+                "the instruction was embedded by another model".into(),
+            ));
+        }
+        if trajectories.is_empty() {
+            return Ok(Vec::new());
+        }
+        let batch: Vec<(&NavGraph, TrajectoryInput<'_>)> =
+            trajectories.iter().map(|t| (graph, *t)).collect();
+        let emb = self.encode_trajectories(&batch)?.to_vec2::<f32>()?;
+        let scale = self.scale()?;
+        // The dot products are taken here, row by row, so that a trajectory's score cannot
+        // depend on the shape of a batched product.
+        Ok(emb
+            .iter()
+            .map(|row| scale * row.iter().zip(&text.unit).map(|(a, b)| a * b).sum::<f32>())
+            .collect())
+    }
+}
+
+/// Saves a model's variables and its JSON beside them; both written whole, then renamed.
+pub fn save_checkpoint(
+    map: &VarMap,
+    meta: &CheckpointMeta,
+    weights: &Path,
+) -> Result<(), CompatError> {
+    if let Some(dir) = weights.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| CompatError::io(dir, e))?;
+    }
+    let tmp = weights.with_extension("safetensors.part");
+    map.save(&tmp).map_err(|e| CompatError::io(&tmp, e))?;
+    std::fs::rename(&tmp, weights).map_err(|e| CompatError::io(weights, e))?;
+    let json = weights.with_extension("json");
+    let tmp = weights.with_extension("json.part");
+    let text = serde_json::to_string_pretty(meta).map_err(|e| CompatError::io(&json, e))?;
+    std::fs::write(&tmp, text + "\n").map_err(|e| CompatError::io(&tmp, e))?;
+    std::fs::rename(&tmp, &json).map_err(|e| CompatError::io(&json, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Features;
+    use r2r::observation::features::FEATURE_DIM;
+    use r2r::Node;
+
+    fn small() -> ModelConfig {
+        ModelConfig {
+            vocab_size: 30,
+            max_tokens: 12,
+            embed_dim: 8,
+            text_hidden: 8,
+            text_layers: 1,
+            step_dim: STEP_DIM,
+            step_hidden: 16,
+            traj_hidden: 16,
+            out_dim: 8,
+            dropout: 0.1,
+        }
+    }
+
+    fn graph() -> (tempfile::TempDir, NavGraph) {
+        let dir = tempfile::tempdir().unwrap();
+        r2r::synthetic::write(dir.path(), 3).unwrap();
+        let data = r2r::DataDir::open(dir.path()).unwrap();
+        let g = r2r::connectivity::load_graph(&data, "synthA").unwrap();
+        (dir, g)
+    }
+
+    fn feats(n: usize, salt: usize) -> Vec<Features> {
+        (0..n)
+            .map(|i| {
+                (0..FEATURE_DIM)
+                    .map(|j| ((i * 31 + j * 7 + salt * 13) % 17) as f32 / 17.0)
+                    .collect::<Vec<f32>>()
+                    .into()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn scores_are_batch_invariant_and_embeddings_belong_to_their_model() {
+        let (_dir, g) = graph();
+        let map = VarMap::new();
+        let model = CompatModel::init(&small(), &map, 7).unwrap();
+        let text = model.embed_instruction(&[3, 4, 5, 9, 2]).unwrap();
+        let paths: Vec<Vec<Node>> = vec![
+            vec![0, 1, 2, 3],
+            vec![0],
+            vec![0, 4, 8, 9, 10, 6, 2],
+            vec![5, 6],
+        ];
+        let fs: Vec<Vec<Features>> = paths
+            .iter()
+            .enumerate()
+            .map(|(i, p)| feats(p.len(), i))
+            .collect();
+        let inputs: Vec<TrajectoryInput<'_>> = paths
+            .iter()
+            .zip(&fs)
+            .map(|(p, f)| TrajectoryInput {
+                nodes: p,
+                features: f,
+            })
+            .collect();
+        let together = model.score(&text, &g, &inputs).unwrap();
+        for (i, t) in inputs.iter().enumerate() {
+            let alone = model.score(&text, &g, std::slice::from_ref(t)).unwrap();
+            assert!(
+                (alone[0] - together[i]).abs() < 1e-5,
+                "trajectory {i}: alone {} vs in a batch {}",
+                alone[0],
+                together[i]
+            );
+        }
+        // Reversed order, duplicated: same scores.
+        let mut rev = inputs.clone();
+        rev.reverse();
+        rev.extend(inputs.iter().copied());
+        let again = model.score(&text, &g, &rev).unwrap();
+        for i in 0..inputs.len() {
+            assert!((again[inputs.len() - 1 - i] - together[i]).abs() < 1e-5);
+            assert!((again[inputs.len() + i] - together[i]).abs() < 1e-5);
+        }
+        // The same embedding serves every call; a batch of one instruction equals one alone.
+        let batch = model
+            .encode_instructions(&[&[3, 4, 5, 9, 2], &[1, 2]])
+            .unwrap();
+        let first = batch.to_vec2::<f32>().unwrap()[0].clone();
+        for (a, b) in first.iter().zip(text.as_slice()) {
+            assert!((a - b).abs() < 1e-5);
+        }
+        let other = CompatModel::init(&small(), &VarMap::new(), 7).unwrap();
+        assert!(other.score(&text, &g, &inputs).is_err());
+        assert!(
+            model.embed_instruction(&[99]).is_err(),
+            "token outside the vocabulary"
+        );
+        assert!(model.score(&text, &g, &[]).unwrap().is_empty());
+        let bad = [0u32, 1];
+        let short = feats(1, 0);
+        assert!(model
+            .score(
+                &text,
+                &g,
+                &[TrajectoryInput {
+                    nodes: &bad,
+                    features: &short
+                }]
+            )
+            .is_err());
+    }
+
+    #[test]
+    fn initialisation_is_seeded_and_checkpoints_round_trip() {
+        let (_dir, g) = graph();
+        let (m1, m2) = (VarMap::new(), VarMap::new());
+        let a = CompatModel::init(&small(), &m1, 5).unwrap();
+        let b = CompatModel::init(&small(), &m2, 5).unwrap();
+        let nodes = [0u32, 1, 5];
+        let f = feats(3, 1);
+        let input = [TrajectoryInput {
+            nodes: &nodes,
+            features: &f,
+        }];
+        let sa = a
+            .score(&a.embed_instruction(&[1, 2, 3]).unwrap(), &g, &input)
+            .unwrap();
+        let sb = b
+            .score(&b.embed_instruction(&[1, 2, 3]).unwrap(), &g, &input)
+            .unwrap();
+        assert_eq!(sa, sb);
+        let tmp = tempfile::tempdir().unwrap();
+        let file = tmp.path().join("m.safetensors");
+        let meta = CheckpointMeta {
+            format: FORMAT.into(),
+            config: small(),
+            training: serde_json::Value::Null,
+        };
+        save_checkpoint(&m1, &meta, &file).unwrap();
+        let (c, _) = CompatModel::load(&file).unwrap();
+        let sc = c
+            .score(&c.embed_instruction(&[1, 2, 3]).unwrap(), &g, &input)
+            .unwrap();
+        assert!((sc[0] - sa[0]).abs() < 1e-6);
+        // Truncated weights, a config of another shape, a missing config: errors naming the file.
+        let bytes = std::fs::read(&file).unwrap();
+        std::fs::write(&file, &bytes[..bytes.len() / 2]).unwrap();
+        let e = CompatModel::load(&file).unwrap_err().to_string();
+        assert!(e.contains("m.safetensors") && !e.contains('\n'), "{e}");
+        std::fs::write(&file, &bytes).unwrap();
+        let mut wrong = meta.clone();
+        wrong.config.out_dim = 9;
+        std::fs::write(
+            file.with_extension("json"),
+            serde_json::to_string(&wrong).unwrap(),
+        )
+        .unwrap();
+        let e = CompatModel::load(&file).unwrap_err().to_string();
+        assert!(e.contains("m.safetensors") && e.contains("shape"), "{e}");
+        std::fs::remove_file(file.with_extension("json")).unwrap();
+        let e = CompatModel::load(&file).unwrap_err().to_string();
+        assert!(e.contains("m.json"), "{e}");
+    }
+}

@@ -1,0 +1,489 @@
+//! Contrastive training on R2R train with ground-truth (or blank) observations.
+//!
+//! Each batch holds `batch_size` instructions. For each, seven trajectories are built from
+//! its gold path (`n` viewpoints) with the batch's seeded generator:
+//!
+//! | slot | trajectory |
+//! |---|---|
+//! | 0 | the gold path (the positive) |
+//! | 1 | gold minus its last viewpoint |
+//! | 2 | gold minus its last two viewpoints, or a shorter gold prefix (1 ..= n − 2 viewpoints; half of the time each) |
+//! | 3 | an overshoot: gold plus one or two steps beyond the goal |
+//! | 4 | a wrong ending: a gold prefix that leaves the path, about as long as gold |
+//! | 5 | a random walk from the start, n − 1 ..= n + 1 viewpoints |
+//! | 6 | another gold path from the same start (of the train split), else another walk |
+//!
+//! Loss = InfoNCE of every instruction against all trajectories of the batch (its gold is
+//! the target; other trajectories identical to its gold are masked out) + InfoNCE of every
+//! gold path against the batch's instructions (same-path instructions masked) +
+//! `rank_weight` · the mean logistic ranking loss `softplus(s_worse − s_better)` of the
+//! pairs gold > minus-one > slot 2, gold > overshoot and gold > wrong ending, so that
+//! partial trajectories are ordered the way the planner compares them.
+//!
+//! Every random choice comes from a generator seeded by (seed, epoch, batch), and the
+//! parameters from one seeded by the seed, so a run is reproduced by its seed.
+
+use std::collections::{BTreeMap, HashMap};
+use std::time::Instant;
+
+use agents::tokenizer::InstructionTokenizer;
+use candle_core::{Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarMap};
+use r2r::{Dataset, NavGraph, Node};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::distractors::DistractorSet;
+use crate::eval::evaluate;
+use crate::metrics::Summary;
+use crate::model::{CompatModel, ModelConfig, PaddedSteps};
+use crate::obs::Observations;
+use crate::walks::{overshoot, walk_unlike, wrong_ending};
+use crate::{CompatError, Features, TrajectoryInput};
+
+/// Trajectories per instruction in a batch.
+pub const SLOTS: usize = 7;
+
+/// The training hyper-parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Passes over the train instructions.
+    pub epochs: usize,
+    /// Instructions per batch.
+    pub batch_size: usize,
+    /// Peak learning rate (AdamW; linear warm-up, then cosine decay to 5%).
+    pub lr: f64,
+    /// AdamW weight decay.
+    pub weight_decay: f64,
+    /// Warm-up steps.
+    pub warmup: usize,
+    /// Weight of the ranking loss.
+    pub rank_weight: f64,
+    /// Global gradient-norm clip.
+    pub clip: f64,
+    /// The seed of everything random.
+    pub seed: u64,
+    /// Use only the first this many train instructions (short development runs).
+    pub limit: Option<usize>,
+    /// The per-epoch evaluation uses every this-many-th val_unseen path.
+    pub val_every: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            epochs: 4,
+            batch_size: 64,
+            lr: 2e-3,
+            weight_decay: 1e-4,
+            warmup: 100,
+            rank_weight: 4.0,
+            clip: 5.0,
+            seed: 1,
+            limit: None,
+            val_every: 4,
+        }
+    }
+}
+
+/// What training reads.
+pub struct TrainData<'a> {
+    /// R2R train.
+    pub train: &'a Dataset,
+    /// R2R val_unseen, for the per-epoch evaluation and the choice of the best epoch.
+    pub val: &'a Dataset,
+    /// The val distractors (fixed seed).
+    pub val_set: &'a DistractorSet,
+    /// Graphs of every scan of both splits.
+    pub graphs: &'a BTreeMap<String, NavGraph>,
+    /// Observations (ground truth, or blank for a geometry-only model).
+    pub obs: &'a Observations,
+    /// The tokenizer.
+    pub tokenizer: &'a InstructionTokenizer,
+}
+
+/// The end of an epoch.
+#[derive(Debug, Clone, Serialize)]
+pub struct EpochReport {
+    /// 1-based.
+    pub epoch: usize,
+    /// Mean training loss.
+    pub train_loss: f64,
+    /// The val_unseen evaluation.
+    pub val: Summary,
+    /// Whether it is the best so far by [`Summary::selection_score`].
+    pub best: bool,
+    /// Seconds since training started.
+    pub elapsed_s: f64,
+    /// Seconds of this epoch's training steps.
+    pub train_s: f64,
+    /// Seconds of this epoch's evaluation.
+    pub eval_s: f64,
+}
+
+/// Progress reported during training.
+pub enum Event<'a> {
+    /// The number of batches per epoch, once at the start.
+    Start {
+        /// Batches per epoch.
+        batches: usize,
+    },
+    /// A batch is done.
+    Batch {
+        /// Its loss.
+        loss: f64,
+    },
+    /// An epoch is done; `map` holds its weights.
+    Epoch {
+        /// The report.
+        report: &'a EpochReport,
+        /// The model's variables now.
+        map: &'a VarMap,
+    },
+}
+
+/// One training example: an instruction and its gold path.
+struct Example {
+    tokens: Vec<u32>,
+    path: usize,
+}
+
+/// The gold nodes of every path of a split.
+fn golds(
+    dataset: &Dataset,
+    graphs: &BTreeMap<String, NavGraph>,
+) -> Result<Vec<Vec<Node>>, CompatError> {
+    dataset
+        .paths
+        .iter()
+        .map(|p| {
+            let g = graphs
+                .get(&p.scan)
+                .ok_or_else(|| CompatError::Input(format!("no graph for scan {}", p.scan)))?;
+            p.path
+                .iter()
+                .map(|v| {
+                    g.node(v).ok_or_else(|| {
+                        CompatError::Input(format!("viewpoint {v} is not in scan {}", p.scan))
+                    })
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// The trajectories of one example and its ranking pairs (better, worse) as slots.
+fn slots(
+    g: &NavGraph,
+    gold: &[Node],
+    same_start: &[&Vec<Node>],
+    rng: &mut ChaCha8Rng,
+) -> (Vec<Vec<Node>>, Vec<(usize, usize)>) {
+    let n = gold.len();
+    let prefix = |k: usize| gold[..k.clamp(1, n)].to_vec();
+    let short_k = if n >= 3 && rng.random::<bool>() {
+        rng.random_range(1..=n - 2)
+    } else {
+        n.saturating_sub(2).max(1)
+    };
+    let over = overshoot(g, gold, rng.random_range(1..=2), rng);
+    let walk_len = |rng: &mut ChaCha8Rng| (n as i64 + rng.random_range(-1..=1)).max(2) as usize;
+    let fallback = |rng: &mut ChaCha8Rng| {
+        let len = walk_len(rng);
+        walk_unlike(g, gold[0], len, gold, rng).unwrap_or_else(|| prefix(n - 1))
+    };
+    let keep = rng.random_range(1..n.max(2));
+    let wrong_len = walk_len(rng);
+    let wrong =
+        wrong_ending(g, gold, keep, wrong_len.max(keep + 1), rng).unwrap_or_else(|| fallback(rng));
+    let walk = fallback(rng);
+    let other = if same_start.is_empty() {
+        fallback(rng)
+    } else {
+        same_start[rng.random_range(0..same_start.len())].clone()
+    };
+    let trajs = vec![
+        gold.to_vec(),
+        prefix(n - 1),
+        prefix(short_k),
+        over,
+        wrong,
+        walk,
+        other,
+    ];
+    let mut pairs = vec![(0, 1), (0, 3), (0, 4)];
+    if trajs[2].len() < trajs[1].len() {
+        pairs.push((1, 2));
+    }
+    (trajs, pairs)
+}
+
+/// Cosine schedule with linear warm-up.
+fn learning_rate(cfg: &TrainConfig, step: usize, total: usize) -> f64 {
+    if step < cfg.warmup {
+        return cfg.lr * (step + 1) as f64 / cfg.warmup as f64;
+    }
+    let t = (step - cfg.warmup) as f64 / (total.saturating_sub(cfg.warmup)).max(1) as f64;
+    let floor = 0.05;
+    cfg.lr * (floor + (1.0 - floor) * 0.5 * (1.0 + (std::f64::consts::PI * t.min(1.0)).cos()))
+}
+
+/// `softplus(x) = relu(x) + log(1 + exp(−|x|))`, stable for large |x|.
+fn softplus(x: &Tensor) -> candle_core::Result<Tensor> {
+    x.relu()? + ((x.abs()?.neg()?.exp()? + 1.0)?.log()?)
+}
+
+/// Trains a model; `on_event` sees every batch and epoch (and saves the best checkpoint).
+/// Returns the model's variables after the last epoch and every epoch's report.
+pub fn train(
+    cfg: &TrainConfig,
+    model_config: &ModelConfig,
+    data: &TrainData<'_>,
+    on_event: &mut dyn FnMut(Event<'_>) -> Result<(), CompatError>,
+) -> Result<(VarMap, Vec<EpochReport>), CompatError> {
+    let start = Instant::now();
+    let map = VarMap::new();
+    let model = CompatModel::init(model_config, &map, cfg.seed)?;
+    let gold = golds(data.train, data.graphs)?;
+    let mut by_start: HashMap<(&str, Node), Vec<usize>> = HashMap::new();
+    for (i, (p, g)) in data.train.paths.iter().zip(&gold).enumerate() {
+        by_start.entry((p.scan.as_str(), g[0])).or_default().push(i);
+    }
+    let mut examples = Vec::new();
+    for (i, p) in data.train.paths.iter().enumerate() {
+        for text in &p.instructions {
+            let tokens = data
+                .tokenizer
+                .encode(text, model_config.max_tokens)
+                .map_err(|e| CompatError::Input(e.to_string()))?;
+            examples.push(Example { tokens, path: i });
+        }
+    }
+    if let Some(limit) = cfg.limit {
+        examples.truncate(limit);
+    }
+    let bs = cfg.batch_size.max(2);
+    let batches = examples.len() / bs;
+    if batches == 0 {
+        return Err(CompatError::Input(format!(
+            "{} train instructions do not fill one batch of {bs}",
+            examples.len()
+        )));
+    }
+    on_event(Event::Start { batches })?;
+    let params = ParamsAdamW {
+        lr: cfg.lr,
+        weight_decay: cfg.weight_decay,
+        ..ParamsAdamW::default()
+    };
+    // A fixed order of the variables, so that nothing depends on the hash map's.
+    let vars: Vec<candle_core::Var> = {
+        let data = map
+            .data()
+            .lock()
+            .map_err(|_| CompatError::Input("the parameter store is poisoned".into()))?;
+        let mut named: Vec<(&String, &candle_core::Var)> = data.iter().collect();
+        named.sort_by(|a, b| a.0.cmp(b.0));
+        named.into_iter().map(|(_, v)| v.clone()).collect()
+    };
+    let mut opt = AdamW::new(vars.clone(), params)?;
+    let total_steps = batches * cfg.epochs;
+    let mut step = 0usize;
+    let mut reports: Vec<EpochReport> = Vec::new();
+    let mut best = f64::NEG_INFINITY;
+    let mut order: Vec<usize> = (0..examples.len()).collect();
+    let (val_set, val) = data.val_set.every_nth(data.val, cfg.val_every)?;
+    for epoch in 1..=cfg.epochs {
+        let mut shuffle =
+            ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64));
+        order.shuffle(&mut shuffle);
+        // Batches of similar instruction lengths (within groups of 16 batches), in a shuffled
+        // order, so that little of the text encoder's work is padding.
+        let mut batch_list: Vec<Vec<usize>> = Vec::with_capacity(batches);
+        for group in order[..batches * bs].chunks(16 * bs) {
+            let mut g = group.to_vec();
+            g.sort_by_key(|&i| (examples[i].tokens.len(), i));
+            batch_list.extend(g.chunks(bs).map(<[usize]>::to_vec));
+        }
+        batch_list.shuffle(&mut shuffle);
+        let mut loss_sum = 0.0;
+        let epoch_start = Instant::now();
+        for (b, members) in batch_list.iter().enumerate() {
+            let mut rng = ChaCha8Rng::seed_from_u64(
+                cfg.seed
+                    .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                    .wrapping_add((epoch as u64) << 32)
+                    .wrapping_add(b as u64),
+            );
+            let batch: Vec<&Example> = members.iter().map(|&i| &examples[i]).collect();
+            let loss = batch_loss(&model, cfg, data, &gold, &by_start, &batch, &mut rng)?;
+            opt.set_learning_rate(learning_rate(cfg, step, total_steps));
+            let mut grads = loss.backward()?;
+            clip_gradients(&mut grads, &vars, cfg.clip)?;
+            opt.step(&grads)?;
+            step += 1;
+            let l = f64::from(loss.to_scalar::<f32>()?);
+            loss_sum += l;
+            on_event(Event::Batch { loss: l })?;
+        }
+        let train_s = epoch_start.elapsed().as_secs_f64();
+        let eval = evaluate(
+            &model,
+            data.tokenizer,
+            &val,
+            data.graphs,
+            data.obs,
+            &val_set,
+            &|_| {},
+        )?;
+        let score = eval.summary.selection_score();
+        let is_best = score > best;
+        if is_best {
+            best = score;
+        }
+        let report = EpochReport {
+            epoch,
+            train_loss: loss_sum / batches as f64,
+            val: eval.summary,
+            best: is_best,
+            elapsed_s: start.elapsed().as_secs_f64(),
+            train_s,
+            eval_s: epoch_start.elapsed().as_secs_f64() - train_s,
+        };
+        on_event(Event::Epoch {
+            report: &report,
+            map: &map,
+        })?;
+        reports.push(report);
+    }
+    Ok((map, reports))
+}
+
+/// Scales the gradients down so that their global norm is at most `clip`.
+fn clip_gradients(
+    grads: &mut candle_core::backprop::GradStore,
+    vars: &[candle_core::Var],
+    clip: f64,
+) -> Result<(), CompatError> {
+    let mut sq = 0.0f64;
+    for v in vars {
+        if let Some(g) = grads.get(v.as_tensor()) {
+            sq += f64::from(g.sqr()?.sum_all()?.to_scalar::<f32>()?);
+        }
+    }
+    let norm = sq.sqrt();
+    if norm.is_finite() && norm > clip {
+        let f = clip / norm;
+        for v in vars {
+            if let Some(g) = grads.remove(v.as_tensor()) {
+                grads.insert(v.as_tensor(), (g * f)?);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The loss of one batch.
+fn batch_loss(
+    model: &CompatModel,
+    cfg: &TrainConfig,
+    data: &TrainData<'_>,
+    gold: &[Vec<Node>],
+    by_start: &HashMap<(&str, Node), Vec<usize>>,
+    batch: &[&Example],
+    rng: &mut ChaCha8Rng,
+) -> Result<Tensor, CompatError> {
+    let b = batch.len();
+    let mut trajs: Vec<(usize, Vec<Node>)> = Vec::with_capacity(b * SLOTS);
+    let mut pairs: Vec<(usize, usize, usize)> = Vec::new();
+    for (i, ex) in batch.iter().enumerate() {
+        let p = &data.train.paths[ex.path];
+        let g = data
+            .graphs
+            .get(&p.scan)
+            .ok_or_else(|| CompatError::Input(format!("no graph for scan {}", p.scan)))?;
+        let own = &gold[ex.path];
+        let same: Vec<&Vec<Node>> = by_start
+            .get(&(p.scan.as_str(), own[0]))
+            .into_iter()
+            .flatten()
+            .map(|&j| &gold[j])
+            .filter(|o| *o != own)
+            .collect();
+        let (ts, ps) = slots(g, own, &same, rng);
+        for (a, w) in ps {
+            pairs.push((i, i * SLOTS + a, i * SLOTS + w));
+        }
+        trajs.extend(ts.into_iter().map(|t| (ex.path, t)));
+    }
+    let feats: Vec<Vec<Features>> = trajs
+        .iter()
+        .map(|(pi, t)| data.obs.along(&data.train.paths[*pi].scan, t))
+        .collect();
+    let mut inputs: Vec<(&NavGraph, TrajectoryInput<'_>)> = Vec::with_capacity(trajs.len());
+    for ((pi, t), f) in trajs.iter().zip(&feats) {
+        let scan = &data.train.paths[*pi].scan;
+        let g = data
+            .graphs
+            .get(scan)
+            .ok_or_else(|| CompatError::Input(format!("no graph for scan {scan}")))?;
+        inputs.push((
+            g,
+            TrajectoryInput {
+                nodes: t,
+                features: f,
+            },
+        ));
+    }
+    let steps = PaddedSteps::build(&inputs)?;
+    let tokens: Vec<&[u32]> = batch.iter().map(|e| e.tokens.as_slice()).collect();
+    let text = model.encode_text(&tokens, Some(rng))?;
+    let traj = model.encode_steps(&steps, Some(rng))?;
+    let scale = model.log_scale().exp()?;
+    let dev = Device::Cpu;
+    let c = trajs.len();
+    // Instruction → every trajectory; the instruction's gold is the target.
+    let logits = text.matmul(&traj.t()?)?.broadcast_mul(&scale)?;
+    let mut mask = vec![0.0f32; b * c];
+    for (i, ex) in batch.iter().enumerate() {
+        let scan = &data.train.paths[ex.path].scan;
+        for (j, (pj, t)) in trajs.iter().enumerate() {
+            if j != i * SLOTS && *t == gold[ex.path] && data.train.paths[*pj].scan == *scan {
+                mask[i * c + j] = -1e4;
+            }
+        }
+    }
+    let masked = logits.broadcast_add(&Tensor::from_vec(mask, (b, c), &dev)?)?;
+    let targets: Vec<u32> = (0..b).map(|i| (i * SLOTS) as u32).collect();
+    let targets = Tensor::from_vec(targets, b, &dev)?;
+    let ce_text = candle_nn::loss::cross_entropy(&masked, &targets)?;
+    // Gold path → every instruction; the path's own instruction is the target.
+    let gold_ix: Vec<u32> = (0..b).map(|i| (i * SLOTS) as u32).collect();
+    let gold_emb = traj.index_select(&Tensor::from_vec(gold_ix, b, &dev)?, 0)?;
+    let logits_t = gold_emb.matmul(&text.t()?)?.broadcast_mul(&scale)?;
+    let mut mask_t = vec![0.0f32; b * b];
+    for (i, ei) in batch.iter().enumerate() {
+        for (j, ej) in batch.iter().enumerate() {
+            if i != j && gold[ei.path] == gold[ej.path] {
+                mask_t[i * b + j] = -1e4;
+            }
+        }
+    }
+    let masked_t = logits_t.broadcast_add(&Tensor::from_vec(mask_t, (b, b), &dev)?)?;
+    let diag = Tensor::from_vec((0..b as u32).collect::<Vec<_>>(), b, &dev)?;
+    let ce_traj = candle_nn::loss::cross_entropy(&masked_t, &diag)?;
+    let mut loss = (ce_text + ce_traj)?;
+    if !pairs.is_empty() && cfg.rank_weight > 0.0 {
+        let flat = logits.flatten_all()?;
+        let better: Vec<u32> = pairs.iter().map(|&(i, a, _)| (i * c + a) as u32).collect();
+        let worse: Vec<u32> = pairs.iter().map(|&(i, _, w)| (i * c + w) as u32).collect();
+        let n = pairs.len();
+        let sb = flat.index_select(&Tensor::from_vec(better, n, &dev)?, 0)?;
+        let sw = flat.index_select(&Tensor::from_vec(worse, n, &dev)?, 0)?;
+        let rank = softplus(&(sw - sb)?)?.mean_all()?;
+        loss = (loss + (rank * cfg.rank_weight)?)?;
+    }
+    Ok(loss)
+}

@@ -1,0 +1,158 @@
+//! `vln-bench regress`: reruns a fixed subset of the planning cells and compares every
+//! episode with the committed tables in `results/regression/`.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use r2r::Split;
+
+use super::Globals;
+use crate::experiment::{seconds, Experiment, DEFAULT_BEAM, MAX_MOVES};
+use crate::planner::{ObsKind, PlanSettings};
+use crate::runs::record::EpisodeRecord;
+use crate::runs::shard::Shard;
+
+/// The first this many val_unseen instructions.
+pub const REGRESSION_EPISODES: usize = 60;
+
+/// Arguments of `vln-bench regress`.
+#[derive(Debug, clap::Args)]
+pub struct RegressArgs {
+    /// Rewrite the tables after an intended change instead of comparing
+    #[arg(long)]
+    update: bool,
+    /// Where the tables live
+    #[arg(long, default_value = "results/regression")]
+    dir: PathBuf,
+    /// Directory of the checkpoints
+    #[arg(long, default_value = "models")]
+    models: PathBuf,
+}
+
+/// The cells rerun: every source at every horizon.
+fn cells() -> Vec<(ObsKind, usize)> {
+    ObsKind::ALL
+        .into_iter()
+        .flat_map(|o| (1..=3).map(move |h| (o, h)))
+        .collect()
+}
+
+pub fn run(g: &Globals, args: RegressArgs) -> Result<()> {
+    let start = Instant::now();
+    let data = g.data()?;
+    let exp = Experiment::load(&data, Split::ValUnseen, &args.models, true)?;
+    let episodes = exp.episodes(Shard::ALL, Some(REGRESSION_EPISODES));
+    let scratch = tempfile_dir()?;
+    let mut changed = Vec::new();
+    for (obs, h) in cells() {
+        let plan = PlanSettings {
+            plan_steps: h,
+            beam: DEFAULT_BEAM,
+            max_moves: MAX_MOVES,
+        };
+        let config = exp.config(obs, plan, Shard::ALL);
+        let name = format!("{}-h{h}", obs.name());
+        let records = exp.run_cell(&config, &episodes, &scratch.join(&name), &name)?;
+        let table = table(&records);
+        let file = args.dir.join(format!("{name}.csv"));
+        if args.update {
+            std::fs::create_dir_all(&args.dir)
+                .with_context(|| format!("cannot create {}", args.dir.display()))?;
+            std::fs::write(&file, &table)
+                .with_context(|| format!("cannot write {}", file.display()))?;
+            eprintln!("wrote {}", file.display());
+            continue;
+        }
+        let old = std::fs::read_to_string(&file).with_context(|| {
+            format!(
+                "cannot read {} (create the tables with `vln-bench regress --update`)",
+                file.display()
+            )
+        })?;
+        let diff = diff_tables(&old, &table);
+        if diff.is_empty() {
+            eprintln!("{name}: {} episodes unchanged", records.len());
+        } else {
+            for line in &diff {
+                eprintln!("{name}: {line}");
+            }
+            changed.push(format!("{name} ({} episodes)", diff.len()));
+        }
+    }
+    let _ = std::fs::remove_dir_all(&scratch);
+    eprintln!("regress: {:.1} s", seconds(start));
+    if !changed.is_empty() {
+        bail!(
+            "regression tables changed: {}; if intended, rerun with --update and commit results/regression",
+            changed.join(", ")
+        );
+    }
+    println!(
+        "regress: {} cells x {} episodes match {}",
+        cells().len(),
+        episodes.len(),
+        args.dir.display()
+    );
+    Ok(())
+}
+
+/// A fresh scratch directory under the system's temp dir, so that no earlier journal is
+/// resumed: regress always recomputes.
+fn tempfile_dir() -> Result<PathBuf> {
+    let dir = std::env::temp_dir().join(format!("vln-bench-regress-{}", std::process::id()));
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir).with_context(|| format!("cannot clear {}", dir.display()))?;
+    }
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    Ok(dir)
+}
+
+/// One CSV row per episode: the trajectory and the headline metrics at fixed precision.
+fn table(records: &[EpisodeRecord]) -> String {
+    let mut out = String::from("instr_id,trajectory,nav_error,success,spl,ndtw\n");
+    for r in records {
+        let traj: Vec<&str> = r.trajectory.iter().map(|s| s.viewpoint.as_str()).collect();
+        let m = r.metrics.as_ref();
+        let f = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:.6}"));
+        out.push_str(&format!(
+            "{},{},{},{},{},{}\n",
+            r.instr_id,
+            traj.join(" "),
+            f(m.map(|m| m.nav_error)),
+            f(m.map(|m| m.success)),
+            f(m.map(|m| m.spl)),
+            f(m.map(|m| m.ndtw)),
+        ));
+    }
+    out
+}
+
+/// The rows that differ, as `instr_id: was … now …`.
+fn diff_tables(old: &str, new: &str) -> Vec<String> {
+    let rows = |t: &str| -> BTreeMap<String, String> {
+        t.lines()
+            .skip(1)
+            .filter_map(|l| {
+                l.split_once(',')
+                    .map(|(id, rest)| (id.to_string(), rest.to_string()))
+            })
+            .collect()
+    };
+    let (a, b) = (rows(old), rows(new));
+    let mut out = Vec::new();
+    for (id, was) in &a {
+        match b.get(id) {
+            Some(now) if now == was => {}
+            Some(now) => out.push(format!("{id}: was {was} now {now}")),
+            None => out.push(format!("{id}: missing now")),
+        }
+    }
+    for (id, now) in &b {
+        if !a.contains_key(id) {
+            out.push(format!("{id}: new {now}"));
+        }
+    }
+    out
+}

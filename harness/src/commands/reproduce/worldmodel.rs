@@ -1,0 +1,364 @@
+//! `vln-bench reproduce worldmodel`: the paper's Table 1 on val_seen and val_unseen, a plot
+//! of mIOU against step, best-of-k diversity, and rollouts along random walks over the 18
+//! test scans (never trained on, no gold paths) through the `--paths` machinery.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Result;
+use image::{Rgb, RgbImage};
+use r2r::{Dataset, Split};
+use worldmodel::eval::{random_walk_paths, Row};
+use worldmodel::{Stage, StructureGenerator};
+
+use crate::commands::worldmodel::{
+    checkpoint_path, diversity, evaluate_rows, markdown_table, pct, per_step_table, write_file,
+    ModelChoice, World, DEFAULT_CHECKPOINT,
+};
+use crate::commands::Globals;
+use crate::render::{fill, put, text};
+
+/// Arguments of `vln-bench reproduce worldmodel`.
+#[derive(Debug, clap::Args)]
+pub struct WorldmodelArgs {
+    /// The Structure Generator checkpoint (both stages)
+    #[arg(long, default_value = DEFAULT_CHECKPOINT)]
+    checkpoint: PathBuf,
+    /// Folder for the tables and plots
+    #[arg(long, default_value = "results")]
+    out_dir: PathBuf,
+    /// Splits to evaluate
+    #[arg(long, value_delimiter = ',', default_value = "val_seen,val_unseen")]
+    splits: Vec<String>,
+    /// Random walks over the test scans to roll out along (0: skip)
+    #[arg(long, default_value_t = 500)]
+    test_walks: usize,
+    /// Skip the best-of-k diversity measurement
+    #[arg(long)]
+    skip_diversity: bool,
+}
+
+const CONTEXTS: [usize; 3] = [1, 2, 3];
+
+pub fn run(g: &Globals, args: WorldmodelArgs) -> Result<()> {
+    let start = Instant::now();
+    let checkpoint = checkpoint_path(&args.checkpoint)?;
+    let models = ModelChoice::ALL
+        .iter()
+        .map(|&m| Ok((m, m.load(&checkpoint)?)))
+        .collect::<Result<Vec<_>>>()?;
+    let world = World::load(g)?;
+    let sha = r2r::manifest::sha256_file(&checkpoint).unwrap_or_default();
+    let provenance = format!(
+        "Produced by `vln-bench reproduce worldmodel` with `{}` (sha256 {}…).",
+        checkpoint.display(),
+        sha.get(..16).unwrap_or("")
+    );
+    let mut summary = Vec::new();
+    for split in &args.splits {
+        let t = Instant::now();
+        let (seqs, label) = world.sequences(Some(split), None)?;
+        let mut rows = Vec::new();
+        for (m, model) in &models {
+            rows.extend(evaluate_rows(&world, &**model, *m, &seqs, &CONTEXTS)?);
+        }
+        let title = format!("World model on R2R {label}: mIOU of predicted semantic panoramas (the paper's Table 1)");
+        write_tables(
+            &args.out_dir,
+            &format!("worldmodel_{label}"),
+            &title,
+            &rows,
+            Some(&label),
+            &provenance,
+            seqs.len(),
+        )?;
+        let secs = t.elapsed().as_secs_f64();
+        summary.push(format!("{label}: {} rows in {secs:.0} s", rows.len()));
+        eprintln!("reproduce worldmodel: {label} done in {secs:.0} s");
+    }
+    if args.test_walks > 0 {
+        let t = Instant::now();
+        let scans = Dataset::load(world.data(), Split::Test)?.scans();
+        let graphs: Vec<_> = scans.iter().filter_map(|s| world.graphs().get(s)).collect();
+        let walks = random_walk_paths(&graphs, args.test_walks, 5, 7, 0);
+        let paths_file = args.out_dir.join("worldmodel_test_walks_paths.json");
+        write_file(&paths_file, serde_json::to_string(&walks)?.as_bytes())?;
+        let (seqs, _) = world.sequences(None, Some(&paths_file))?;
+        let mut rows = Vec::new();
+        for (m, model) in &models {
+            rows.extend(evaluate_rows(&world, &**model, *m, &seqs, &[1])?);
+        }
+        let title = format!(
+            "World model along {} random walks (5–7 viewpoints, seed 0) over the {} test scans, which training never saw; paths in `worldmodel_test_walks_paths.json`, evaluated through `worldmodel eval --paths`",
+            seqs.len(),
+            graphs.len()
+        );
+        write_tables(
+            &args.out_dir,
+            "worldmodel_test_walks",
+            &title,
+            &rows,
+            None,
+            &provenance,
+            seqs.len(),
+        )?;
+        summary.push(format!(
+            "test walks: {} rows in {:.0} s",
+            rows.len(),
+            t.elapsed().as_secs_f64()
+        ));
+    }
+    if !args.skip_diversity {
+        let t = Instant::now();
+        let sg = StructureGenerator::load_stage(&checkpoint, Stage::Recurrent)?;
+        let (seqs, label) = world.sequences(Some("val_unseen"), None)?;
+        let d = diversity::measure(&world, &sg, &seqs, &label, 1, &[1, 4, 8], 0)?;
+        let md = format!(
+            "# World model: diversity of prior samples\n\n{}\n{provenance}\n",
+            diversity::markdown(&d)
+        );
+        write_file(&args.out_dir.join("worldmodel_diversity.md"), md.as_bytes())?;
+        write_file(
+            &args.out_dir.join("worldmodel_diversity.json"),
+            (serde_json::to_string_pretty(&d)? + "\n").as_bytes(),
+        )?;
+        let best: Vec<String> = d
+            .best_of
+            .iter()
+            .map(|(k, v)| format!("best-of-{k} {}", pct(*v)))
+            .collect();
+        summary.push(format!(
+            "diversity: {} in {:.0} s",
+            best.join(", "),
+            t.elapsed().as_secs_f64()
+        ));
+    }
+    for s in &summary {
+        println!("{s}");
+    }
+    println!(
+        "reproduce worldmodel: wrote {} in {:.0} s",
+        args.out_dir.display(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// Writes `<stem>.md`, `.csv`, `.json` and `.png`.
+fn write_tables(
+    dir: &std::path::Path,
+    stem: &str,
+    title: &str,
+    rows: &[Row],
+    split: Option<&str>,
+    provenance: &str,
+    paths: usize,
+) -> Result<()> {
+    let mut md = format!("# {title}\n\n{paths} paths. mIOU in percent over the classes present in the ground truth or the prediction; \"void excluded\" (the headline) leaves void out of the mean but keeps its pixels (an object predicted where nothing is annotated is a false positive), \"void incl.\" adds void's IoU to the mean. Context = ground-truth viewpoints given; every later step is predicted from the point cloud of the context and the earlier predictions.\n\n");
+    md.push_str(&markdown_table(rows, split));
+    if split.is_some() {
+        md.push_str("\nThe paper's panoramas are dense Habitat renders, ours sparse REVERIE object annotations (most pixels void), so the absolute numbers are not comparable; the ordering and the margins are. The paper has no guidance-only row.\n");
+    }
+    md.push_str("\nPer step (void excluded; sequences reaching the step in brackets):\n\n");
+    md.push_str(&per_step_table(rows));
+    md.push_str(&format!(
+        "\n![mIOU against step]({stem}.png)\n\n{provenance}\n"
+    ));
+    write_file(&dir.join(format!("{stem}.md")), md.as_bytes())?;
+
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record([
+        "model",
+        "context",
+        "step1",
+        "steps1to6",
+        "step1_void",
+        "steps1to6_void",
+        "paper_step1",
+        "paper_steps1to6",
+        "sequences",
+    ])?;
+    let f = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:.3}"));
+    for r in rows {
+        let paper = split.and_then(|s| {
+            ModelChoice::ALL
+                .iter()
+                .find(|m| m.display() == r.model)
+                .and_then(|m| m.paper(s))
+                .and_then(|p| p.get(r.context.wrapping_sub(1)).copied())
+        });
+        w.write_record([
+            r.model.clone(),
+            r.context.to_string(),
+            f(r.step1),
+            f(r.steps1to6),
+            f(r.step1_void),
+            f(r.steps1to6_void),
+            f(paper.map(|p| p.0)),
+            f(paper.map(|p| p.1)),
+            r.sequences.to_string(),
+        ])?;
+    }
+    let csv = w
+        .into_inner()
+        .map_err(|e| anyhow::anyhow!("cannot write the CSV: {e}"))?;
+    write_file(&dir.join(format!("{stem}.csv")), &csv)?;
+    let json = serde_json::to_string_pretty(&serde_json::json!({ "rows": rows }))? + "\n";
+    write_file(&dir.join(format!("{stem}.json")), json.as_bytes())?;
+    let png = dir.join(format!("{stem}.png"));
+    plot(title_short(stem), rows)
+        .save(&png)
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", png.display()))?;
+    Ok(())
+}
+
+fn title_short(stem: &str) -> String {
+    format!(
+        "{}: mIOU (void excluded) against step",
+        stem.trim_start_matches("worldmodel_")
+    )
+}
+
+const PW: u32 = 760;
+const PH: u32 = 440;
+const LEFT: u32 = 50;
+const TOP: u32 = 30;
+const PLOT_W: u32 = 440;
+const PLOT_H: u32 = 350;
+const INK: Rgb<u8> = Rgb([30, 30, 30]);
+const GRID: Rgb<u8> = Rgb([225, 225, 225]);
+const COLORS: [[u8; 3]; 4] = [
+    [127, 127, 127],
+    [255, 127, 14],
+    [31, 119, 180],
+    [214, 39, 40],
+];
+
+/// mIOU against step: one colour per model, solid for context 1, thinner dotted for 2 and 3.
+fn plot(title: String, rows: &[Row]) -> RgbImage {
+    let mut img = RgbImage::from_pixel(PW, PH, Rgb([255, 255, 255]));
+    let steps = rows
+        .iter()
+        .map(|r| r.per_step.len())
+        .max()
+        .unwrap_or(1)
+        .max(2);
+    let ymax = rows
+        .iter()
+        .flat_map(|r| r.per_step.iter().filter_map(|p| p.miou))
+        .fold(10.0f64, f64::max);
+    let ymax = (ymax / 10.0).ceil() * 10.0;
+    let px = |s: f64| LEFT as f64 + (s - 1.0) / (steps as f64 - 1.0) * PLOT_W as f64;
+    let py = |v: f64| TOP as f64 + (1.0 - v / ymax) * PLOT_H as f64;
+    text(&mut img, LEFT, 8, &title, INK);
+    let mut v = 0.0;
+    while v <= ymax + 1e-9 {
+        let y = py(v).round() as u32;
+        fill(&mut img, LEFT, y, PLOT_W, 1, GRID);
+        let label = format!("{v:.0}");
+        text(
+            &mut img,
+            LEFT.saturating_sub(8 * label.len() as u32 + 4),
+            y.saturating_sub(4),
+            &label,
+            INK,
+        );
+        v += 10.0;
+    }
+    fill(&mut img, LEFT, TOP, 1, PLOT_H, INK);
+    fill(&mut img, LEFT, TOP + PLOT_H, PLOT_W, 1, INK);
+    for s in 1..=steps {
+        let x = px(s as f64).round() as u32;
+        fill(&mut img, x, TOP + PLOT_H, 1, 5, INK);
+        text(
+            &mut img,
+            x.saturating_sub(4),
+            TOP + PLOT_H + 8,
+            &s.to_string(),
+            INK,
+        );
+    }
+    text(
+        &mut img,
+        LEFT + PLOT_W / 2 - 16,
+        TOP + PLOT_H + 22,
+        "step",
+        INK,
+    );
+    let mut legend_y = TOP + 4;
+    for r in rows {
+        let mi = ModelChoice::ALL
+            .iter()
+            .position(|m| m.display() == r.model)
+            .unwrap_or(0);
+        let c = Rgb(COLORS[mi % COLORS.len()]);
+        let pts: Vec<(f64, f64)> = r
+            .per_step
+            .iter()
+            .filter_map(|p| p.miou.map(|m| (p.step as f64, m)))
+            .collect();
+        let dotted = r.context > 1;
+        for w in pts.windows(2) {
+            line(
+                &mut img,
+                (px(w[0].0), py(w[0].1)),
+                (px(w[1].0), py(w[1].1)),
+                c,
+                dotted,
+                !dotted,
+            );
+        }
+        for &(s, m) in &pts {
+            let (x, y) = (px(s).round() as u32, py(m).round() as u32);
+            let half = if dotted { 1 } else { 2 };
+            fill(
+                &mut img,
+                x.saturating_sub(half),
+                y.saturating_sub(half),
+                2 * half + 1,
+                2 * half + 1,
+                c,
+            );
+        }
+        let lx = LEFT + PLOT_W + 16;
+        if dotted {
+            for k in 0..6 {
+                fill(&mut img, lx + 4 * k, legend_y + 3, 2, 2, c);
+            }
+        } else {
+            fill(&mut img, lx, legend_y + 2, 22, 3, c);
+        }
+        let name = r
+            .model
+            .replace("Structure Generator", "SG")
+            .replace("teacher forcing", "teacher f.");
+        text(
+            &mut img,
+            lx + 28,
+            legend_y,
+            &format!("{name}, ctx {}", r.context),
+            INK,
+        );
+        legend_y += 13;
+    }
+    img
+}
+
+fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: Rgb<u8>, dotted: bool, thick: bool) {
+    let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
+    for i in 0..=n {
+        if dotted && (i / 3) % 2 == 1 {
+            continue;
+        }
+        let t = i as f64 / n as f64;
+        let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
+        if x >= 0.0 && y >= 0.0 {
+            let (x, y) = (x.round() as u32, y.round() as u32);
+            put(img, x, y, c);
+            if thick {
+                put(img, x, y + 1, c);
+                put(img, x + 1, y, c);
+            }
+        }
+    }
+}

@@ -1,0 +1,304 @@
+//! Everything a planning run needs, loaded once, and the runner of one cell (an observation
+//! source and a plan horizon) over a list of episodes, resumable through its journal.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use r2r::categories::Categories;
+use r2r::connectivity::load_graphs;
+use r2r::metrics::Summary;
+use r2r::observation::store::{GroundTruth, ObsSettings};
+use r2r::{DataDir, Dataset, Episode, NavGraph, Split};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::models::Models;
+use crate::planner::sources::{
+    BlankSource, GroundTruthSource, ObservationSource, PathdreamerSource, RepeatedSource,
+};
+use crate::planner::{plan_episode, ObsKind, PlanSettings};
+use crate::runs::journal::Journal;
+use crate::runs::record::EpisodeRecord;
+use crate::runs::shard::Shard;
+
+/// Bump when a change makes earlier journals incomparable.
+pub const RUN_FORMAT_VERSION: u32 = 2;
+
+/// The default beam width of the follower's proposals: wide enough that look-ahead has
+/// alternatives to choose from (on the first 150 val_unseen instructions, 3 plan steps, the
+/// ground-truth–repeated gap grew from 2.5 SR points at width 5 to 8 at width 8), narrow
+/// enough that the 12 cells of `reproduce vln` fit in 90 minutes on two cores.
+pub const DEFAULT_BEAM: usize = 8;
+
+/// R2R's usual move limit.
+pub const MAX_MOVES: usize = 15;
+
+/// What determines a run's results: a journal written with another config is not resumed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunConfig {
+    /// Journal format version.
+    pub version: u32,
+    /// The split.
+    pub split: Split,
+    /// The observation source of unvisited viewpoints.
+    pub obs: ObsKind,
+    /// The planner's search.
+    pub plan: PlanSettings,
+    /// Which part of the split.
+    pub shard: Shard,
+    /// The ground-truth observation settings.
+    pub observations: ObsSettings,
+    /// sha256 of every model file used.
+    pub models: BTreeMap<String, String>,
+}
+
+/// The data, ground truth and models of a split, loaded once for any number of cells.
+pub struct Experiment {
+    /// The split's instructions.
+    pub dataset: Dataset,
+    /// Graphs of the split's scans.
+    pub graphs: BTreeMap<String, NavGraph>,
+    /// Ground-truth panoramas and features of every viewpoint.
+    pub truth: GroundTruth,
+    /// Tokenizer, follower, scorer and (when loaded) world model.
+    pub models: Models,
+}
+
+impl Experiment {
+    /// Loads the split, the ground truth and the models in `models_dir` (the world model only
+    /// when `world_model`).
+    pub fn load(
+        data: &DataDir,
+        split: Split,
+        models_dir: &Path,
+        world_model: bool,
+    ) -> Result<Self> {
+        let dataset = Dataset::load(data, split)?;
+        let graphs = load_graphs(data, &dataset.scans())?;
+        let categories = Categories::load(data)?;
+        let truth = GroundTruth::build(data, &categories, ObsSettings::default())?;
+        let models = Models::load(models_dir, world_model)?;
+        Ok(Experiment {
+            dataset,
+            graphs,
+            truth,
+            models,
+        })
+    }
+
+    /// The episodes of `shard` among the first `limit` of the split, in split order, so
+    /// that the shards of a limited run together are exactly the unsharded run.
+    pub fn episodes(&self, shard: Shard, limit: Option<usize>) -> Vec<Episode<'_>> {
+        self.dataset
+            .episodes()
+            .take(limit.unwrap_or(usize::MAX))
+            .enumerate()
+            .filter(|(i, _)| shard.contains(*i))
+            .map(|(_, e)| e)
+            .collect()
+    }
+
+    /// The config of a planning cell.
+    pub fn config(&self, obs: ObsKind, plan: PlanSettings, shard: Shard) -> RunConfig {
+        RunConfig {
+            version: RUN_FORMAT_VERSION,
+            split: self.dataset.split,
+            obs,
+            plan,
+            shard,
+            observations: self.truth.settings(),
+            models: self.models.fingerprints(obs == ObsKind::Pathdreamer),
+        }
+    }
+
+    /// Plans every episode of `episodes` not yet in the journal at `dir`, appending each as
+    /// it finishes, and returns the records of all of `episodes` in their order.
+    pub fn run_cell(
+        &self,
+        config: &RunConfig,
+        episodes: &[Episode<'_>],
+        dir: &Path,
+        label: &str,
+    ) -> Result<Vec<EpisodeRecord>> {
+        let journal = Journal::open(dir, config)?;
+        let source = self.source(config.obs)?;
+        let todo: Vec<&Episode<'_>> = episodes
+            .iter()
+            .filter(|e| !journal.is_done(&e.instr_id()))
+            .collect();
+        let bar = progress(episodes.len(), episodes.len() - todo.len(), label);
+        let gold = config.split.has_gold();
+        let new: Vec<EpisodeRecord> = todo
+            .par_iter()
+            .map(|ep| -> Result<EpisodeRecord> {
+                let graph = self
+                    .graphs
+                    .get(&ep.path.scan)
+                    .with_context(|| format!("no graph for scan {}", ep.path.scan))?;
+                let tokens = self.models.tokens(ep.instruction())?;
+                let record = plan_episode(
+                    ep,
+                    graph,
+                    &tokens,
+                    &self.truth,
+                    self.models.proposer(),
+                    self.models.scorer(),
+                    source.as_ref(),
+                    config.plan,
+                    gold,
+                )?;
+                journal.append(&record)?;
+                bar.inc(1);
+                Ok(record)
+            })
+            .collect::<Result<_>>()?;
+        bar.finish_and_clear();
+        let mut all: BTreeMap<String, EpisodeRecord> = journal.done().clone();
+        all.extend(new.into_iter().map(|r| (r.instr_id.clone(), r)));
+        episodes
+            .iter()
+            .map(|e| {
+                let id = e.instr_id();
+                all.remove(&id)
+                    .with_context(|| format!("episode {id} is missing from {}", dir.display()))
+            })
+            .collect()
+    }
+
+    /// The follower without look-ahead, on the same episodes: greedy decoding, and beam
+    /// search (width `beam`) executing its best complete candidate. Observations are the
+    /// ground truth of the viewpoints decoded through, as for any agent.
+    pub fn baselines(
+        &self,
+        episodes: &[Episode<'_>],
+        beam: usize,
+    ) -> Result<Vec<(String, Vec<EpisodeRecord>)>> {
+        let gold = self.dataset.split.has_gold();
+        let follower = self.models.follower();
+        let prepared = episodes
+            .iter()
+            .map(|e| -> Result<_> {
+                let graph = self
+                    .graphs
+                    .get(&e.path.scan)
+                    .with_context(|| format!("no graph for scan {}", e.path.scan))?;
+                let start = e
+                    .path
+                    .start()
+                    .and_then(|v| graph.node(v))
+                    .with_context(|| format!("episode {} starts outside its scan", e.instr_id()))?;
+                Ok((graph, start, self.models.tokens(e.instruction())?))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let features = |graph: &NavGraph, path: &[r2r::Node]| -> agents::Features {
+            path.last()
+                .and_then(|&n| self.truth.features(graph.scan(), n))
+                .map(agents::Features::from)
+                .unwrap_or_else(|| agents::Features::from(Vec::new()))
+        };
+        let starts: Vec<agents::EpisodeStart<'_>> = episodes
+            .iter()
+            .zip(&prepared)
+            .map(|(e, (graph, start, tokens))| agents::EpisodeStart {
+                graph,
+                instruction: tokens,
+                start_heading: e.path.heading,
+                start: *start,
+            })
+            .collect();
+        let bar = progress(episodes.len(), 0, "greedy");
+        let greedy = follower.greedy_all(
+            &starts,
+            &|i, path: &[r2r::Node]| match prepared.get(i) {
+                Some((graph, _, _)) => features(graph, path),
+                None => agents::Features::from(Vec::new()),
+            },
+            64,
+        )?;
+        bar.finish_and_clear();
+        let bar = progress(episodes.len(), 0, &format!("beam {beam}"));
+        let beamed: Vec<Vec<r2r::Node>> = starts
+            .par_iter()
+            .map(|s| -> Result<Vec<r2r::Node>> {
+                let visited = [s.start];
+                let state = agents::EpisodeState {
+                    graph: s.graph,
+                    instruction: s.instruction,
+                    start_heading: s.start_heading,
+                    visited: &visited,
+                };
+                let observe = |path: &[r2r::Node]| features(s.graph, path);
+                let cands = follower.beam_search(&state, &observe, MAX_MOVES, beam)?;
+                bar.inc(1);
+                let mut walk = vec![s.start];
+                walk.extend(cands.first().map(|c| c.steps.clone()).unwrap_or_default());
+                Ok(walk)
+            })
+            .collect::<Result<_>>()?;
+        bar.finish_and_clear();
+        let records = |walks: &[Vec<r2r::Node>]| -> Vec<EpisodeRecord> {
+            episodes
+                .iter()
+                .zip(walks)
+                .zip(&prepared)
+                .map(|((e, w), (graph, _, _))| {
+                    crate::planner::episode::finish(e, graph, w, Vec::new(), gold)
+                })
+                .collect()
+        };
+        Ok(vec![
+            ("greedy".to_string(), records(&greedy)),
+            (format!("beam{beam}"), records(&beamed)),
+        ])
+    }
+
+    fn source(&self, kind: ObsKind) -> Result<Box<dyn ObservationSource + '_>> {
+        Ok(match kind {
+            ObsKind::Gt => Box::new(GroundTruthSource { truth: &self.truth }),
+            ObsKind::Repeated => Box::new(RepeatedSource),
+            ObsKind::Blank => Box::new(BlankSource::new(&self.truth)),
+            ObsKind::Pathdreamer => Box::new(PathdreamerSource {
+                model: self.models.world_model()?,
+                truth: &self.truth,
+            }),
+        })
+    }
+}
+
+/// A progress bar over `total` episodes of which `done` are already finished.
+pub fn progress(total: usize, done: usize, label: &str) -> ProgressBar {
+    let bar = ProgressBar::new(total as u64).with_style(
+        ProgressStyle::with_template(&format!(
+            "{label} {{bar:30}} {{pos}}/{{len}} episodes, {{elapsed}} elapsed, eta {{eta}}"
+        ))
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_position(done as u64);
+    bar.reset_eta();
+    bar
+}
+
+/// The metrics of records (those of the test split have none), summed in instr_id order so
+/// that a merged or resumed run gives the same numbers to the last bit.
+pub fn summarize(records: &[EpisodeRecord]) -> Summary {
+    let mut sorted: Vec<&EpisodeRecord> = records.iter().collect();
+    sorted.sort_by(|a, b| a.instr_id.cmp(&b.instr_id));
+    Summary::of(sorted.iter().filter_map(|r| r.metrics.as_ref()))
+}
+
+/// The default run directory of a cell.
+pub fn default_dir(split: Split, obs: ObsKind, plan_steps: usize, shard: Shard) -> PathBuf {
+    let mut name = format!("{}-h{plan_steps}", obs.name());
+    if shard != Shard::ALL {
+        name.push_str(&format!("-shard{}of{}", shard.index + 1, shard.count));
+    }
+    PathBuf::from("runs").join(split.name()).join(name)
+}
+
+/// Seconds since `start`, for wall-time reports.
+pub fn seconds(start: Instant) -> f64 {
+    start.elapsed().as_secs_f64()
+}

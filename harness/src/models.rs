@@ -1,0 +1,108 @@
+//! The shipped checkpoints a planning run uses, loaded once: the tokenizer, the follower
+//! (proposer), the compatibility model (scorer) and, for the `pathdreamer` source, the
+//! Structure Generator.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use agents::tokenizer::InstructionTokenizer;
+use agents::{Follower, Proposer};
+use anyhow::{anyhow, Context, Result};
+use compat_model::{CompatModel, Scorer};
+use r2r::manifest::sha256_file;
+use worldmodel::{StructureGenerator, WorldModel};
+
+/// Longest instruction passed on; each model cuts it further to its own limit.
+const MAX_TOKENS: usize = 200;
+
+/// The checkpoints of a run.
+pub struct Models {
+    tokenizer: InstructionTokenizer,
+    follower: Follower,
+    compat: CompatModel,
+    world: Option<StructureGenerator>,
+    files: BTreeMap<String, PathBuf>,
+}
+
+impl Models {
+    /// Loads `tokenizer.json`, `follower.*`, `compat.*` and (when `world_model`)
+    /// `structure_gen.*` from `dir`.
+    pub fn load(dir: &Path, world_model: bool) -> Result<Self> {
+        if !dir.is_dir() {
+            return Err(anyhow!(
+                "model directory {} does not exist (the checkpoints ship in the repository's models/; pass --models DIR)",
+                dir.display()
+            ));
+        }
+        let mut files = BTreeMap::new();
+        let mut file = |name: &str| {
+            let p = dir.join(name);
+            files.insert(name.to_string(), p.clone());
+            p
+        };
+        let tokenizer = InstructionTokenizer::load(&file("tokenizer.json"))?;
+        let follower_weights = file("follower.safetensors");
+        file("follower.json");
+        let (follower, _) = Follower::load(&follower_weights, Some(tokenizer.vocab_size()))?;
+        let compat_weights = file("compat.safetensors");
+        file("compat.json");
+        let (compat, _) = CompatModel::load(&compat_weights)?;
+        let world = if world_model {
+            let sg = file("structure_gen.safetensors");
+            file("structure_gen.json");
+            Some(StructureGenerator::load(&sg)?)
+        } else {
+            None
+        };
+        Ok(Models {
+            tokenizer,
+            follower,
+            compat,
+            world,
+            files,
+        })
+    }
+
+    /// The sha256 of every model file (the world model's only `with_world_model`), for run
+    /// configs: a journal written with other checkpoints is not resumed.
+    pub fn fingerprints(&self, with_world_model: bool) -> BTreeMap<String, String> {
+        self.files
+            .iter()
+            .filter(|(name, _)| with_world_model || !name.starts_with("structure_gen"))
+            .map(|(name, path)| {
+                let sum = sha256_file(path).unwrap_or_else(|e| format!("unreadable: {e}"));
+                (name.clone(), sum)
+            })
+            .collect()
+    }
+
+    /// Token ids of an instruction.
+    pub fn tokens(&self, text: &str) -> Result<Vec<u32>> {
+        self.tokenizer
+            .encode(text, MAX_TOKENS)
+            .context("tokenizing an instruction")
+    }
+
+    /// The follower.
+    pub fn follower(&self) -> &Follower {
+        &self.follower
+    }
+
+    /// The follower as the planner's proposer.
+    pub fn proposer(&self) -> &dyn Proposer {
+        &self.follower
+    }
+
+    /// The compatibility model as the planner's scorer.
+    pub fn scorer(&self) -> &dyn Scorer {
+        &self.compat
+    }
+
+    /// The world model (loaded only for the `pathdreamer` source).
+    pub fn world_model(&self) -> Result<&dyn WorldModel> {
+        self.world
+            .as_ref()
+            .map(|w| w as &dyn WorldModel)
+            .ok_or_else(|| anyhow!("the world model was not loaded"))
+    }
+}

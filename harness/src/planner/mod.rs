@@ -1,0 +1,18 @@
+//! Look-ahead planning (DESIGN.md, "Planner"): at every step the follower proposes candidate
+//! futures by beam search, the compatibility model ranks "visited ⊕ candidate", and the agent
+//! takes the first step of the best candidate or stops.
+//!
+//! Visited viewpoints always use their real observations. The unvisited viewpoints of a
+//! candidate — also the deeper steps the follower's beam search scores itself — are observed
+//! only through an [`ObservationSource`]: the ground truth, the world model's prediction,
+//! the last real panorama repeated, or a blank panorama. Only the `gt` source ever reads the
+//! ground truth of a viewpoint that has not been visited.
+
+pub mod episode;
+pub mod sources;
+
+#[cfg(test)]
+mod no_leak_tests;
+
+pub use episode::{plan_episode, PlanSettings};
+pub use sources::ObsKind;

@@ -1,0 +1,110 @@
+//! Proposals must not leak the future: under every source but `gt`, the planner's decisions
+//! are a function of the visited viewpoints' real panoramas only. The test runs real
+//! val_unseen episodes with the shipped checkpoints, then reruns them after replacing the
+//! ground-truth panorama of every viewpoint the episode did not visit, and compares every
+//! decision: candidates, log-probabilities and scores.
+
+use std::path::{Path, PathBuf};
+
+use r2r::observation::store::GroundTruth;
+use r2r::{DataDir, Node, Split};
+
+use super::sources::{
+    BlankSource, GroundTruthSource, ObservationSource, PathdreamerSource, RepeatedSource,
+};
+use super::{plan_episode, ObsKind, PlanSettings};
+use crate::experiment::Experiment;
+use crate::runs::record::EpisodeRecord;
+
+fn data_dir() -> DataDir {
+    let fallback = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data");
+    let root = std::env::var_os("VLN_BENCH_DATA")
+        .map(PathBuf::from)
+        .unwrap_or(fallback);
+    DataDir::open(root).expect("the real data (set VLN_BENCH_DATA)")
+}
+
+fn source<'a>(
+    exp: &'a Experiment,
+    truth: &'a GroundTruth,
+    kind: ObsKind,
+) -> Box<dyn ObservationSource + 'a> {
+    match kind {
+        ObsKind::Gt => Box::new(GroundTruthSource { truth }),
+        ObsKind::Repeated => Box::new(RepeatedSource),
+        ObsKind::Blank => Box::new(BlankSource::new(truth)),
+        ObsKind::Pathdreamer => Box::new(PathdreamerSource {
+            model: exp.models.world_model().expect("the shipped world model"),
+            truth,
+        }),
+    }
+}
+
+fn plan(exp: &Experiment, truth: &GroundTruth, kind: ObsKind, index: usize) -> EpisodeRecord {
+    let episode = exp.dataset.episodes().nth(index).expect("episode");
+    let graph = &exp.graphs[&episode.path.scan];
+    let tokens = exp.models.tokens(episode.instruction()).expect("tokens");
+    let settings = PlanSettings {
+        plan_steps: 2,
+        beam: 4,
+        max_moves: 15,
+    };
+    let src = source(exp, truth, kind);
+    plan_episode(
+        &episode,
+        graph,
+        &tokens,
+        truth,
+        exp.models.proposer(),
+        exp.models.scorer(),
+        src.as_ref(),
+        settings,
+        true,
+    )
+    .expect("planning")
+}
+
+#[test]
+fn replacing_unvisited_panoramas_changes_no_decision_except_under_ground_truth() {
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
+    let exp = Experiment::load(&data_dir(), Split::ValUnseen, &models, true).expect("experiment");
+    let mut gt_changed = 0;
+    for index in [0, 1, 2] {
+        let episode = exp.dataset.episodes().nth(index).expect("episode");
+        let scan = episode.path.scan.clone();
+        let graph = &exp.graphs[&scan];
+        for kind in ObsKind::ALL {
+            let before = plan(&exp, &exp.truth, kind, index);
+            let visited: Vec<Node> = before
+                .trajectory
+                .iter()
+                .filter_map(|s| graph.node(&s.viewpoint))
+                .collect();
+            // Every unvisited viewpoint of the scan shows another viewpoint's real panorama.
+            let count = graph.len() as Node;
+            let replaced = exp.truth.with_replaced(|s, n, _| {
+                if s != scan || visited.contains(&n) {
+                    return None;
+                }
+                exp.truth.pano(s, (n + 1) % count).cloned()
+            });
+            let after = plan(&exp, &replaced, kind, index);
+            if kind == ObsKind::Gt {
+                gt_changed += usize::from(after.decisions != before.decisions);
+            } else {
+                assert_eq!(
+                    after.decisions,
+                    before.decisions,
+                    "{} leaked unvisited panoramas in episode {}",
+                    kind.name(),
+                    before.instr_id
+                );
+            }
+        }
+    }
+    // The test can fail: the one source that may look ahead does see the replacement.
+    assert!(
+        gt_changed > 0,
+        "replacing panoramas changed nothing even under gt"
+    );
+}

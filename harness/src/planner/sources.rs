@@ -1,0 +1,358 @@
+//! Where the observations of unvisited viewpoints come from.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+use agents::Features;
+use anyhow::{anyhow, Result};
+use r2r::observation::features::view_features;
+use r2r::observation::pano::{SemanticPano, SoftPano};
+use r2r::observation::store::GroundTruth;
+use r2r::{NavGraph, Node};
+use serde::{Deserialize, Serialize};
+use worldmodel::{PointCloud, WorldModel};
+
+/// The four observation sources of the paper's Table 3.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum ObsKind {
+    /// The real panorama of each future viewpoint (an upper bound: it peeks).
+    Gt,
+    /// The world model's prediction from the episode's real observations so far plus its own
+    /// earlier predictions along the candidate.
+    Pathdreamer,
+    /// The last real panorama, repeated.
+    Repeated,
+    /// A blank panorama.
+    Blank,
+}
+
+impl ObsKind {
+    /// All four, in the order of the paper's table.
+    pub const ALL: [ObsKind; 4] = [
+        ObsKind::Repeated,
+        ObsKind::Blank,
+        ObsKind::Pathdreamer,
+        ObsKind::Gt,
+    ];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            ObsKind::Gt => "gt",
+            ObsKind::Pathdreamer => "pathdreamer",
+            ObsKind::Repeated => "repeated",
+            ObsKind::Blank => "blank",
+        }
+    }
+
+    /// The name in the paper's table.
+    pub fn paper_name(self) -> &'static str {
+        match self {
+            ObsKind::Gt => "Ground truth",
+            ObsKind::Pathdreamer => "Pathdreamer",
+            ObsKind::Repeated => "Repeated pano",
+            ObsKind::Blank => "Blank pano",
+        }
+    }
+}
+
+/// What the planner may know of an episode at a decision: the real observations of the
+/// viewpoints visited so far, and nothing else of the ground truth.
+pub struct Visited<'a> {
+    scan: &'a str,
+    graph: &'a NavGraph,
+    nodes: &'a [Node],
+    truth: &'a GroundTruth,
+}
+
+impl<'a> Visited<'a> {
+    /// The visited viewpoints of `scan` (start first, current last).
+    pub fn new(
+        scan: &'a str,
+        graph: &'a NavGraph,
+        nodes: &'a [Node],
+        truth: &'a GroundTruth,
+    ) -> Self {
+        Visited {
+            scan,
+            graph,
+            nodes,
+            truth,
+        }
+    }
+
+    /// The scan.
+    pub fn scan(&self) -> &'a str {
+        self.scan
+    }
+
+    /// The navigation graph.
+    pub fn graph(&self) -> &'a NavGraph {
+        self.graph
+    }
+
+    /// The visited viewpoints.
+    pub fn nodes(&self) -> &'a [Node] {
+        self.nodes
+    }
+
+    /// Whether `node` has been visited.
+    pub fn contains(&self, node: Node) -> bool {
+        self.nodes.contains(&node)
+    }
+
+    /// The real panorama of a visited viewpoint; an error for one not visited, so that no
+    /// source can read ahead by accident.
+    pub fn pano(&self, node: Node) -> Result<&'a SemanticPano> {
+        if !self.contains(node) {
+            return Err(anyhow!(
+                "viewpoint {} has not been visited",
+                self.graph.id(node)
+            ));
+        }
+        self.truth
+            .pano(self.scan, node)
+            .ok_or_else(|| anyhow!("no panorama for {} in {}", self.graph.id(node), self.scan))
+    }
+
+    /// The real features of a visited viewpoint.
+    pub fn features(&self, node: Node) -> Result<Features> {
+        self.pano(node)?;
+        self.truth
+            .features(self.scan, node)
+            .map(Features::from)
+            .ok_or_else(|| anyhow!("no features for {} in {}", self.graph.id(node), self.scan))
+    }
+}
+
+/// What a source imagined at the end of a candidate's unvisited steps.
+#[derive(Clone)]
+pub struct Imagined {
+    /// The observation features.
+    pub features: Features,
+    /// The predicted panorama, for sources whose later predictions build on it.
+    pub pano: Option<Arc<SoftPano>>,
+}
+
+/// A source of observations for unvisited viewpoints.
+pub trait ObservationSource: Sync {
+    /// The observation at the end of `imagined` (unvisited viewpoints following the visited
+    /// ones, the last one observed). `earlier(k)` gives what was imagined at the end of
+    /// `imagined[..k]`, for sources that build on their own predictions.
+    fn imagine(
+        &self,
+        visited: &Visited<'_>,
+        imagined: &[Node],
+        earlier: &dyn Fn(usize) -> Result<Imagined>,
+    ) -> Result<Imagined>;
+}
+
+/// The real panorama of each future viewpoint: the one source that reads the ground truth of
+/// viewpoints not yet visited.
+pub struct GroundTruthSource<'a> {
+    /// The ground truth of every viewpoint.
+    pub truth: &'a GroundTruth,
+}
+
+impl ObservationSource for GroundTruthSource<'_> {
+    fn imagine(
+        &self,
+        visited: &Visited<'_>,
+        imagined: &[Node],
+        _: &dyn Fn(usize) -> Result<Imagined>,
+    ) -> Result<Imagined> {
+        let node = *imagined
+            .last()
+            .ok_or_else(|| anyhow!("nothing to imagine"))?;
+        let scan = visited.scan();
+        let features = self
+            .truth
+            .features(scan, node)
+            .ok_or_else(|| anyhow!("no features for node {node} of {scan}"))?;
+        Ok(Imagined {
+            features: Features::from(features),
+            pano: None,
+        })
+    }
+}
+
+/// The last real panorama, wherever the candidate goes.
+pub struct RepeatedSource;
+
+impl ObservationSource for RepeatedSource {
+    fn imagine(
+        &self,
+        visited: &Visited<'_>,
+        _: &[Node],
+        _: &dyn Fn(usize) -> Result<Imagined>,
+    ) -> Result<Imagined> {
+        let last = *visited
+            .nodes()
+            .last()
+            .ok_or_else(|| anyhow!("no visited viewpoint"))?;
+        Ok(Imagined {
+            features: visited.features(last)?,
+            pano: None,
+        })
+    }
+}
+
+/// A blank panorama: nothing annotated anywhere.
+pub struct BlankSource {
+    features: Features,
+}
+
+impl BlankSource {
+    /// The blank features of `truth`'s panorama size.
+    pub fn new(truth: &GroundTruth) -> Self {
+        let blank = SemanticPano::blank(truth.settings().size);
+        BlankSource {
+            features: Features::from(view_features(&blank, truth.frusta())),
+        }
+    }
+}
+
+impl ObservationSource for BlankSource {
+    fn imagine(
+        &self,
+        _: &Visited<'_>,
+        _: &[Node],
+        _: &dyn Fn(usize) -> Result<Imagined>,
+    ) -> Result<Imagined> {
+        Ok(Imagined {
+            features: self.features.clone(),
+            pano: None,
+        })
+    }
+}
+
+/// The world model's prediction from the real panoramas of the visited viewpoints and its own
+/// earlier predictions along the candidate.
+pub struct PathdreamerSource<'a> {
+    /// The world model.
+    pub model: &'a dyn WorldModel,
+    /// The frustum tables of the panorama size, for the features of predictions.
+    pub truth: &'a GroundTruth,
+}
+
+impl ObservationSource for PathdreamerSource<'_> {
+    fn imagine(
+        &self,
+        visited: &Visited<'_>,
+        imagined: &[Node],
+        earlier: &dyn Fn(usize) -> Result<Imagined>,
+    ) -> Result<Imagined> {
+        let graph = visited.graph();
+        let target = *imagined
+            .last()
+            .ok_or_else(|| anyhow!("nothing to imagine"))?;
+        let mut cloud = PointCloud::new(self.truth.settings().size);
+        let mut seen = Vec::new();
+        for &n in visited.nodes() {
+            if !seen.contains(&n) {
+                cloud.add_observed(graph.position(n), visited.pano(n)?);
+                seen.push(n);
+            }
+        }
+        for (k, &n) in imagined.iter().enumerate().take(imagined.len() - 1) {
+            if let Some(p) = earlier(k + 1)?.pano {
+                cloud.add_predicted(graph.position(n), &p);
+            }
+        }
+        let guidance = cloud.guidance(graph.position(target));
+        let pano = self
+            .model
+            .predict(std::slice::from_ref(&guidance))?
+            .into_iter()
+            .next()
+            .ok_or_else(|| anyhow!("the world model returned no prediction"))?;
+        // The agents and the scorer were trained on one-hot ground-truth panoramas, so they
+        // see the most likely panorama; the soft one goes into the point cloud for later steps.
+        let features = view_features(&pano.argmax(), self.truth.frusta());
+        Ok(Imagined {
+            features: Features::from(features),
+            pano: Some(Arc::new(pano)),
+        })
+    }
+}
+
+/// One decision's observations: real ones for visited viewpoints, the source's for the rest,
+/// each imagined prefix computed once (candidates and beam steps share prefixes).
+pub struct DecisionObservations<'a> {
+    source: &'a dyn ObservationSource,
+    visited: Visited<'a>,
+    cache: Mutex<HashMap<Vec<Node>, Imagined>>,
+    error: Mutex<Option<anyhow::Error>>,
+}
+
+impl<'a> DecisionObservations<'a> {
+    /// Observations for a decision after `visited`.
+    pub fn new(source: &'a dyn ObservationSource, visited: Visited<'a>) -> Self {
+        DecisionObservations {
+            source,
+            visited,
+            cache: Mutex::new(HashMap::new()),
+            error: Mutex::new(None),
+        }
+    }
+
+    /// The features at the end of `path` — the visited viewpoints, then imagined ones. A
+    /// viewpoint that has been visited is observed for real, wherever it appears.
+    pub fn features(&self, path: &[Node]) -> Result<Features> {
+        let last = *path.last().ok_or_else(|| anyhow!("empty path"))?;
+        if self.visited.contains(last) {
+            return self.visited.features(last);
+        }
+        let v = self.visited.nodes().len();
+        let imagined = path
+            .get(v..)
+            .filter(|s| !s.is_empty())
+            .ok_or_else(|| anyhow!("the path does not extend the visited viewpoints"))?;
+        Ok(self.imagined(imagined)?.features)
+    }
+
+    fn imagined(&self, imagined: &[Node]) -> Result<Imagined> {
+        if let Some(hit) = self.lock_cache()?.get(imagined) {
+            return Ok(hit.clone());
+        }
+        let earlier = |k: usize| -> Result<Imagined> {
+            let prefix = &imagined[..k];
+            match prefix.last() {
+                Some(&n) if self.visited.contains(n) => Ok(Imagined {
+                    features: self.visited.features(n)?,
+                    pano: None,
+                }),
+                _ => self.imagined(prefix),
+            }
+        };
+        let value = self.source.imagine(&self.visited, imagined, &earlier)?;
+        self.lock_cache()?.insert(imagined.to_vec(), value.clone());
+        Ok(value)
+    }
+
+    fn lock_cache(&self) -> Result<std::sync::MutexGuard<'_, HashMap<Vec<Node>, Imagined>>> {
+        self.cache
+            .lock()
+            .map_err(|_| anyhow!("the observation cache is poisoned"))
+    }
+
+    /// The proposer's callback: features, with any error kept for [`Self::take_error`]
+    /// (the callback itself cannot fail) and blank features returned meanwhile.
+    pub fn observe(&self, path: &[Node]) -> Features {
+        match self.features(path) {
+            Ok(f) => f,
+            Err(e) => {
+                if let Ok(mut slot) = self.error.lock() {
+                    slot.get_or_insert(e);
+                }
+                Features::from(vec![0.0; r2r::observation::features::FEATURE_DIM])
+            }
+        }
+    }
+
+    /// The first error the callback met, if any.
+    pub fn take_error(&self) -> Option<anyhow::Error> {
+        self.error.lock().ok().and_then(|mut e| e.take())
+    }
+}

@@ -1,0 +1,251 @@
+//! `vln-bench run` and `vln-bench merge` end to end on the real data with the shipped
+//! checkpoints: results as they go, resuming after a kill, shards, thread counts, the test
+//! split's leaderboard file, and bad flags.
+
+mod common;
+
+use std::path::Path;
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use common::{assert_ok, assert_one_line_error, bin, real_data, run, stdout};
+use serde_json::Value;
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 temp path")
+}
+
+/// The models shipped in the repository.
+fn models() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../models")
+        .to_str()
+        .unwrap()
+        .to_string()
+}
+
+fn run_args<'a>(data: &'a str, models: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut v = vec![
+        "--data-dir",
+        data,
+        "run",
+        "--obs",
+        "repeated",
+        "--plan-steps",
+        "2",
+        "--split",
+        "val_unseen",
+        "--limit",
+        "10",
+        "--models",
+        models,
+        "--out",
+        out,
+        "--json",
+    ];
+    v.extend_from_slice(extra);
+    v
+}
+
+/// The episode records of a run directory, sorted by instr_id.
+fn records(dir: &Path) -> Vec<Value> {
+    let text = std::fs::read_to_string(dir.join("episodes.jsonl")).unwrap();
+    let mut v: Vec<Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    v.sort_by(|a, b| a["instr_id"].as_str().cmp(&b["instr_id"].as_str()));
+    v
+}
+
+fn summary(dir: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn a_killed_run_resumes_to_the_same_result_and_threads_do_not_matter() {
+    let data = real_data();
+    let models = models();
+    let tmp = tempfile::tempdir().unwrap();
+    let whole = tmp.path().join("whole");
+    let out = run(&run_args(s(&data), &models, s(&whole), &[]));
+    assert_ok(&out);
+    let printed: Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(printed["episodes"], 10);
+    assert_eq!(printed, summary(&whole));
+
+    // Kill -9 once a few episodes are written, then rerun the same command.
+    let killed = tmp.path().join("killed");
+    let mut child = bin()
+        .args(run_args(s(&data), &models, s(&killed), &[]))
+        .env("RAYON_NUM_THREADS", "1")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    loop {
+        let lines = std::fs::read_to_string(killed.join("episodes.jsonl"))
+            .map(|t| t.lines().count())
+            .unwrap_or(0);
+        if lines >= 3 || t0.elapsed() > Duration::from_secs(300) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let before = std::fs::read_to_string(killed.join("episodes.jsonl"))
+        .unwrap()
+        .lines()
+        .count();
+    assert!(before < 10, "the run finished before it could be killed");
+    let out = run(&run_args(s(&data), &models, s(&killed), &[]));
+    assert_ok(&out);
+    assert_eq!(summary(&killed), summary(&whole));
+    assert_eq!(records(&killed), records(&whole));
+
+    // One thread or two: the same episodes, decisions and scores.
+    let one = tmp.path().join("one");
+    let out = bin()
+        .args(run_args(s(&data), &models, s(&one), &[]))
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap();
+    assert_ok(&out);
+    assert_eq!(records(&one), records(&whole));
+    assert_eq!(summary(&one), summary(&whole));
+
+    // Shards merged equal the whole.
+    let a = tmp.path().join("a");
+    let b = tmp.path().join("b");
+    assert_ok(&run(&run_args(
+        s(&data),
+        &models,
+        s(&a),
+        &["--shard", "1/2"],
+    )));
+    assert_ok(&run(&run_args(
+        s(&data),
+        &models,
+        s(&b),
+        &["--shard", "2/2"],
+    )));
+    let merged = tmp.path().join("merged");
+    let out = run(&["merge", s(&a), s(&b), "--out", s(&merged), "--json"]);
+    assert_ok(&out);
+    assert_eq!(records(&merged), records(&whole));
+    assert_eq!(summary(&merged), summary(&whole));
+    assert_eq!(records(&a).len(), 5);
+
+    // Another configuration in the same directory is refused, not mixed.
+    let mut other = run_args(s(&data), &models, s(&whole), &[]);
+    other[4] = "blank";
+    let line = assert_one_line_error(&run(&other));
+    assert!(
+        line.contains("other settings") && line.contains("obs"),
+        "{line}"
+    );
+}
+
+#[test]
+fn the_test_split_writes_a_leaderboard_file() {
+    let data = real_data();
+    let models = models();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("test");
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "run",
+        "--obs",
+        "blank",
+        "--plan-steps",
+        "1",
+        "--split",
+        "test",
+        "--limit",
+        "3",
+        "--models",
+        &models,
+        "--out",
+        s(&dir),
+    ]);
+    assert_ok(&out);
+    let sub: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("submit_test.json")).unwrap())
+            .unwrap();
+    let entries = sub.as_array().unwrap();
+    assert_eq!(entries.len(), 3);
+    for e in entries {
+        assert!(e["instr_id"].is_string());
+        assert!(e["trajectory"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|s| s.as_array().unwrap().len() == 3));
+    }
+}
+
+#[test]
+fn nonsense_flags_are_one_line_errors() {
+    let data = real_data();
+    let models = models();
+    for args in [
+        vec![
+            "--data-dir",
+            s(&data),
+            "run",
+            "--obs",
+            "dreams",
+            "--plan-steps",
+            "1",
+        ],
+        vec![
+            "--data-dir",
+            s(&data),
+            "run",
+            "--obs",
+            "gt",
+            "--plan-steps",
+            "0",
+        ],
+        vec![
+            "--data-dir",
+            s(&data),
+            "run",
+            "--obs",
+            "gt",
+            "--shard",
+            "3/2",
+        ],
+        vec![
+            "--data-dir",
+            s(&data),
+            "run",
+            "--obs",
+            "gt",
+            "--split",
+            "val_nope",
+            "--models",
+            &models,
+        ],
+        vec![
+            "--data-dir",
+            s(&data),
+            "run",
+            "--obs",
+            "gt",
+            "--models",
+            "/nonexistent/models",
+        ],
+        vec!["merge", "/nonexistent/run", "--out", "/tmp/x"],
+    ] {
+        let out = run(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(
+            !String::from_utf8_lossy(&out.stderr).contains("panicked"),
+            "{args:?}"
+        );
+    }
+}

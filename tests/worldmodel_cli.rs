@@ -1,0 +1,477 @@
+//! End-to-end tests of the world-model commands: `worldmodel eval` (JSON schema, `--paths`,
+//! bad checkpoints), `train structure-gen`, `dream`, `worldmodel bench|diversity|walks` and
+//! `reproduce worldmodel`, on the synthetic world and on the real data.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::{assert_ok, assert_one_line_error, real_data, run, stdout};
+use serde_json::Value;
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// The shipped checkpoint.
+fn shipped() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/structure_gen.safetensors")
+}
+
+/// Writes the synthetic world and trains a tiny Structure Generator on it.
+fn synthetic_with_model(dir: &Path) -> (PathBuf, PathBuf) {
+    let data = dir.join("data");
+    r2r::synthetic::write(&data, 11).unwrap();
+    let ckpt = dir.join("sg.safetensors");
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "train",
+        "structure-gen",
+        "--tf-steps",
+        "3",
+        "--rec-steps",
+        "2",
+        "--batch",
+        "2",
+        "--widths",
+        "4,4,4",
+        "--out",
+        s(&ckpt),
+    ]);
+    assert_ok(&out);
+    (data, ckpt)
+}
+
+fn rows(out: &std::process::Output) -> Vec<Value> {
+    let v: Value = serde_json::from_str(&stdout(out)).expect("JSON");
+    v["rows"].as_array().expect("rows").clone()
+}
+
+fn check_row(r: &Value) {
+    for key in [
+        "model",
+        "context",
+        "step1",
+        "steps1to6",
+        "step1_void",
+        "steps1to6_void",
+        "per_step",
+        "sequences",
+    ] {
+        assert!(r.get(key).is_some(), "{key} missing in {r}");
+    }
+    for step in r["per_step"].as_array().unwrap() {
+        for key in ["step", "miou", "miou_void", "sequences"] {
+            assert!(step.get(key).is_some(), "{key} missing in {step}");
+        }
+    }
+}
+
+#[test]
+fn synthetic_world_trains_evaluates_dreams_and_reproduces() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, ckpt) = synthetic_with_model(dir.path());
+    // The JSON record beside the checkpoint.
+    let record: Value =
+        serde_json::from_str(&std::fs::read_to_string(ckpt.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(record["seed"], 2021);
+    assert!(
+        record["headline"]["recurrent"]["step1"].is_number()
+            || record["headline"]["recurrent"]["step1"].is_null()
+    );
+
+    // Training is deterministic for a seed, whatever the thread count.
+    let again = dir.path().join("again.safetensors");
+    let out = common::bin()
+        .env("RAYON_NUM_THREADS", "1")
+        .args([
+            "--data-dir",
+            s(&data),
+            "train",
+            "structure-gen",
+            "--tf-steps",
+            "3",
+            "--rec-steps",
+            "2",
+            "--batch",
+            "2",
+            "--widths",
+            "4,4,4",
+            "--out",
+            s(&again),
+            "--no-eval",
+        ])
+        .output()
+        .unwrap();
+    assert_ok(&out);
+    assert_eq!(
+        std::fs::read(&ckpt).unwrap(),
+        std::fs::read(&again).unwrap()
+    );
+
+    // eval --json for every model, two contexts.
+    for model in ["guidance", "nn", "sg", "sg-tf"] {
+        let out = run(&[
+            "--data-dir",
+            s(&data),
+            "worldmodel",
+            "eval",
+            "--split",
+            "val_unseen",
+            "--model",
+            model,
+            "--context",
+            "1,2",
+            "--checkpoint",
+            s(&ckpt),
+            "--json",
+        ]);
+        assert_ok(&out);
+        let rows = rows(&out);
+        assert_eq!(rows.len(), 2);
+        for r in &rows {
+            check_row(r);
+        }
+        assert_eq!(rows[1]["context"], 2);
+    }
+    // A panorama re-projected to its own viewpoint is its own guidance: along a path that
+    // stays where it is, the guidance alone is perfect.
+    let graph =
+        r2r::connectivity::load_graph(&r2r::DataDir::open(&data).unwrap(), "synthA").unwrap();
+    let (a, b) = (
+        graph.id(0).to_string(),
+        graph.id(graph.neighbors(0)[0]).to_string(),
+    );
+    let paths = dir.path().join("paths.json");
+    std::fs::write(
+        &paths,
+        serde_json::json!([{"scan": "synthA", "path": [a, a]}]).to_string(),
+    )
+    .unwrap();
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "worldmodel",
+        "eval",
+        "--paths",
+        s(&paths),
+        "--model",
+        "guidance",
+        "--context",
+        "1",
+        "--json",
+    ]);
+    assert_ok(&out);
+    let r = &rows(&out)[0];
+    assert_eq!(r["sequences"], 1);
+    assert_eq!(r["step1"].as_f64(), Some(100.0), "{r}");
+    assert_eq!(r["step1_void"].as_f64(), Some(100.0), "{r}");
+
+    // dream writes one strip per predicted step.
+    let strips = dir.path().join("dream");
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "dream",
+        "--scan",
+        "synthA",
+        "--path",
+        &format!("{a},{b},{a}"),
+        "--context",
+        "1",
+        "--samples",
+        "2",
+        "--out",
+        s(&strips),
+        "--checkpoint",
+        s(&ckpt),
+        "--width",
+        "128",
+    ]);
+    assert_ok(&out);
+    for k in [1, 2] {
+        let img = image::open(strips.join(format!("step{k}.png"))).unwrap();
+        assert!(img.width() >= 128 && img.height() > 5 * 64);
+    }
+
+    // diversity, bench and walks run.
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "worldmodel",
+        "diversity",
+        "--checkpoint",
+        s(&ckpt),
+        "--samples",
+        "1,2",
+        "--json",
+    ]);
+    assert_ok(&out);
+    let d: Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(d["best_of"].as_array().unwrap().len(), 2);
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "worldmodel",
+        "bench",
+        "--checkpoint",
+        s(&ckpt),
+        "--seconds",
+        "0.05",
+        "--json",
+    ]);
+    assert_ok(&out);
+    let b: Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert!(b["matmul_peak_gflops"].as_f64().unwrap() > 0.0);
+    assert_eq!(b["throughput"].as_array().unwrap().len(), 6);
+    let walks = dir.path().join("walks.json");
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "worldmodel",
+        "walks",
+        "--split",
+        "test",
+        "--count",
+        "5",
+        "--out",
+        s(&walks),
+    ]);
+    assert_ok(&out);
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "worldmodel",
+        "eval",
+        "--paths",
+        s(&walks),
+        "--model",
+        "nn",
+        "--context",
+        "1",
+        "--json",
+    ]);
+    assert_ok(&out);
+    assert_eq!(rows(&out)[0]["sequences"], 5);
+
+    // reproduce writes every table.
+    let results = dir.path().join("results");
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "reproduce",
+        "worldmodel",
+        "--checkpoint",
+        s(&ckpt),
+        "--out-dir",
+        s(&results),
+        "--test-walks",
+        "4",
+    ]);
+    assert_ok(&out);
+    for split in ["val_seen", "val_unseen", "test_walks"] {
+        for ext in ["md", "csv", "json", "png"] {
+            assert!(
+                results.join(format!("worldmodel_{split}.{ext}")).is_file(),
+                "{split}.{ext}"
+            );
+        }
+    }
+    let v: Value = serde_json::from_str(
+        &std::fs::read_to_string(results.join("worldmodel_val_unseen.json")).unwrap(),
+    )
+    .unwrap();
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 12);
+    let names: Vec<&str> = rows.iter().map(|r| r["model"].as_str().unwrap()).collect();
+    for name in [
+        "Guidance only",
+        "Nearest Neighbor",
+        "Structure Generator (teacher forcing)",
+        "Structure Generator (recurrent)",
+    ] {
+        assert_eq!(names.iter().filter(|n| **n == name).count(), 3, "{name}");
+    }
+    rows.iter().for_each(check_row);
+    let md = std::fs::read_to_string(results.join("worldmodel_val_unseen.md")).unwrap();
+    assert!(
+        md.contains("| Nearest Neighbor | 1 |") && md.contains("59.1"),
+        "{md}"
+    );
+    assert!(results.join("worldmodel_diversity.json").is_file());
+}
+
+#[test]
+fn bad_checkpoints_and_paths_are_one_line_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    r2r::synthetic::write(&data, 3).unwrap();
+    // A truncated checkpoint.
+    let bad = dir.path().join("broken.safetensors");
+    std::fs::write(&bad, b"\x10\x00\x00\x00\x00\x00\x00\x00{\"a\":").unwrap();
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "worldmodel",
+        "eval",
+        "--split",
+        "val_unseen",
+        "--model",
+        "sg",
+        "--checkpoint",
+        s(&bad),
+    ]);
+    let line = assert_one_line_error(&out);
+    assert!(line.contains("broken.safetensors"), "{line}");
+    // A missing one.
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "dream",
+        "--scan",
+        "synthA",
+        "--path",
+        "a,b",
+        "--out",
+        s(dir.path()),
+        "--checkpoint",
+        s(&dir.path().join("none.safetensors")),
+    ]);
+    let line = assert_one_line_error(&out);
+    assert!(line.contains("none.safetensors"), "{line}");
+    // A checkpoint of something else (the ground-truth cache format is safetensors too).
+    let other = dir.path().join("other.safetensors");
+    std::fs::write(&other, b"\x02\x00\x00\x00\x00\x00\x00\x00{}").unwrap();
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "worldmodel",
+        "bench",
+        "--checkpoint",
+        s(&other),
+    ]);
+    let line = assert_one_line_error(&out);
+    assert!(line.contains("other.safetensors"), "{line}");
+    // Paths naming an unknown viewpoint, or not R2R format.
+    let paths = dir.path().join("paths.json");
+    std::fs::write(&paths, r#"[{"scan": "synthA", "path": ["nope"]}]"#).unwrap();
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "worldmodel",
+        "eval",
+        "--paths",
+        s(&paths),
+        "--model",
+        "guidance",
+    ]);
+    let line = assert_one_line_error(&out);
+    assert!(
+        line.contains("paths.json") && line.contains("nope"),
+        "{line}"
+    );
+    std::fs::write(&paths, r#"{"scan": 1}"#).unwrap();
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "worldmodel",
+        "eval",
+        "--paths",
+        s(&paths),
+        "--model",
+        "guidance",
+    ]);
+    assert!(assert_one_line_error(&out).contains("paths.json"));
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "worldmodel",
+        "eval",
+        "--split",
+        "test",
+        "--model",
+        "guidance",
+    ]);
+    assert!(assert_one_line_error(&out).contains("--paths"));
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "worldmodel",
+        "eval",
+        "--split",
+        "val_seen",
+        "--model",
+        "guidance",
+        "--context",
+        "0",
+    ]);
+    assert_one_line_error(&out);
+}
+
+/// The real data: `--paths` with an R2R-format file holding only scan and path, the JSON
+/// schema, and (with the shipped checkpoint) the Structure Generator ahead of the baselines
+/// on those paths.
+#[test]
+fn real_data_paths_file_and_shipped_checkpoint() {
+    let data = real_data();
+    let dir = tempfile::tempdir().unwrap();
+    let split: Value = serde_json::from_str(
+        &std::fs::read_to_string(data.join("R2R/R2R_val_unseen.json")).unwrap(),
+    )
+    .unwrap();
+    let subset: Vec<Value> = split
+        .as_array()
+        .unwrap()
+        .iter()
+        .step_by(8)
+        .map(|p| serde_json::json!({"scan": p["scan"], "path": p["path"]}))
+        .collect();
+    let paths = dir.path().join("paths.json");
+    std::fs::write(&paths, serde_json::to_string(&subset).unwrap()).unwrap();
+    let eval = |model: &str| {
+        let out = run(&[
+            "--data-dir",
+            s(&data),
+            "worldmodel",
+            "eval",
+            "--paths",
+            s(&paths),
+            "--model",
+            model,
+            "--context",
+            "1",
+            "--checkpoint",
+            s(&shipped()),
+            "--json",
+        ]);
+        assert_ok(&out);
+        let r = rows(&out).remove(0);
+        check_row(&r);
+        assert_eq!(r["sequences"].as_u64(), Some(subset.len() as u64));
+        r
+    };
+    let guidance = eval("guidance");
+    let nn = eval("nn");
+    assert!(guidance["step1"].as_f64().unwrap() > 10.0, "{guidance}");
+    if shipped().is_file() {
+        // One step ahead the shipped model fills guidance holes better than either baseline.
+        // Over 1–6 steps it is level with guidance alone (results/worldmodel_val_unseen.md),
+        // so the test holds it to the nearest-neighbour fill there.
+        let sg = eval("sg");
+        let best = guidance["step1"]
+            .as_f64()
+            .unwrap()
+            .max(nn["step1"].as_f64().unwrap());
+        assert!(
+            sg["step1"].as_f64().unwrap() > best,
+            "step1: {sg} vs {best}"
+        );
+        let nn6 = nn["steps1to6"].as_f64().unwrap();
+        assert!(
+            sg["steps1to6"].as_f64().unwrap() > nn6,
+            "steps1to6: {sg} vs {nn6}"
+        );
+    }
+}
