@@ -36,6 +36,23 @@ pub const DEFAULT_BEAM: usize = 8;
 /// R2R's usual move limit.
 pub const MAX_MOVES: usize = 15;
 
+/// The default weight of the follower's log-probability in the planner's ranking. Chosen on
+/// the first 200 val_seen instructions (mean SR of gt, repeated and blank at 1 and 3 plan
+/// steps: 28.3 at weight 0, 38.1 at 0.5, 39.1 at 1, 39.4 at 2); without it a one-step
+/// look-ahead ranks single moves by the compatibility model alone and falls far below the
+/// greedy follower (18.0 vs 35.0 SR for gt at 1 step).
+pub const DEFAULT_FOLLOWER_WEIGHT: f64 = 1.0;
+
+/// The planner's default search for a horizon of `plan_steps`.
+pub fn default_plan(plan_steps: usize) -> PlanSettings {
+    PlanSettings {
+        plan_steps,
+        beam: DEFAULT_BEAM,
+        max_moves: MAX_MOVES,
+        follower_weight: DEFAULT_FOLLOWER_WEIGHT,
+    }
+}
+
 /// What determines a run's results: a journal written with another config is not resumed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunConfig {

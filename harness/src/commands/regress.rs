@@ -9,8 +9,8 @@ use anyhow::{bail, Context, Result};
 use r2r::Split;
 
 use super::Globals;
-use crate::experiment::{seconds, Experiment, DEFAULT_BEAM, MAX_MOVES};
-use crate::planner::{ObsKind, PlanSettings};
+use crate::experiment::{default_plan, seconds, Experiment};
+use crate::planner::ObsKind;
 use crate::runs::record::EpisodeRecord;
 use crate::runs::shard::Shard;
 
@@ -47,11 +47,7 @@ pub fn run(g: &Globals, args: RegressArgs) -> Result<()> {
     let scratch = tempfile_dir()?;
     let mut changed = Vec::new();
     for (obs, h) in cells() {
-        let plan = PlanSettings {
-            plan_steps: h,
-            beam: DEFAULT_BEAM,
-            max_moves: MAX_MOVES,
-        };
+        let plan = default_plan(h);
         let config = exp.config(obs, plan, Shard::ALL);
         let name = format!("{}-h{h}", obs.name());
         let records = exp.run_cell(&config, &episodes, &scratch.join(&name), &name)?;

@@ -8,7 +8,9 @@ use r2r::submission::{write_predictions, Prediction};
 use r2r::Split;
 
 use super::Globals;
-use crate::experiment::{default_dir, seconds, summarize, Experiment, DEFAULT_BEAM, MAX_MOVES};
+use crate::experiment::{
+    default_dir, seconds, summarize, Experiment, DEFAULT_BEAM, DEFAULT_FOLLOWER_WEIGHT, MAX_MOVES,
+};
 use crate::planner::{ObsKind, PlanSettings};
 use crate::report::{print_summary, Format};
 use crate::runs::record::EpisodeRecord;
@@ -47,6 +49,9 @@ pub struct RunArgs {
     /// Candidates the follower proposes at each decision
     #[arg(long, default_value_t = DEFAULT_BEAM)]
     beam: usize,
+    /// Weight of the follower's log-probability beside the compatibility score in the ranking
+    #[arg(long, default_value_t = DEFAULT_FOLLOWER_WEIGHT)]
+    follower_weight: f64,
     /// Directory of the checkpoints
     #[arg(long, default_value = "models")]
     models: PathBuf,
@@ -58,12 +63,16 @@ pub fn run(g: &Globals, args: RunArgs) -> Result<()> {
     if args.beam == 0 {
         bail!("--beam must be at least 1");
     }
+    if !args.follower_weight.is_finite() || args.follower_weight < 0.0 {
+        bail!("--follower-weight must be a finite number >= 0");
+    }
     let data = g.data()?;
     let exp = Experiment::load(&data, split, &args.models, args.obs == ObsKind::Pathdreamer)?;
     let plan = PlanSettings {
         plan_steps: usize::from(args.plan_steps),
         beam: args.beam,
         max_moves: MAX_MOVES,
+        follower_weight: args.follower_weight,
     };
     let config = exp.config(args.obs, plan, args.shard);
     let dir = args

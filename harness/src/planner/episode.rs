@@ -13,7 +13,7 @@ use super::sources::{DecisionObservations, ObservationSource, Visited};
 use crate::runs::record::{CandidateRecord, DecisionRecord, EpisodeRecord};
 
 /// How the planner searches.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PlanSettings {
     /// Moves of look-ahead per candidate (the paper's "plan steps").
     pub plan_steps: usize,
@@ -21,6 +21,10 @@ pub struct PlanSettings {
     pub beam: usize,
     /// Most moves in an episode (R2R's usual limit).
     pub max_moves: usize,
+    /// Candidates are ranked by compatibility score + this × the follower's log-probability
+    /// (as speaker–follower pragmatic inference combines its two models): the
+    /// compatibility model judges whole trajectories, the follower the next move.
+    pub follower_weight: f64,
 }
 
 /// Runs the planner on one episode (`gold`: the split has gold paths to score against): at each decision the follower proposes candidates, the
@@ -78,10 +82,15 @@ pub fn plan_episode(
             .map(|(nodes, features)| TrajectoryInput { nodes, features })
             .collect();
         let scores = scorer.score(&text, graph, &inputs)?;
-        let best = scores
+        let ranking: Vec<f64> = scores
+            .iter()
+            .zip(&candidates)
+            .map(|(&s, c)| f64::from(s) + settings.follower_weight * c.log_prob)
+            .collect();
+        let best = ranking
             .iter()
             .enumerate()
-            .fold(None::<(usize, f32)>, |best, (i, &s)| match best {
+            .fold(None::<(usize, f64)>, |best, (i, &s)| match best {
                 Some((_, b)) if s <= b => best,
                 _ => Some((i, s)),
             })
@@ -91,12 +100,13 @@ pub fn plan_episode(
             at: graph.id(*visited.last().unwrap_or(&start)).to_string(),
             candidates: candidates
                 .iter()
-                .zip(&scores)
-                .map(|(c, &s)| CandidateRecord {
+                .zip(scores.iter().zip(&ranking))
+                .map(|(c, (&s, &r))| CandidateRecord {
                     path: c.steps.iter().map(|&n| graph.id(n).to_string()).collect(),
                     stops: c.stops,
                     log_prob: c.log_prob,
                     score: f64::from(s),
+                    rank_score: r,
                 })
                 .collect(),
             chosen: best,

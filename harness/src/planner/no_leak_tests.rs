@@ -48,6 +48,7 @@ fn plan(exp: &Experiment, truth: &GroundTruth, kind: ObsKind, index: usize) -> E
         plan_steps: 2,
         beam: 4,
         max_moves: 15,
+        follower_weight: 1.0,
     };
     let src = source(exp, truth, kind);
     plan_episode(

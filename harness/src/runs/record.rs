@@ -16,6 +16,8 @@ pub struct CandidateRecord {
     pub log_prob: f64,
     /// The scorer's score (the proposer's log-probability when nothing else ranks).
     pub score: f64,
+    /// What the candidates were ranked by: `score` + the follower weight × `log_prob`.
+    pub rank_score: f64,
 }
 
 /// One decision of the agent.

@@ -8,14 +8,16 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use r2r::metrics::Summary;
 use r2r::Split;
 use serde::Serialize;
 
 use crate::bootstrap::{interval95, PathSums};
 use crate::commands::Globals;
-use crate::experiment::{default_dir, seconds, summarize, Experiment, DEFAULT_BEAM, MAX_MOVES};
-use crate::planner::{ObsKind, PlanSettings};
+use crate::experiment::{
+    default_dir, default_plan, seconds, summarize, Experiment, DEFAULT_BEAM,
+    DEFAULT_FOLLOWER_WEIGHT, MAX_MOVES,
+};
+use crate::planner::ObsKind;
 use crate::plot::{color, line_plot, Series};
 use crate::runs::record::EpisodeRecord;
 use crate::runs::shard::Shard;
@@ -98,6 +100,13 @@ struct Table {
     gt_minus_repeated: Vec<Difference>,
     split: String,
     resamples: usize,
+    /// The follower's beam width (candidates per decision) and the move limit.
+    beam: usize,
+    max_moves: usize,
+    /// The weight of the follower's log-probability in the ranking.
+    follower_weight: f64,
+    /// sha256 of every checkpoint used.
+    models: BTreeMap<String, String>,
 }
 
 pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
@@ -117,11 +126,7 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
     let n_base = runs.len();
     for h in 1..=3 {
         for obs in ObsKind::ALL {
-            let plan = PlanSettings {
-                plan_steps: h,
-                beam: DEFAULT_BEAM,
-                max_moves: MAX_MOVES,
-            };
+            let plan = default_plan(h);
             let config = exp.config(obs, plan, Shard::ALL);
             let dir = default_dir(split, obs, h, Shard::ALL);
             let label = format!("{} h={h}", obs.name());
@@ -212,6 +217,10 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
         wall_seconds: seconds(start),
         split: split.to_string(),
         resamples: RESAMPLES,
+        beam: DEFAULT_BEAM,
+        max_moves: MAX_MOVES,
+        follower_weight: DEFAULT_FOLLOWER_WEIGHT,
+        models: exp.models.fingerprints(true),
     };
     write_tables(&args.out, split, &table)?;
     println!(
@@ -293,10 +302,20 @@ fn write_tables(dir: &std::path::Path, split: Split, t: &Table) -> Result<()> {
          Produced by `vln-bench reproduce vln --split {split}`. Ours: SR with a 95% paired-bootstrap \
          interval over R2R paths ({} resamples). Paper: Koh et al., ICCV 2021, Table 3 (RGB \
          panoramas; ours are semantic panoramas from REVERIE's object annotations, so absolute \
-         numbers are not comparable — the ordering and the margins are).\n\n\
+         numbers are not comparable — the ordering and the margins are). Each decision ranks \
+         the follower's {} beam candidates (\"stop now\" included) by compatibility score + {} × \
+         the follower's log-probability; at most {} moves. Checkpoints (sha256): {}.\n\n\
          | Observations | Plan steps | NE | SR (95% CI) | SPL | nDTW | sDTW | paper NE | paper SR | paper SPL | paper nDTW | paper sDTW |\n\
          |---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
-        t.resamples
+        t.resamples,
+        t.beam,
+        t.follower_weight,
+        t.max_moves,
+        t.models
+            .iter()
+            .map(|(k, v)| format!("`{k}` {}", v.get(..12).unwrap_or(v)))
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     for c in &t.baselines {
         md.push_str(&format!(
@@ -399,6 +418,5 @@ fn write_tables(dir: &std::path::Path, split: Split, t: &Table) -> Result<()> {
     let png = dir.join(format!("vln_{split}.png"));
     img.save(&png)
         .with_context(|| format!("cannot write {}", png.display()))?;
-    let _ = Summary::of([]);
     Ok(())
 }
