@@ -7,7 +7,6 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use r2r::categories::Categories;
 use r2r::connectivity::load_graphs;
 use r2r::metrics::Summary;
 use r2r::observation::store::{GroundTruth, ObsSettings};
@@ -95,8 +94,7 @@ impl Experiment {
     ) -> Result<Self> {
         let dataset = Dataset::load(data, split)?;
         let graphs = load_graphs(data, &dataset.scans())?;
-        let categories = Categories::load(data)?;
-        let truth = GroundTruth::build(data, &categories, ObsSettings::default())?;
+        let truth = GroundTruth::load_default(data)?;
         let models = Models::load(models_dir, world_model)?;
         Ok(Experiment {
             dataset,

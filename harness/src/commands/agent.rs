@@ -11,12 +11,11 @@ use agents::tokenizer::InstructionTokenizer;
 use agents::trajectory::to_prediction;
 use agents::{trivial, EpisodeState, Features, Follower};
 use anyhow::{bail, Context, Result};
-use r2r::categories::Categories;
 use r2r::connectivity::load_graphs;
 use r2r::metrics::{collapse, score, EpisodeMetrics, Summary};
 use r2r::observation::features::view_features;
 use r2r::observation::pano::{Frusta, PanoSize, SemanticPano};
-use r2r::observation::store::{default_cache_dir, GroundTruth, ObsSettings};
+use r2r::observation::store::GroundTruth;
 use r2r::submission::write_predictions;
 use r2r::{DataDir, Dataset, NavGraph, Node, Split};
 use rayon::prelude::*;
@@ -153,16 +152,7 @@ impl Observations {
     /// Builds (or reads from `$VLN_BENCH_CACHE`) what `kind` needs.
     pub fn load(data: &DataDir, kind: ObsKind) -> Result<Self> {
         Ok(match kind {
-            ObsKind::Gt => {
-                let categories = Categories::load(data)?;
-                let (gt, _) = GroundTruth::load_or_build(
-                    data,
-                    &categories,
-                    ObsSettings::default(),
-                    default_cache_dir().as_deref(),
-                )?;
-                Observations::Gt(Box::new(gt))
-            }
+            ObsKind::Gt => Observations::Gt(Box::new(GroundTruth::load_default(data)?)),
             ObsKind::Blank => Observations::Blank(blank_features()),
         })
     }

@@ -11,9 +11,8 @@ use compat_model::distractors::{DistractorSet, DEFAULT_COUNT, DEFAULT_SEED};
 use compat_model::eval::evaluate;
 use compat_model::{CompatModel, Features, ObsKind, Observations, Scorer, TrajectoryInput};
 use indicatif::{ProgressBar, ProgressStyle};
-use r2r::categories::Categories;
 use r2r::connectivity::load_graphs;
-use r2r::observation::store::{default_cache_dir, GroundTruth, ObsSettings};
+use r2r::observation::store::GroundTruth;
 use r2r::{DataDir, Dataset, NavGraph, Split};
 use serde::Serialize;
 
@@ -148,16 +147,7 @@ pub fn observations(
 ) -> Result<Observations> {
     Ok(match kind {
         ObsKind::Blank => Observations::blank(),
-        ObsKind::Gt => {
-            let categories = Categories::load(data)?;
-            let (gt, _) = GroundTruth::load_or_build(
-                data,
-                &categories,
-                ObsSettings::default(),
-                default_cache_dir().as_deref(),
-            )?;
-            Observations::ground_truth(&gt, graphs)?
-        }
+        ObsKind::Gt => Observations::ground_truth(&GroundTruth::load_default(data)?, graphs)?,
     })
 }
 

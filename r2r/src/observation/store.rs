@@ -101,6 +101,16 @@ impl GroundTruth {
         }
     }
 
+    /// The ground truth with the default settings, through the cache in
+    /// `$VLN_BENCH_CACHE` when it is set: what every command that observes uses.
+    pub fn load_default(data: &DataDir) -> Result<Self> {
+        let categories = Categories::load(data)?;
+        let cache = default_cache_dir();
+        let (gt, _) =
+            Self::load_or_build(data, &categories, ObsSettings::default(), cache.as_deref())?;
+        Ok(gt)
+    }
+
     /// Reads the cache file for these settings and data from `cache_dir`, or builds the
     /// ground truth and writes it there.
     pub fn load_or_build(
