@@ -16,6 +16,8 @@ pub struct Series {
     pub points: Vec<(f64, f64)>,
     /// Optional (low, high) interval at each point, drawn as an error bar.
     pub intervals: Option<Vec<(f64, f64)>>,
+    /// Drawn dashed (a variant of another series of the same colour).
+    pub dashed: bool,
 }
 
 /// A distinct colour for series `i`.
@@ -127,6 +129,7 @@ pub fn line_plot(
                 (px(w[0].0), py(w[0].1)),
                 (px(w[1].0), py(w[1].1)),
                 c,
+                s.dashed,
             );
         }
         for (k, &(x, y)) in s.points.iter().enumerate() {
@@ -140,13 +143,31 @@ pub fn line_plot(
                 c,
             );
             if let Some((lo, hi)) = s.intervals.as_ref().and_then(|iv| iv.get(k)) {
-                line(&mut img, (px(x), py(*lo)), (px(x), py(*hi)), c);
-                line(&mut img, (px(x) - 3.0, py(*lo)), (px(x) + 3.0, py(*lo)), c);
-                line(&mut img, (px(x) - 3.0, py(*hi)), (px(x) + 3.0, py(*hi)), c);
+                line(&mut img, (px(x), py(*lo)), (px(x), py(*hi)), c, false);
+                line(
+                    &mut img,
+                    (px(x) - 3.0, py(*lo)),
+                    (px(x) + 3.0, py(*lo)),
+                    c,
+                    false,
+                );
+                line(
+                    &mut img,
+                    (px(x) - 3.0, py(*hi)),
+                    (px(x) + 3.0, py(*hi)),
+                    c,
+                    false,
+                );
             }
         }
         let ly = TOP + 6 + 14 * i as u32;
-        fill(&mut img, W - RIGHT + 10, ly, 12, 3, c);
+        if s.dashed {
+            for k in 0..3 {
+                fill(&mut img, W - RIGHT + 10 + 5 * k, ly, 3, 3, c);
+            }
+        } else {
+            fill(&mut img, W - RIGHT + 10, ly, 12, 3, c);
+        }
         text(&mut img, W - RIGHT + 26, ly.saturating_sub(3), &s.name, INK);
     }
     img
@@ -162,9 +183,12 @@ fn nice_step(raw: f64) -> f64 {
         .unwrap_or(10.0 * p)
 }
 
-fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: Rgb<u8>) {
+fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: Rgb<u8>, dashed: bool) {
     let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
     for i in 0..=n {
+        if dashed && (i / 3) % 2 == 1 {
+            continue;
+        }
         let t = i as f64 / n as f64;
         let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
         if x >= 0.0 && y >= 0.0 {
@@ -184,6 +208,7 @@ mod tests {
             color: color(0),
             points: vec![(1.0, 40.0), (2.0, 50.0), (3.0, 55.0)],
             intervals: Some(vec![(38.0, 42.0), (48.0, 52.0), (53.0, 57.0)]),
+            dashed: false,
         }];
         let img = line_plot("SR", "plan steps", "SR (%)", &s, &[1.0, 2.0, 3.0]);
         let coloured = img.pixels().filter(|p| p.0 == color(0)).count();

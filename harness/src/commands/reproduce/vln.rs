@@ -405,6 +405,7 @@ fn write_tables(dir: &std::path::Path, split: Split, t: &Table) -> Result<()> {
                         .map(|c| (100.0 * c.sr_ci[0], 100.0 * c.sr_ci[1]))
                         .collect(),
                 ),
+                dashed: false,
             }
         })
         .collect();

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Result;
-use image::{Rgb, RgbImage};
+use image::RgbImage;
 use r2r::{Dataset, Split};
 use worldmodel::eval::{random_walk_paths, Row};
 use worldmodel::{Stage, StructureGenerator};
@@ -16,7 +16,7 @@ use crate::commands::worldmodel::{
     ModelChoice, World, DEFAULT_CHECKPOINT,
 };
 use crate::commands::Globals;
-use crate::render::{fill, put, text};
+use crate::plot::{color, line_plot, Series};
 
 /// Arguments of `vln-bench reproduce worldmodel`.
 #[derive(Debug, clap::Args)]
@@ -219,146 +219,36 @@ fn title_short(stem: &str) -> String {
     )
 }
 
-const PW: u32 = 760;
-const PH: u32 = 440;
-const LEFT: u32 = 50;
-const TOP: u32 = 30;
-const PLOT_W: u32 = 440;
-const PLOT_H: u32 = 350;
-const INK: Rgb<u8> = Rgb([30, 30, 30]);
-const GRID: Rgb<u8> = Rgb([225, 225, 225]);
-const COLORS: [[u8; 3]; 4] = [
-    [127, 127, 127],
-    [255, 127, 14],
-    [31, 119, 180],
-    [214, 39, 40],
-];
-
-/// mIOU against step: one colour per model, solid for context 1, thinner dotted for 2 and 3.
+/// mIOU against step: one colour per model, solid for context 1, dashed for 2 and 3.
 fn plot(title: String, rows: &[Row]) -> RgbImage {
-    let mut img = RgbImage::from_pixel(PW, PH, Rgb([255, 255, 255]));
-    let steps = rows
+    let steps = rows.iter().map(|r| r.per_step.len()).max().unwrap_or(1);
+    let series: Vec<Series> = rows
         .iter()
-        .map(|r| r.per_step.len())
-        .max()
-        .unwrap_or(1)
-        .max(2);
-    let ymax = rows
-        .iter()
-        .flat_map(|r| r.per_step.iter().filter_map(|p| p.miou))
-        .fold(10.0f64, f64::max);
-    let ymax = (ymax / 10.0).ceil() * 10.0;
-    let px = |s: f64| LEFT as f64 + (s - 1.0) / (steps as f64 - 1.0) * PLOT_W as f64;
-    let py = |v: f64| TOP as f64 + (1.0 - v / ymax) * PLOT_H as f64;
-    text(&mut img, LEFT, 8, &title, INK);
-    let mut v = 0.0;
-    while v <= ymax + 1e-9 {
-        let y = py(v).round() as u32;
-        fill(&mut img, LEFT, y, PLOT_W, 1, GRID);
-        let label = format!("{v:.0}");
-        text(
-            &mut img,
-            LEFT.saturating_sub(8 * label.len() as u32 + 4),
-            y.saturating_sub(4),
-            &label,
-            INK,
-        );
-        v += 10.0;
-    }
-    fill(&mut img, LEFT, TOP, 1, PLOT_H, INK);
-    fill(&mut img, LEFT, TOP + PLOT_H, PLOT_W, 1, INK);
-    for s in 1..=steps {
-        let x = px(s as f64).round() as u32;
-        fill(&mut img, x, TOP + PLOT_H, 1, 5, INK);
-        text(
-            &mut img,
-            x.saturating_sub(4),
-            TOP + PLOT_H + 8,
-            &s.to_string(),
-            INK,
-        );
-    }
-    text(
-        &mut img,
-        LEFT + PLOT_W / 2 - 16,
-        TOP + PLOT_H + 22,
-        "step",
-        INK,
-    );
-    let mut legend_y = TOP + 4;
-    for r in rows {
-        let mi = ModelChoice::ALL
-            .iter()
-            .position(|m| m.display() == r.model)
-            .unwrap_or(0);
-        let c = Rgb(COLORS[mi % COLORS.len()]);
-        let pts: Vec<(f64, f64)> = r
-            .per_step
-            .iter()
-            .filter_map(|p| p.miou.map(|m| (p.step as f64, m)))
-            .collect();
-        let dotted = r.context > 1;
-        for w in pts.windows(2) {
-            line(
-                &mut img,
-                (px(w[0].0), py(w[0].1)),
-                (px(w[1].0), py(w[1].1)),
-                c,
-                dotted,
-                !dotted,
-            );
-        }
-        for &(s, m) in &pts {
-            let (x, y) = (px(s).round() as u32, py(m).round() as u32);
-            let half = if dotted { 1 } else { 2 };
-            fill(
-                &mut img,
-                x.saturating_sub(half),
-                y.saturating_sub(half),
-                2 * half + 1,
-                2 * half + 1,
-                c,
-            );
-        }
-        let lx = LEFT + PLOT_W + 16;
-        if dotted {
-            for k in 0..6 {
-                fill(&mut img, lx + 4 * k, legend_y + 3, 2, 2, c);
+        .map(|r| {
+            let model = ModelChoice::ALL
+                .iter()
+                .position(|m| m.display() == r.model)
+                .unwrap_or(0);
+            let short = r
+                .model
+                .replace("Structure Generator", "SG")
+                .replace("(teacher forcing)", "TF")
+                .replace("(recurrent)", "rec.")
+                .replace("Guidance only", "Guidance")
+                .replace("Nearest Neighbor", "NN");
+            Series {
+                name: format!("{short}, ctx {}", r.context),
+                color: color(model),
+                points: r
+                    .per_step
+                    .iter()
+                    .filter_map(|p| p.miou.map(|m| (p.step as f64, m)))
+                    .collect(),
+                intervals: None,
+                dashed: r.context > 1,
             }
-        } else {
-            fill(&mut img, lx, legend_y + 2, 22, 3, c);
-        }
-        let name = r
-            .model
-            .replace("Structure Generator", "SG")
-            .replace("teacher forcing", "teacher f.");
-        text(
-            &mut img,
-            lx + 28,
-            legend_y,
-            &format!("{name}, ctx {}", r.context),
-            INK,
-        );
-        legend_y += 13;
-    }
-    img
-}
-
-fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: Rgb<u8>, dotted: bool, thick: bool) {
-    let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
-    for i in 0..=n {
-        if dotted && (i / 3) % 2 == 1 {
-            continue;
-        }
-        let t = i as f64 / n as f64;
-        let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
-        if x >= 0.0 && y >= 0.0 {
-            let (x, y) = (x.round() as u32, y.round() as u32);
-            put(img, x, y, c);
-            if thick {
-                put(img, x, y + 1, c);
-                put(img, x + 1, y, c);
-            }
-        }
-    }
+        })
+        .collect();
+    let ticks: Vec<f64> = (1..=steps).map(|s| s as f64).collect();
+    line_plot(&title, "step", "mIOU (%)", &series, &ticks)
 }
