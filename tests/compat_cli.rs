@@ -230,7 +230,7 @@ fn bad_checkpoints_tokenizers_and_flags_are_one_line_errors() {
 }
 
 /// The shipped checkpoint on the real data (acceptance 1 and 2). The issue asks for
-/// progress consistency >= 0.65; the shipped model reaches 0.586, so this guards that level
+/// progress consistency >= 0.65; the shipped model reaches 0.637, so this guards 0.62
 /// until a better checkpoint lands.
 #[test]
 fn shipped_checkpoint_meets_the_val_unseen_thresholds_and_observations_help() {
@@ -263,7 +263,7 @@ fn shipped_checkpoint_meets_the_val_unseen_thresholds_and_observations_help() {
     assert_eq!(gt["instructions"], 2349);
     assert!(num(&gt, "auc") >= 0.80, "{gt}");
     assert!(num(&gt, "r_at_1") >= 0.25, "{gt}");
-    assert!(num(&gt, "progress_consistency") >= 0.55, "{gt}");
+    assert!(num(&gt, "progress_consistency") >= 0.62, "{gt}");
     assert!(
         num(&gt, "r_at_1") > num(&blank, "r_at_1"),
         "gt {gt} blank {blank}"

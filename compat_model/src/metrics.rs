@@ -114,7 +114,7 @@ impl Summary {
     }
 
     /// The quantity the training keeps its best checkpoint by: `auc + r_at_1 +
-    /// progress_consistency` on val_unseen.
+    /// progress_consistency` on the validation split.
     pub fn selection_score(&self) -> f64 {
         self.auc + self.r_at_1 + self.progress_consistency
     }

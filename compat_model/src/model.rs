@@ -68,7 +68,10 @@ impl ModelConfig {
             step_hidden: 128,
             traj_hidden: 128,
             out_dim: 128,
-            dropout: 0.1,
+            // Chosen on val_seen (selection score auc + r_at_1 + progress_consistency at the
+            // best of 24 epochs): 2.202 at 0.3, 2.197 at 0.4; 16 epochs: 2.179 at 0.3, 2.175
+            // at 0.1, 2.066 at 0.5.
+            dropout: 0.3,
         }
     }
 }

@@ -1,6 +1,6 @@
 //! Contrastive training on R2R train with ground-truth (or blank) observations.
 //!
-//! Each batch holds `batch_size` instructions. For each, seven trajectories are built from
+//! Each batch holds `batch_size` instructions. For each, eight trajectories are built from
 //! its gold path (`n` viewpoints) with the batch's seeded generator:
 //!
 //! | slot | trajectory |
@@ -8,17 +8,22 @@
 //! | 0 | the gold path (the positive) |
 //! | 1 | gold minus its last viewpoint |
 //! | 2 | gold minus its last two viewpoints, or a shorter gold prefix (1 ..= n − 2 viewpoints; half of the time each) |
-//! | 3 | an overshoot: gold plus one or two steps beyond the goal |
+//! | 3 | an overshoot: gold plus one step beyond the goal |
 //! | 4 | a wrong ending: a gold prefix that leaves the path, about as long as gold |
 //! | 5 | a random walk from the start, n − 1 ..= n + 1 viewpoints |
 //! | 6 | another gold path from the same start (of the train split), else another walk |
+//! | 7 | a longer overshoot: slot 3 plus one more step |
 //!
 //! Loss = InfoNCE of every instruction against all trajectories of the batch (its gold is
 //! the target; other trajectories identical to its gold are masked out) + InfoNCE of every
 //! gold path against the batch's instructions (same-path instructions masked) +
 //! `rank_weight` · the mean logistic ranking loss `softplus(s_worse − s_better)` of the
-//! pairs gold > minus-one > slot 2, gold > overshoot and gold > wrong ending, so that
-//! partial trajectories are ordered the way the planner compares them.
+//! pairs gold > minus-one > slot 2, gold > overshoot > longer overshoot and gold > wrong
+//! ending, so that partial trajectories are ordered the way the planner compares them. The
+//! one-step overshoot has its own slot because it is the comparison the planner makes at
+//! the goal (stop, or one more step) and the one `progress_consistency` measures; when
+//! overshoots of one or two steps shared a slot, gold > one-step overshoot lagged the other
+//! orderings (0.76 on val_unseen against 0.84 and 0.94).
 //!
 //! Every random choice comes from a generator seeded by (seed, epoch, batch), and the
 //! parameters from one seeded by the seed, so a run is reproduced by its seed.
@@ -44,7 +49,7 @@ use crate::walks::{overshoot, walk_unlike, wrong_ending};
 use crate::{CompatError, Features, TrajectoryInput};
 
 /// Trajectories per instruction in a batch.
-pub const SLOTS: usize = 7;
+pub const SLOTS: usize = 8;
 
 /// The training hyper-parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -67,14 +72,14 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Use only the first this many train instructions (short development runs).
     pub limit: Option<usize>,
-    /// The per-epoch evaluation uses every this-many-th val_unseen path.
+    /// The per-epoch evaluation uses every this-many-th path of the validation split.
     pub val_every: usize,
 }
 
 impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
-            epochs: 4,
+            epochs: 24,
             batch_size: 64,
             lr: 2e-3,
             weight_decay: 1e-4,
@@ -83,7 +88,7 @@ impl Default for TrainConfig {
             clip: 5.0,
             seed: 1,
             limit: None,
-            val_every: 4,
+            val_every: 1,
         }
     }
 }
@@ -92,7 +97,8 @@ impl Default for TrainConfig {
 pub struct TrainData<'a> {
     /// R2R train.
     pub train: &'a Dataset,
-    /// R2R val_unseen, for the per-epoch evaluation and the choice of the best epoch.
+    /// The validation split (val_seen), for the per-epoch evaluation and the choice of the
+    /// best epoch.
     pub val: &'a Dataset,
     /// The val distractors (fixed seed).
     pub val_set: &'a DistractorSet,
@@ -111,7 +117,7 @@ pub struct EpochReport {
     pub epoch: usize,
     /// Mean training loss.
     pub train_loss: f64,
-    /// The val_unseen evaluation.
+    /// The validation evaluation.
     pub val: Summary,
     /// Whether it is the best so far by [`Summary::selection_score`].
     pub best: bool,
@@ -188,7 +194,8 @@ fn slots(
     } else {
         n.saturating_sub(2).max(1)
     };
-    let over = overshoot(g, gold, rng.random_range(1..=2), rng);
+    let over = overshoot(g, gold, 1, rng);
+    let over2 = overshoot(g, &over, 1, rng);
     let walk_len = |rng: &mut ChaCha8Rng| (n as i64 + rng.random_range(-1..=1)).max(2) as usize;
     let fallback = |rng: &mut ChaCha8Rng| {
         let len = walk_len(rng);
@@ -212,8 +219,12 @@ fn slots(
         wrong,
         walk,
         other,
+        over2,
     ];
-    let mut pairs = vec![(0, 1), (0, 3), (0, 4)];
+    let mut pairs = vec![(0, 1), (0, 3), (0, 4), (0, 7)];
+    if trajs[7].len() > trajs[3].len() {
+        pairs.push((3, 7));
+    }
     if trajs[2].len() < trajs[1].len() {
         pairs.push((1, 2));
     }

@@ -1,6 +1,7 @@
 //! `vln-bench train compat`: contrastive training of the compatibility model on R2R train
-//! (see `compat_model::train`), evaluated on val_unseen after every epoch; the best epoch
-//! by `auc + r_at_1 + progress_consistency` is kept.
+//! (see `compat_model::train`), evaluated on val_seen after every epoch; the best epoch
+//! by `auc + r_at_1 + progress_consistency` is kept. val_unseen, where the model is judged,
+//! takes no part in training or in the choice of the epoch.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -59,7 +60,7 @@ pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
     let tokenizer = InstructionTokenizer::load(&args.tokenizer)?;
     let data = g.data()?;
     let train_set = Dataset::load(&data, Split::Train)?;
-    let val = Dataset::load(&data, Split::ValUnseen)?;
+    let val = Dataset::load(&data, Split::ValSeen)?;
     let mut scans = train_set.scans();
     scans.extend(val.scans());
     scans.sort();
@@ -119,7 +120,7 @@ pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
             Event::Epoch { report, map } => {
                 let v = &report.val;
                 let line = format!(
-                    "epoch {:>2}: train loss {:.4} | val_unseen auc {:.3} r_at_1 {:.3} r_at_5 {:.3} mean_rank {:.2} progress_consistency {:.3} (gold>-1 {:.3}, -1>-2 {:.3}, gold>over {:.3}){} | train {:.0} s, eval {:.0} s, total {:.0} s",
+                    "epoch {:>2}: train loss {:.4} | val_seen auc {:.3} r_at_1 {:.3} r_at_5 {:.3} mean_rank {:.2} progress_consistency {:.3} (gold>-1 {:.3}, -1>-2 {:.3}, gold>over {:.3}){} | train {:.0} s, eval {:.0} s, total {:.0} s",
                     report.epoch,
                     report.train_loss,
                     v.auc,
@@ -193,7 +194,7 @@ pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
         std::fs::write(&json, serde_json::to_string_pretty(&meta)? + "\n")
             .with_context(|| format!("cannot write {}", json.display()))?;
         let line = format!(
-            "best epoch {}: val_unseen auc {:.3} r_at_1 {:.3} progress_consistency {:.3}; wrote {} in {:.0} s",
+            "best epoch {}: val_seen auc {:.3} r_at_1 {:.3} progress_consistency {:.3}; wrote {} in {:.0} s",
             b.epoch,
             b.val.auc,
             b.val.r_at_1,
@@ -207,6 +208,16 @@ pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
     Ok(())
 }
 
+/// "", "2nd ", "3rd ", "4th "…: which paths the per-epoch evaluation takes.
+fn ordinal(every: usize) -> String {
+    match every {
+        0 | 1 => String::new(),
+        2 => "2nd ".into(),
+        3 => "3rd ".into(),
+        n => format!("{n}th "),
+    }
+}
+
 fn training_record(
     command: &str,
     cfg: &TrainConfig,
@@ -218,15 +229,15 @@ fn training_record(
 ) -> serde_json::Value {
     serde_json::json!({
         "command": command,
-        "data": "R2R train instructions with their gold paths; val_unseen for the choice of epoch",
+        "data": "R2R train instructions with their gold paths; val_seen for the choice of epoch",
         "obs": kind.name(),
         "seed": cfg.seed,
         "train_config": cfg,
         "data_manifest_sha256": manifest,
         "tokenizer_sha256": tokenizer_sha,
         "best_epoch": best.epoch,
-        "selection": "auc + r_at_1 + progress_consistency on every 4th val_unseen path (distractor seed 2021)",
-        "val_unseen": best.val,
+        "selection": format!("auc + r_at_1 + progress_consistency on every {} val_seen path (distractor seed {DEFAULT_SEED})", ordinal(cfg.val_every)),
+        "val_seen": best.val,
         "wall_time_s": elapsed_s,
     })
 }
