@@ -208,16 +208,6 @@ pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
     Ok(())
 }
 
-/// "", "2nd ", "3rd ", "4th "…: which paths the per-epoch evaluation takes.
-fn ordinal(every: usize) -> String {
-    match every {
-        0 | 1 => String::new(),
-        2 => "2nd ".into(),
-        3 => "3rd ".into(),
-        n => format!("{n}th "),
-    }
-}
-
 fn training_record(
     command: &str,
     cfg: &TrainConfig,
@@ -236,7 +226,7 @@ fn training_record(
         "data_manifest_sha256": manifest,
         "tokenizer_sha256": tokenizer_sha,
         "best_epoch": best.epoch,
-        "selection": format!("auc + r_at_1 + progress_consistency on every {} val_seen path (distractor seed {DEFAULT_SEED})", ordinal(cfg.val_every)),
+        "selection": format!("auc + r_at_1 + progress_consistency on val_seen (every train_config.val_every-th path; distractor seed {DEFAULT_SEED})"),
         "val_seen": best.val,
         "wall_time_s": elapsed_s,
     })
