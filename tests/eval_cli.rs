@@ -350,6 +350,10 @@ fn missing_instr_ids_are_an_error_unless_allowed() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("1 of 12 instructions"));
     let v: Value = serde_json::from_str(&stdout(&out)).unwrap();
     assert_eq!(v["episodes"], 11);
+    // A subset of none is not a table of zeros.
+    let out = w.eval_text("[]", &["--allow-missing"]);
+    let line = assert_one_line_error(&out);
+    assert!(line.contains("no trajectory to score"), "{line}");
 }
 
 #[test]

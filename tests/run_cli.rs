@@ -138,6 +138,20 @@ fn a_killed_run_resumes_to_the_same_result_and_threads_do_not_matter() {
     assert_eq!(summary(&merged), summary(&whole));
     assert_eq!(records(&a).len(), 5);
 
+    // A run directory with no finished episode merges into nothing: an error, not a table of
+    // zeros.
+    let empty = tmp.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    std::fs::copy(a.join("config.json"), empty.join("config.json")).unwrap();
+    std::fs::write(empty.join("episodes.jsonl"), "").unwrap();
+    let line = assert_one_line_error(&run(&[
+        "merge",
+        s(&empty),
+        "--out",
+        s(&tmp.path().join("merged_empty")),
+    ]));
+    assert!(line.contains("no finished episodes"), "{line}");
+
     // Another configuration in the same directory is refused, not mixed.
     let mut other = run_args(s(&data), &models, s(&whole), &[]);
     other[4] = "blank";
@@ -262,6 +276,23 @@ fn nonsense_flags_are_one_line_errors() {
             "/nonexistent/models",
         ],
         vec!["merge", "/nonexistent/run", "--out", "/tmp/x"],
+        vec!["--data-dir", s(&data), "run", "--obs", "gt", "--limit", "0"],
+        // One episode taken, and the second of two shards of it is empty.
+        vec![
+            "--data-dir",
+            s(&data),
+            "run",
+            "--obs",
+            "blank",
+            "--limit",
+            "1",
+            "--shard",
+            "2/2",
+            "--models",
+            &models,
+            "--out",
+            "/nonexistent/never-written",
+        ],
     ] {
         let out = run(&args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");

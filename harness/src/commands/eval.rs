@@ -75,6 +75,12 @@ pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
         })
         .collect();
     timer.phase("score");
+    if scored.is_empty() {
+        bail!(
+            "{}: no trajectory to score (it holds no prediction for an instruction of {split})",
+            args.predictions.display()
+        );
+    }
     if !resolved.missing.is_empty() {
         eprintln!(
             "note: {} of {} instructions of {split} have no prediction and were not scored",

@@ -64,6 +64,16 @@ pub fn run(_g: &Globals, args: MergeArgs) -> Result<()> {
     let Some(config) = config else {
         bail!("no run directories given");
     };
+    if records.is_empty() {
+        bail!(
+            "the run directories hold no finished episodes ({})",
+            args.dirs
+                .iter()
+                .map(|d| d.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
     shards.sort_by_key(|s| (s.count, s.index));
     shards.dedup();
     if let Some(n) = shards.first().map(|s| s.count) {

@@ -28,7 +28,8 @@ pub struct RunArgs {
     /// The split: train, val_seen, val_unseen or test
     #[arg(long, default_value = "val_unseen")]
     split: String,
-    /// Only the first N episodes (of the shard)
+    /// Only the first N episodes of the split (taken before sharding, so the shards of a
+    /// limited run merge into that run)
     #[arg(long)]
     limit: Option<usize>,
     /// Only every N-th episode starting at the I-th (I/N, 1-based); merge shards with
@@ -63,6 +64,9 @@ pub fn run(g: &Globals, args: RunArgs) -> Result<()> {
     if args.beam == 0 {
         bail!("--beam must be at least 1");
     }
+    if args.limit == Some(0) {
+        bail!("--limit must be at least 1");
+    }
     if !args.follower_weight.is_finite() || args.follower_weight < 0.0 {
         bail!("--follower-weight must be a finite number >= 0");
     }
@@ -80,6 +84,16 @@ pub fn run(g: &Globals, args: RunArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| default_dir(split, args.obs, plan.plan_steps, args.shard));
     let episodes = exp.episodes(args.shard, args.limit);
+    if episodes.is_empty() {
+        bail!(
+            "shard {} selects none of the {} episodes of {split}{}",
+            args.shard,
+            exp.dataset.episodes().count(),
+            args.limit
+                .map(|n| format!(" (first {n} taken)"))
+                .unwrap_or_default()
+        );
+    }
     let label = format!("{} h={}", args.obs.name(), plan.plan_steps);
     let records = exp.run_cell(&config, &episodes, &dir, &label)?;
     finish_run(
