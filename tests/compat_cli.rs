@@ -197,7 +197,7 @@ fn bad_checkpoints_tokenizers_and_flags_are_one_line_errors() {
         .to_string_lossy()
         .into_owned();
     let line = assert_one_line_error(&eval(&none, &t, &[]));
-    assert!(line.contains("none."), "{line}");
+    assert!(line.contains("none.safetensors"), "{line}");
     // No tokenizer.
     let notok = tmp
         .path()
@@ -227,6 +227,19 @@ fn bad_checkpoints_tokenizers_and_flags_are_one_line_errors() {
     std::fs::write(&junk, "not json\n").unwrap();
     let line = assert_one_line_error(&eval(&s, &t, &["--distractors", &junk.to_string_lossy()]));
     assert!(line.contains("junk.jsonl"), "{line}");
+    let line = assert_one_line_error(&run(&[
+        "--data-dir",
+        &w,
+        "train",
+        "compat",
+        "--epochs",
+        "0",
+        "--tokenizer",
+        &t,
+        "--out",
+        &tmp.path().join("never.safetensors").to_string_lossy(),
+    ]));
+    assert!(line.contains("--epochs"), "{line}");
 }
 
 /// The shipped checkpoint on the real data (acceptance 1 and 2). The issue asks for

@@ -308,14 +308,15 @@ fn bad_checkpoints_and_paths_are_one_line_errors() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
     r2r::synthetic::write(&data, 3).unwrap();
+    let eval = |extra: &[&str]| {
+        let mut args = vec!["--data-dir", s(&data), "worldmodel", "eval"];
+        args.extend_from_slice(extra);
+        run(&args)
+    };
     // A truncated checkpoint.
     let bad = dir.path().join("broken.safetensors");
     std::fs::write(&bad, b"\x10\x00\x00\x00\x00\x00\x00\x00{\"a\":").unwrap();
-    let out = run(&[
-        "--data-dir",
-        s(&data),
-        "worldmodel",
-        "eval",
+    let out = eval(&[
         "--split",
         "val_unseen",
         "--model",
@@ -357,49 +358,36 @@ fn bad_checkpoints_and_paths_are_one_line_errors() {
     // Paths naming an unknown viewpoint, or not R2R format.
     let paths = dir.path().join("paths.json");
     std::fs::write(&paths, r#"[{"scan": "synthA", "path": ["nope"]}]"#).unwrap();
-    let out = run(&[
-        "--data-dir",
-        s(&data),
-        "worldmodel",
-        "eval",
-        "--paths",
-        s(&paths),
-        "--model",
-        "guidance",
-    ]);
+    let out = eval(&["--paths", s(&paths), "--model", "guidance"]);
     let line = assert_one_line_error(&out);
     assert!(
         line.contains("paths.json") && line.contains("nope"),
         "{line}"
     );
     std::fs::write(&paths, r#"{"scan": 1}"#).unwrap();
-    let out = run(&[
-        "--data-dir",
-        s(&data),
-        "worldmodel",
-        "eval",
-        "--paths",
-        s(&paths),
-        "--model",
-        "guidance",
-    ]);
+    let out = eval(&["--paths", s(&paths), "--model", "guidance"]);
     assert!(assert_one_line_error(&out).contains("paths.json"));
+    // An empty list: no table of nothing.
+    std::fs::write(&paths, "[]").unwrap();
+    let out = eval(&["--paths", s(&paths), "--model", "guidance"]);
+    assert!(assert_one_line_error(&out).contains("no paths"));
+    // Nothing to train.
     let out = run(&[
         "--data-dir",
         s(&data),
-        "worldmodel",
-        "eval",
-        "--split",
-        "test",
-        "--model",
-        "guidance",
+        "train",
+        "structure-gen",
+        "--tf-steps",
+        "0",
+        "--rec-steps",
+        "0",
+        "--out",
+        s(&dir.path().join("never.safetensors")),
     ]);
+    assert!(assert_one_line_error(&out).contains("nothing to train"));
+    let out = eval(&["--split", "test", "--model", "guidance"]);
     assert!(assert_one_line_error(&out).contains("--paths"));
-    let out = run(&[
-        "--data-dir",
-        s(&data),
-        "worldmodel",
-        "eval",
+    let out = eval(&[
         "--split",
         "val_seen",
         "--model",

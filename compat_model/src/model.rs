@@ -491,6 +491,12 @@ impl CompatModel {
     /// Loads `<stem>.safetensors` with its `<stem>.json` beside it (`weights` is the
     /// safetensors file). Every problem is an error naming the file.
     pub fn load(weights: &Path) -> Result<(Self, CheckpointMeta), CompatError> {
+        if !weights.is_file() {
+            return Err(CompatError::Checkpoint {
+                path: weights.display().to_string(),
+                msg: "no such file".into(),
+            });
+        }
         let config_file = weights.with_extension("json");
         let meta_err = |msg: String| CompatError::Checkpoint {
             path: config_file.display().to_string(),

@@ -74,6 +74,9 @@ pub fn read_paths(
     let bytes = std::fs::read(file).map_err(|e| WorldModelError::Data(r2r::Error::io(file, e)))?;
     let entries: Vec<PathEntry> = serde_json::from_slice(&bytes)
         .map_err(|e| bad(format!("not an R2R-format list of {{scan, path}}: {e}")))?;
+    if entries.is_empty() {
+        return Err(bad("holds no paths".into()));
+    }
     entries
         .iter()
         .enumerate()

@@ -57,6 +57,9 @@ pub struct CompatArgs {
 pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
     let start = Instant::now();
     let kind: ObsKind = args.obs.parse()?;
+    if args.epochs == 0 || args.batch_size < 2 {
+        anyhow::bail!("--epochs must be at least 1 and --batch-size at least 2");
+    }
     let tokenizer = InstructionTokenizer::load(&args.tokenizer)?;
     let data = g.data()?;
     let train_set = Dataset::load(&data, Split::Train)?;

@@ -58,6 +58,9 @@ pub struct StructureGenArgs {
 
 pub fn run(g: &Globals, args: StructureGenArgs) -> Result<()> {
     let start = Instant::now();
+    if args.tf_steps + args.rec_steps == 0 {
+        anyhow::bail!("--tf-steps and --rec-steps are both 0: nothing to train");
+    }
     let widths: [usize; 3] = args
         .widths
         .as_slice()
