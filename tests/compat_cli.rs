@@ -40,19 +40,12 @@ const EVAL_KEYS: [&str; 15] = [
     "gold_over_overshoot",
 ];
 
-/// Trains a one-epoch model on the synthetic world; returns (world dir, checkpoint).
-fn synthetic_model(tmp: &Path) -> (String, String) {
-    let world = tmp.join("world");
-    r2r::synthetic::write(&world, 1).unwrap();
-    let model = tmp.join("m/compat.safetensors");
-    let (w, m, t) = (
-        world.to_string_lossy().into_owned(),
-        model.to_string_lossy().into_owned(),
-        tokenizer(),
-    );
+/// Trains a one-epoch model with `seed` on the synthetic world `w` into `model`.
+fn train_member(w: &str, model: &Path, seed: u64) -> String {
+    let (m, t) = (model.to_string_lossy().into_owned(), tokenizer());
     let out = run(&[
         "--data-dir",
-        &w,
+        w,
         "train",
         "compat",
         "--out",
@@ -63,12 +56,23 @@ fn synthetic_model(tmp: &Path) -> (String, String) {
         "1",
         "--batch-size",
         "8",
+        "--seed",
+        &seed.to_string(),
     ]);
     assert_ok(&out);
     assert!(stdout(&out).contains("best epoch 1"), "{}", stdout(&out));
     assert!(model.is_file() && model.with_extension("json").is_file());
     let log = std::fs::read_to_string(model.with_extension("log")).unwrap();
     assert!(log.contains("epoch  1: train loss"), "{log}");
+    m
+}
+
+/// Trains a one-epoch model on the synthetic world; returns (world dir, checkpoint).
+fn synthetic_model(tmp: &Path) -> (String, String) {
+    let world = tmp.join("world");
+    r2r::synthetic::write(&world, 1).unwrap();
+    let w = world.to_string_lossy().into_owned();
+    let m = train_member(&w, &tmp.join("m/compat.safetensors"), 1);
     (w, m)
 }
 
@@ -77,7 +81,7 @@ fn train_eval_distractors_and_bench_on_the_synthetic_world() {
     let tmp = tempfile::tempdir().unwrap();
     let (w, m) = synthetic_model(tmp.path());
     let t = tokenizer();
-    let eval = |extra: &[&str]| {
+    let eval = |model: &str, extra: &[&str]| {
         let mut args = vec![
             "--data-dir",
             &w,
@@ -87,14 +91,14 @@ fn train_eval_distractors_and_bench_on_the_synthetic_world() {
             "val_unseen",
             "--json",
             "--model",
-            &m,
+            model,
             "--tokenizer",
             &t,
         ];
         args.extend_from_slice(extra);
         json(&run(&args))
     };
-    let v = eval(&[]);
+    let v = eval(&m, &[]);
     let obj = v.as_object().unwrap();
     for k in EVAL_KEYS {
         assert!(obj.contains_key(k), "missing {k}: {v}");
@@ -125,15 +129,35 @@ fn train_eval_distractors_and_bench_on_the_synthetic_world() {
         ]));
     }
     assert_eq!(std::fs::read(&d1).unwrap(), std::fs::read(&d2).unwrap());
-    let from_file = eval(&["--distractors", &d1.to_string_lossy()]);
+    let from_file = eval(&m, &["--distractors", &d1.to_string_lossy()]);
     for k in &EVAL_KEYS[5..] {
         assert_eq!(from_file[k], v[k], "{k}");
     }
-    let again = eval(&[]);
+    let again = eval(&m, &[]);
     assert_eq!(again, v, "the evaluation reruns exactly");
 
-    let blank = eval(&["--obs", "blank"]);
+    let blank = eval(&m, &["--obs", "blank"]);
     assert_eq!(blank["obs"], "blank");
+
+    // A second seed, packed with the first into an ensemble that evaluates like a model;
+    // packing one member, or writing over a member, is refused.
+    let m2 = train_member(&w, &tmp.path().join("m2/compat.safetensors"), 2);
+    let ens = tmp.path().join("ens/compat.safetensors");
+    let e = ens.to_string_lossy().into_owned();
+    let packed = run(&["compat", "ensemble", "--out", &e, &m, &m2]);
+    assert_ok(&packed);
+    assert!(
+        stdout(&packed).contains("ensemble of 2 members"),
+        "{}",
+        stdout(&packed)
+    );
+    let together = eval(&e, &[]);
+    assert_eq!(together["instructions"], 15);
+    assert_eq!(together["model"], e.as_str());
+    let line = assert_one_line_error(&run(&["compat", "ensemble", "--out", &e, &m]));
+    assert!(line.contains("MEMBER"), "{line}");
+    let line = assert_one_line_error(&run(&["compat", "ensemble", "--out", &m, &m, &m2]));
+    assert!(line.contains("also a member"), "{line}");
 
     let bench = json(&run(&[
         "--data-dir",
@@ -242,9 +266,7 @@ fn bad_checkpoints_tokenizers_and_flags_are_one_line_errors() {
     assert!(line.contains("--epochs"), "{line}");
 }
 
-/// The shipped checkpoint on the real data (acceptance 1 and 2). The issue asks for
-/// progress consistency >= 0.65; the shipped model reaches 0.637, so this guards 0.62
-/// until a better checkpoint lands.
+/// The shipped checkpoint (an ensemble of three seeds) on the real data: acceptance 1 and 2.
 #[test]
 fn shipped_checkpoint_meets_the_val_unseen_thresholds_and_observations_help() {
     let data = real_data();
@@ -276,7 +298,7 @@ fn shipped_checkpoint_meets_the_val_unseen_thresholds_and_observations_help() {
     assert_eq!(gt["instructions"], 2349);
     assert!(num(&gt, "auc") >= 0.80, "{gt}");
     assert!(num(&gt, "r_at_1") >= 0.25, "{gt}");
-    assert!(num(&gt, "progress_consistency") >= 0.62, "{gt}");
+    assert!(num(&gt, "progress_consistency") >= 0.65, "{gt}");
     assert!(
         num(&gt, "r_at_1") > num(&blank, "r_at_1"),
         "gt {gt} blank {blank}"

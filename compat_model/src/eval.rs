@@ -8,8 +8,8 @@ use r2r::{Dataset, NavGraph, Node};
 use rayon::prelude::*;
 
 use crate::distractors::{DistractorSet, PathDistractors};
+use crate::ensemble::{dot, Ensemble};
 use crate::metrics::{InstructionScores, Summary};
-use crate::model::CompatModel;
 use crate::obs::Observations;
 use crate::{CompatError, Features, TrajectoryInput};
 
@@ -50,7 +50,7 @@ fn trajectories_of(d: &PathDistractors) -> Vec<Vec<Node>> {
 
 /// Scores every instruction of `dataset` (the split of `set`).
 pub fn evaluate(
-    model: &CompatModel,
+    model: &Ensemble,
     tokenizer: &InstructionTokenizer,
     dataset: &Dataset,
     graphs: &BTreeMap<String, NavGraph>,
@@ -81,8 +81,7 @@ pub fn evaluate(
     if start < set.paths.len() {
         chunks.push(start..set.paths.len());
     }
-    let scale = model.scale()?;
-    let max_tokens = model.config().max_tokens;
+    let max_tokens = model.max_tokens();
     let per_chunk = chunks
         .par_iter()
         .map(|range| -> Result<Vec<EpisodeScores>, CompatError> {
@@ -108,7 +107,7 @@ pub fn evaluate(
                     ));
                 }
             }
-            let emb = model.encode_trajectories(&batch)?.to_vec2::<f32>()?;
+            let emb = model.embed_trajectories(&batch)?;
             let mut ids = Vec::new();
             let mut tokens = Vec::new();
             let mut owner = Vec::new();
@@ -127,7 +126,7 @@ pub fn evaluate(
             let text = if refs.is_empty() {
                 Vec::new()
             } else {
-                model.encode_instructions(&refs)?.to_vec2::<f32>()?
+                model.embed_instructions(&refs)?
             };
             let mut offsets = Vec::with_capacity(trajs.len());
             let mut at = 0;
@@ -140,14 +139,7 @@ pub fn evaluate(
                 .zip(&text)
                 .zip(&owner)
                 .map(|((instr_id, t), &k)| {
-                    let score = |i: usize| {
-                        scale
-                            * emb[offsets[k] + i]
-                                .iter()
-                                .zip(t)
-                                .map(|(a, b)| a * b)
-                                .sum::<f32>()
-                    };
+                    let score = |i: usize| dot(t, &emb[offsets[k] + i]);
                     EpisodeScores {
                         instr_id,
                         scores: InstructionScores {

@@ -3,7 +3,8 @@
 //!
 //! - [`steps`]: what the trajectory encoder reads at each viewpoint (egocentric observation
 //!   sectors, the view in the direction of travel, heading/elevation change, step length).
-//! - [`model`]: the encoders (candle), checkpoints, and the [`Scorer`] implementation.
+//! - [`model`]: the encoders (candle) and checkpoints of one network.
+//! - [`ensemble`]: several networks scored as one, the [`Scorer`] implementation.
 //! - [`walks`]: random walks and the hard negatives of training.
 //! - [`distractors`]: the fixed-seed distractor sets of the evaluation, written and read back.
 //! - [`metrics`]: ranks, AUC and progress consistency from score lists.
@@ -11,6 +12,7 @@
 //! - [`obs`]: ground-truth or blank observation features of every viewpoint.
 
 pub mod distractors;
+pub mod ensemble;
 pub mod eval;
 pub mod metrics;
 pub mod model;
@@ -19,6 +21,7 @@ pub mod steps;
 pub mod train;
 pub mod walks;
 
+pub use ensemble::Ensemble;
 pub use model::{CompatModel, ModelConfig};
 pub use obs::{ObsKind, Observations};
 
@@ -78,14 +81,15 @@ impl CompatError {
 /// episode.
 #[derive(Debug, Clone)]
 pub struct TextEmbedding {
-    /// Unit-length embedding.
+    /// The members' unit-length embeddings, each times its weight, concatenated (see
+    /// [`ensemble`]).
     pub(crate) unit: Vec<f32>,
     /// Which model made it, so that an embedding is not scored by another model.
     pub(crate) model_id: u64,
 }
 
 impl TextEmbedding {
-    /// The unit-length embedding vector.
+    /// The embedding vector (see [`ensemble`]).
     pub fn as_slice(&self) -> &[f32] {
         &self.unit
     }

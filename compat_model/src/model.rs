@@ -14,7 +14,6 @@
 
 use std::collections::HashMap;
 use std::path::Path;
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use candle_core::{DType, Device, Tensor, Var, D};
 use candle_nn::VarMap;
@@ -25,7 +24,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::steps::{write_steps, STEP_DIM};
-use crate::{CompatError, Scorer, TextEmbedding, TrajectoryInput};
+use crate::{CompatError, TrajectoryInput};
 
 /// The format tag of the JSON file beside a checkpoint.
 pub const FORMAT: &str = "vln-bench compat v1";
@@ -87,8 +86,6 @@ pub struct CheckpointMeta {
     #[serde(default)]
     pub training: serde_json::Value,
 }
-
-static NEXT_MODEL_ID: AtomicU64 = AtomicU64::new(1);
 
 /// How a parameter is initialised.
 #[derive(Debug, Clone, Copy)]
@@ -227,31 +224,36 @@ impl Lstm {
         })
     }
 
-    /// Runs over the steps `xs` (each `[batch, inp]`) with `mask` (`[batch, time]`, 1 = real
-    /// step), forward or backward in time. Returns the final state `[batch, hidden]` and,
-    /// when `want_sum`, the sum of the masked outputs.
+    /// The input's share of the gates, `x · w_ihᵀ + b`, for inputs `[rows, inp]`.
+    fn input_gates(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        x.matmul(&self.w_ih.t()?)?.broadcast_add(&self.b)
+    }
+
+    /// Runs over the steps whose [input gates](Self::input_gates) are `gates_in` (each
+    /// `[batch, 4 · hidden]`) with `mask` (`[batch, time]`, 1 = real step), forward or
+    /// backward in time. Returns the final state `[batch, hidden]` and, when `want_sum`, the
+    /// sum of the masked outputs.
     ///
-    /// The steps come as separate tensors, not slices of one `[batch, time, inp]` tensor:
-    /// the backward pass of a slice writes a gradient the size of the whole tensor, once per
-    /// step, which made training ten times slower.
+    /// The steps come as separate tensors: in training, slices of one `[batch, time, inp]`
+    /// tensor would make the backward pass write a gradient the size of the whole tensor,
+    /// once per step, which made training ten times slower.
     fn run(
         &self,
-        xs: &[Tensor],
+        gates_in: &[Tensor],
         mask: &Tensor,
         reverse: bool,
         want_sum: bool,
     ) -> candle_core::Result<(Tensor, Option<Tensor>)> {
-        let t = xs.len();
+        let t = gates_in.len();
         let b = mask.dim(0)?;
         let hs = self.hidden;
-        let wih = self.w_ih.t()?;
         let whh = self.w_hh.t()?;
         let mut h = Tensor::zeros((b, hs), DType::F32, mask.device())?;
         let mut c = h.clone();
         let mut sum = want_sum.then(|| h.clone());
         for step in 0..t {
             let k = if reverse { t - 1 - step } else { step };
-            let gates = (xs[k].matmul(&wih)?.broadcast_add(&self.b)? + h.matmul(&whh)?)?;
+            let gates = (&gates_in[k] + h.matmul(&whh)?)?;
             let sig = candle_nn::ops::sigmoid(&gates.narrow(1, 0, 2 * hs)?)?;
             let ig = sig.narrow(1, 0, hs)?;
             let fg = sig.narrow(1, hs, hs)?;
@@ -405,10 +407,86 @@ fn l2_normalize(x: &Tensor) -> candle_core::Result<Tensor> {
     x.broadcast_div(&norm)
 }
 
-/// The compatibility model.
+/// The `format` field every checkpoint config starts with.
+#[derive(Deserialize)]
+struct FormatOnly {
+    format: String,
+}
+
+/// The format tag of the JSON beside `weights` (which must exist).
+pub(crate) fn checkpoint_format(weights: &Path) -> Result<String, CompatError> {
+    let (_, text) = read_config_text(weights)?;
+    let f: FormatOnly = serde_json::from_str(&text).map_err(|e| CompatError::Checkpoint {
+        path: weights.with_extension("json").display().to_string(),
+        msg: format!("not a compat config: {e}"),
+    })?;
+    Ok(f.format)
+}
+
+/// The JSON file's path and text beside `weights`; the weights must exist.
+fn read_config_text(weights: &Path) -> Result<(std::path::PathBuf, String), CompatError> {
+    if !weights.is_file() {
+        return Err(CompatError::Checkpoint {
+            path: weights.display().to_string(),
+            msg: "no such file; train one with `vln-bench train compat`".into(),
+        });
+    }
+    let config_file = weights.with_extension("json");
+    let text = std::fs::read_to_string(&config_file).map_err(|e| CompatError::Checkpoint {
+        path: config_file.display().to_string(),
+        msg: e.to_string(),
+    })?;
+    Ok((config_file, text))
+}
+
+/// Reads a checkpoint: its JSON config (of type `M`, whose `format` must be `format`) and
+/// its tensors. Every problem is an error naming the file.
+pub(crate) fn read_checkpoint<M: serde::de::DeserializeOwned>(
+    weights: &Path,
+    format: &str,
+) -> Result<(M, HashMap<String, Tensor>), CompatError> {
+    let (config_file, text) = read_config_text(weights)?;
+    let meta_err = |msg: String| CompatError::Checkpoint {
+        path: config_file.display().to_string(),
+        msg,
+    };
+    let tag: FormatOnly =
+        serde_json::from_str(&text).map_err(|e| meta_err(format!("not a compat config: {e}")))?;
+    if tag.format != format {
+        return Err(meta_err(format!(
+            "format {:?}, expected {format:?}",
+            tag.format
+        )));
+    }
+    let meta: M =
+        serde_json::from_str(&text).map_err(|e| meta_err(format!("not a compat config: {e}")))?;
+    let tensors = candle_core::safetensors::load(weights, &Device::Cpu).map_err(|e| {
+        CompatError::Checkpoint {
+            path: weights.display().to_string(),
+            msg: format!("unreadable ({e})"),
+        }
+    })?;
+    Ok((meta, tensors))
+}
+
+/// An error naming a tensor of `file` that no model took.
+pub(crate) fn no_extra_tensors(
+    rest: &HashMap<String, Tensor>,
+    file: &Path,
+) -> Result<(), CompatError> {
+    match rest.keys().min() {
+        Some(extra) => Err(CompatError::Checkpoint {
+            path: file.display().to_string(),
+            msg: format!("holds tensor {extra}, which the config does not have"),
+        }),
+        None => Ok(()),
+    }
+}
+
+/// The compatibility model (one network; see [`crate::Ensemble`] for what scores).
+#[derive(Clone)]
 pub struct CompatModel {
     config: ModelConfig,
-    id: u64,
     embedding: Tensor,
     pos_start: Tensor,
     pos_end: Tensor,
@@ -464,7 +542,6 @@ impl CompatModel {
         let log_scale = src.param("log_scale", &[1], Init::Const(10f64.ln()))?;
         Ok(CompatModel {
             config: config.clone(),
-            id: NEXT_MODEL_ID.fetch_add(1, Ordering::Relaxed),
             embedding,
             pos_start,
             pos_end,
@@ -491,50 +568,26 @@ impl CompatModel {
     /// Loads `<stem>.safetensors` with its `<stem>.json` beside it (`weights` is the
     /// safetensors file). Every problem is an error naming the file.
     pub fn load(weights: &Path) -> Result<(Self, CheckpointMeta), CompatError> {
-        if !weights.is_file() {
-            return Err(CompatError::Checkpoint {
-                path: weights.display().to_string(),
-                msg: "no such file".into(),
-            });
-        }
-        let config_file = weights.with_extension("json");
-        let meta_err = |msg: String| CompatError::Checkpoint {
-            path: config_file.display().to_string(),
-            msg,
-        };
-        let text = std::fs::read_to_string(&config_file).map_err(|e| meta_err(e.to_string()))?;
-        let meta: CheckpointMeta = serde_json::from_str(&text)
-            .map_err(|e| meta_err(format!("not a compat config: {e}")))?;
-        if meta.format != FORMAT {
-            return Err(meta_err(format!(
-                "format {:?}, expected {FORMAT:?}",
-                meta.format
-            )));
-        }
-        let weight_err = |msg: String| CompatError::Checkpoint {
-            path: weights.display().to_string(),
-            msg,
-        };
-        if !weights.is_file() {
-            return Err(weight_err(
-                "no such file; train one with `vln-bench train compat`".into(),
-            ));
-        }
-        let tensors = candle_core::safetensors::load(weights, &Device::Cpu)
-            .map_err(|e| weight_err(format!("unreadable ({e})")))?;
-        let mut src = Source::Load {
-            tensors,
-            file: weights,
-        };
-        let model = Self::build(&meta.config, &mut src)?;
-        if let Source::Load { tensors, .. } = &src {
-            if let Some(extra) = tensors.keys().min() {
-                return Err(weight_err(format!(
-                    "holds tensor {extra}, which the config does not have"
-                )));
-            }
-        }
+        let (meta, tensors) = read_checkpoint::<CheckpointMeta>(weights, FORMAT)?;
+        let (model, rest) = Self::from_tensors(&meta.config, tensors, weights)?;
+        no_extra_tensors(&rest, weights)?;
         Ok((model, meta))
+    }
+
+    /// A model of `config` whose parameters are taken out of `tensors` (read from `file`);
+    /// returns the tensors left over.
+    pub(crate) fn from_tensors(
+        config: &ModelConfig,
+        tensors: HashMap<String, Tensor>,
+        file: &Path,
+    ) -> Result<(Self, HashMap<String, Tensor>), CompatError> {
+        let mut src = Source::Load { tensors, file };
+        let model = Self::build(config, &mut src)?;
+        let rest = match src {
+            Source::Load { tensors, .. } => tensors,
+            Source::Init { .. } => HashMap::new(),
+        };
+        Ok((model, rest))
     }
 
     /// The architecture.
@@ -613,30 +666,58 @@ impl CompatModel {
         Ok(l2_normalize(&self.text_proj.forward(&pooled)?)?)
     }
 
-    /// Unit trajectory embeddings `[batch, out_dim]` of padded steps.
+    /// Unit trajectory embeddings `[batch, out_dim]` of padded steps; `train` draws dropout
+    /// masks.
     pub(crate) fn encode_steps(
         &self,
         p: &PaddedSteps,
         train: Option<&mut ChaCha8Rng>,
     ) -> Result<Tensor, CompatError> {
+        let Some(rng) = train else {
+            return self.encode_padded(p);
+        };
         let (n, time, _) = p.steps.dims3()?;
-        let mut train = train;
-        let mut xs = Vec::with_capacity(time);
+        let mut gates = Vec::with_capacity(time);
         let mut last = Tensor::zeros((n, self.config.step_hidden), DType::F32, &Device::Cpu)?;
         for k in 0..time {
             let x = self
                 .step1
                 .forward(&p.steps.narrow(1, k, 1)?.squeeze(1)?)?
                 .relu()?;
-            let x = match train.as_deref_mut() {
-                Some(rng) => dropout(&x, self.config.dropout, rng)?,
-                None => x,
-            };
+            let x = dropout(&x, self.config.dropout, rng)?;
             let x = self.step2.forward(&x)?.relu()?;
             last = (last + x.broadcast_mul(&p.last.narrow(1, k, 1)?.squeeze(1)?)?)?;
-            xs.push(x);
+            gates.push(self.traj.input_gates(&x)?);
         }
-        let (h, _) = self.traj.run(&xs, &p.mask, false, false)?;
+        let (h, _) = self.traj.run(&gates, &p.mask, false, false)?;
+        let joint = Tensor::cat(&[h, last], 1)?;
+        Ok(l2_normalize(&self.traj_proj.forward(&joint)?)?)
+    }
+
+    /// [`encode_steps`](Self::encode_steps) without dropout and without gradients: every
+    /// step's layers and the LSTM's input gates as one product over all steps, which halves
+    /// the time of scoring (tensor operations on small matrices cost more in dispatch than
+    /// in arithmetic).
+    pub(crate) fn encode_padded(&self, p: &PaddedSteps) -> Result<Tensor, CompatError> {
+        let (n, time, dim) = p.steps.dims3()?;
+        let hidden = self.config.step_hidden;
+        let x = self
+            .step1
+            .forward(&p.steps.reshape((n * time, dim))?)?
+            .relu()?;
+        let x = self.step2.forward(&x)?.relu()?;
+        let last = x
+            .reshape((n, time, hidden))?
+            .broadcast_mul(&p.last)?
+            .sum(1)?;
+        let all = self
+            .traj
+            .input_gates(&x)?
+            .reshape((n, time, 4 * self.config.traj_hidden))?;
+        let gates = (0..time)
+            .map(|k| all.narrow(1, k, 1)?.squeeze(1)?.contiguous())
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        let (h, _) = self.traj.run(&gates, &p.mask, false, false)?;
         let joint = Tensor::cat(&[h, last], 1)?;
         Ok(l2_normalize(&self.traj_proj.forward(&joint)?)?)
     }
@@ -667,56 +748,27 @@ impl CompatModel {
     }
 }
 
-impl Scorer for CompatModel {
-    fn embed_instruction(&self, tokens: &[u32]) -> Result<TextEmbedding, CompatError> {
-        let unit = self
-            .encode_text(&[tokens], None)?
-            .flatten_all()?
-            .to_vec1::<f32>()?;
-        Ok(TextEmbedding {
-            unit,
-            model_id: self.id,
-        })
-    }
-
-    fn score(
-        &self,
-        text: &TextEmbedding,
-        graph: &NavGraph,
-        trajectories: &[TrajectoryInput<'_>],
-    ) -> Result<Vec<f32>, CompatError> {
-        if text.model_id != self.id || text.unit.len() != self.config.out_dim {
-            return Err(CompatError::Input(
-                "the instruction was embedded by another model".into(),
-            ));
-        }
-        if trajectories.is_empty() {
-            return Ok(Vec::new());
-        }
-        let batch: Vec<(&NavGraph, TrajectoryInput<'_>)> =
-            trajectories.iter().map(|t| (graph, *t)).collect();
-        let emb = self.encode_trajectories(&batch)?.to_vec2::<f32>()?;
-        let scale = self.scale()?;
-        // The dot products are taken here, row by row, so that a trajectory's score cannot
-        // depend on the shape of a batched product.
-        Ok(emb
-            .iter()
-            .map(|row| scale * row.iter().zip(&text.unit).map(|(a, b)| a * b).sum::<f32>())
-            .collect())
-    }
-}
-
 /// Saves a model's variables and its JSON beside them; both written whole, then renamed.
 pub fn save_checkpoint(
     map: &VarMap,
     meta: &CheckpointMeta,
     weights: &Path,
 ) -> Result<(), CompatError> {
+    write_checkpoint_files(weights, meta, |tmp| map.save(tmp))
+}
+
+/// Writes a checkpoint's weights (by `write`, into a temporary file) and its JSON `meta`
+/// beside them; each is written whole, then renamed into place.
+pub(crate) fn write_checkpoint_files<M: Serialize>(
+    weights: &Path,
+    meta: &M,
+    write: impl FnOnce(&Path) -> candle_core::Result<()>,
+) -> Result<(), CompatError> {
     if let Some(dir) = weights.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| CompatError::io(dir, e))?;
     }
     let tmp = weights.with_extension("safetensors.part");
-    map.save(&tmp).map_err(|e| CompatError::io(&tmp, e))?;
+    write(&tmp).map_err(|e| CompatError::io(&tmp, e))?;
     std::fs::rename(&tmp, weights).map_err(|e| CompatError::io(weights, e))?;
     let json = weights.with_extension("json");
     let tmp = weights.with_extension("json.part");
@@ -726,13 +778,13 @@ pub fn save_checkpoint(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
-    use crate::Features;
+    use crate::{Features, Scorer};
     use r2r::observation::features::FEATURE_DIM;
     use r2r::Node;
 
-    fn small() -> ModelConfig {
+    pub(crate) fn small() -> ModelConfig {
         ModelConfig {
             vocab_size: 30,
             max_tokens: 12,
@@ -747,7 +799,7 @@ mod tests {
         }
     }
 
-    fn graph() -> (tempfile::TempDir, NavGraph) {
+    pub(crate) fn graph() -> (tempfile::TempDir, NavGraph) {
         let dir = tempfile::tempdir().unwrap();
         r2r::synthetic::write(dir.path(), 3).unwrap();
         let data = r2r::DataDir::open(dir.path()).unwrap();
@@ -755,7 +807,7 @@ mod tests {
         (dir, g)
     }
 
-    fn feats(n: usize, salt: usize) -> Vec<Features> {
+    pub(crate) fn feats(n: usize, salt: usize) -> Vec<Features> {
         (0..n)
             .map(|i| {
                 (0..FEATURE_DIM)
@@ -767,76 +819,41 @@ mod tests {
     }
 
     #[test]
-    fn scores_are_batch_invariant_and_embeddings_belong_to_their_model() {
+    fn the_scoring_path_computes_what_training_computes() {
         let (_dir, g) = graph();
-        let map = VarMap::new();
-        let model = CompatModel::init(&small(), &map, 7).unwrap();
-        let text = model.embed_instruction(&[3, 4, 5, 9, 2]).unwrap();
-        let paths: Vec<Vec<Node>> = vec![
-            vec![0, 1, 2, 3],
-            vec![0],
-            vec![0, 4, 8, 9, 10, 6, 2],
-            vec![5, 6],
-        ];
-        let fs: Vec<Vec<Features>> = paths
-            .iter()
-            .enumerate()
-            .map(|(i, p)| feats(p.len(), i))
-            .collect();
-        let inputs: Vec<TrajectoryInput<'_>> = paths
+        let config = ModelConfig {
+            dropout: 0.0,
+            ..small()
+        };
+        let model = CompatModel::init(&config, &VarMap::new(), 3).unwrap();
+        let paths: [Vec<Node>; 3] = [vec![0, 1, 2, 3], vec![0], vec![5, 6, 2]];
+        let fs: Vec<Vec<Features>> = paths.iter().map(|p| feats(p.len(), 2)).collect();
+        let batch: Vec<(&NavGraph, TrajectoryInput<'_>)> = paths
             .iter()
             .zip(&fs)
-            .map(|(p, f)| TrajectoryInput {
-                nodes: p,
-                features: f,
+            .map(|(p, f)| {
+                (
+                    &g,
+                    TrajectoryInput {
+                        nodes: p,
+                        features: f,
+                    },
+                )
             })
             .collect();
-        let together = model.score(&text, &g, &inputs).unwrap();
-        for (i, t) in inputs.iter().enumerate() {
-            let alone = model.score(&text, &g, std::slice::from_ref(t)).unwrap();
-            assert!(
-                (alone[0] - together[i]).abs() < 1e-5,
-                "trajectory {i}: alone {} vs in a batch {}",
-                alone[0],
-                together[i]
-            );
-        }
-        // Reversed order, duplicated: same scores.
-        let mut rev = inputs.clone();
-        rev.reverse();
-        rev.extend(inputs.iter().copied());
-        let again = model.score(&text, &g, &rev).unwrap();
-        for i in 0..inputs.len() {
-            assert!((again[inputs.len() - 1 - i] - together[i]).abs() < 1e-5);
-            assert!((again[inputs.len() + i] - together[i]).abs() < 1e-5);
-        }
-        // The same embedding serves every call; a batch of one instruction equals one alone.
-        let batch = model
-            .encode_instructions(&[&[3, 4, 5, 9, 2], &[1, 2]])
+        let steps = PaddedSteps::build(&batch).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let trained = model.encode_steps(&steps, Some(&mut rng)).unwrap();
+        let scored = model.encode_padded(&steps).unwrap();
+        let diff = (trained - scored)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
             .unwrap();
-        let first = batch.to_vec2::<f32>().unwrap()[0].clone();
-        for (a, b) in first.iter().zip(text.as_slice()) {
-            assert!((a - b).abs() < 1e-5);
-        }
-        let other = CompatModel::init(&small(), &VarMap::new(), 7).unwrap();
-        assert!(other.score(&text, &g, &inputs).is_err());
-        assert!(
-            model.embed_instruction(&[99]).is_err(),
-            "token outside the vocabulary"
-        );
-        assert!(model.score(&text, &g, &[]).unwrap().is_empty());
-        let bad = [0u32, 1];
-        let short = feats(1, 0);
-        assert!(model
-            .score(
-                &text,
-                &g,
-                &[TrajectoryInput {
-                    nodes: &bad,
-                    features: &short
-                }]
-            )
-            .is_err());
+        assert!(diff < 1e-5, "{diff}");
     }
 
     #[test]
@@ -851,12 +868,12 @@ mod tests {
             nodes: &nodes,
             features: &f,
         }];
-        let sa = a
-            .score(&a.embed_instruction(&[1, 2, 3]).unwrap(), &g, &input)
-            .unwrap();
-        let sb = b
-            .score(&b.embed_instruction(&[1, 2, 3]).unwrap(), &g, &input)
-            .unwrap();
+        let score = |m: &CompatModel| {
+            let e = crate::Ensemble::new(vec![m.clone()]).unwrap();
+            e.score(&e.embed_instruction(&[1, 2, 3]).unwrap(), &g, &input)
+                .unwrap()
+        };
+        let (sa, sb) = (score(&a), score(&b));
         assert_eq!(sa, sb);
         let tmp = tempfile::tempdir().unwrap();
         let file = tmp.path().join("m.safetensors");
@@ -867,9 +884,7 @@ mod tests {
         };
         save_checkpoint(&m1, &meta, &file).unwrap();
         let (c, _) = CompatModel::load(&file).unwrap();
-        let sc = c
-            .score(&c.embed_instruction(&[1, 2, 3]).unwrap(), &g, &input)
-            .unwrap();
+        let sc = score(&c);
         assert!((sc[0] - sa[0]).abs() < 1e-6);
         // Truncated weights, a config of another shape, a missing config: errors naming the file.
         let bytes = std::fs::read(&file).unwrap();

@@ -41,6 +41,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::distractors::DistractorSet;
+use crate::ensemble::Ensemble;
 use crate::eval::evaluate;
 use crate::metrics::Summary;
 use crate::model::{CompatModel, ModelConfig, PaddedSteps};
@@ -341,7 +342,7 @@ pub fn train(
         }
         let train_s = epoch_start.elapsed().as_secs_f64();
         let eval = evaluate(
-            &model,
+            &Ensemble::new(vec![model.clone()])?,
             data.tokenizer,
             &val,
             data.graphs,

@@ -37,10 +37,12 @@ pub const MAX_MOVES: usize = 15;
 
 /// The default weight of the follower's log-probability in the planner's ranking. Chosen on
 /// the first 200 val_seen instructions by the mean SR of gt, repeated and blank at 1 and 3
-/// plan steps. With the shipped compatibility model (score scale 20.0): 39.2 at weight 1,
-/// 40.2 at 2, 40.6 at 4. (With the earlier model, scale 11.1: 28.3 at 0, 38.1 at 0.5, 39.1 at
-/// 1, 39.4 at 2.) Without it a one-step look-ahead ranks single moves by the compatibility
-/// model alone and falls far below the greedy follower (18.0 vs 35.0 SR for gt at 1 step).
+/// plan steps. With the seed-1 compatibility model (score scale 22.6): 39.2 at weight 1,
+/// 40.2 at 2, 40.6 at 4. (With an earlier model, scale 11.1: 28.3 at 0, 38.1 at 0.5, 39.1 at
+/// 1, 39.4 at 2.) The shipped ensemble's score is the mean of three such models' (scales
+/// 22.6, 23.6, 22.6), on the same scale, so the weight was kept, not chosen again. Without
+/// it a one-step look-ahead ranks single moves by the compatibility model alone and falls far
+/// below the greedy follower (18.0 vs 35.0 SR for gt at 1 step).
 pub const DEFAULT_FOLLOWER_WEIGHT: f64 = 4.0;
 
 /// The planner's default search for a horizon of `plan_steps`.

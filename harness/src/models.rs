@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use agents::tokenizer::InstructionTokenizer;
 use agents::{Follower, Proposer};
 use anyhow::{anyhow, Context, Result};
-use compat_model::{CompatModel, Scorer};
+use compat_model::{Ensemble, Scorer};
 use r2r::manifest::sha256_file;
 use worldmodel::{StructureGenerator, WorldModel};
 
@@ -19,7 +19,7 @@ const MAX_TOKENS: usize = 200;
 pub struct Models {
     tokenizer: InstructionTokenizer,
     follower: Follower,
-    compat: CompatModel,
+    compat: Ensemble,
     world: Option<StructureGenerator>,
     files: BTreeMap<String, PathBuf>,
 }
@@ -46,7 +46,7 @@ impl Models {
         let (follower, _) = Follower::load(&follower_weights, Some(tokenizer.vocab_size()))?;
         let compat_weights = file("compat.safetensors");
         file("compat.json");
-        let (compat, _) = CompatModel::load(&compat_weights)?;
+        let compat = Ensemble::load(&compat_weights)?;
         let world = if world_model {
             let sg = file("structure_gen.safetensors");
             file("structure_gen.json");

@@ -9,7 +9,7 @@ use agents::tokenizer::InstructionTokenizer;
 use anyhow::{bail, Context, Result};
 use compat_model::distractors::{DistractorSet, DEFAULT_COUNT, DEFAULT_SEED};
 use compat_model::eval::evaluate;
-use compat_model::{CompatModel, Features, ObsKind, Observations, Scorer, TrajectoryInput};
+use compat_model::{Ensemble, Features, ObsKind, Observations, Scorer, TrajectoryInput};
 use indicatif::{ProgressBar, ProgressStyle};
 use r2r::connectivity::load_graphs;
 use r2r::observation::store::GroundTruth;
@@ -34,6 +34,9 @@ pub enum CompatCommand {
     Distractors(DistractorArgs),
     /// Time scoring a batch of trajectories against one instruction
     Bench(BenchArgs),
+    /// Pack checkpoints trained with different seeds into one ensemble checkpoint, which
+    /// scores by the mean of their scores
+    Ensemble(EnsembleArgs),
 }
 
 /// Options shared by the subcommands that load the model.
@@ -87,6 +90,17 @@ pub struct DistractorArgs {
     out: PathBuf,
 }
 
+/// Arguments of `vln-bench compat ensemble`.
+#[derive(Debug, clap::Args)]
+pub struct EnsembleArgs {
+    /// Where to write the ensemble (and its .json beside it)
+    #[arg(long, value_name = "FILE.safetensors")]
+    out: PathBuf,
+    /// The member checkpoints (written by `vln-bench train compat`), at least two
+    #[arg(required = true, num_args = 2.., value_name = "MEMBER.safetensors")]
+    members: Vec<PathBuf>,
+}
+
 /// Arguments of `vln-bench compat bench`.
 #[derive(Debug, clap::Args)]
 pub struct BenchArgs {
@@ -111,6 +125,7 @@ pub fn run(g: &Globals, cmd: CompatCommand) -> Result<()> {
         CompatCommand::Eval(args) => run_eval(g, args),
         CompatCommand::Distractors(args) => run_distractors(g, args),
         CompatCommand::Bench(args) => run_bench(g, args),
+        CompatCommand::Ensemble(args) => run_ensemble(args),
     }
 }
 
@@ -124,14 +139,14 @@ pub fn gold_split(name: &str) -> Result<Split> {
 }
 
 /// Loads the model and the tokenizer and checks that they fit each other.
-pub fn load_model(args: &ModelArgs) -> Result<(CompatModel, InstructionTokenizer)> {
+pub fn load_model(args: &ModelArgs) -> Result<(Ensemble, InstructionTokenizer)> {
     let tokenizer = InstructionTokenizer::load(&args.tokenizer)?;
-    let (model, _) = CompatModel::load(&args.model)?;
-    if model.config().vocab_size != tokenizer.vocab_size() {
+    let model = Ensemble::load(&args.model)?;
+    if model.vocab_size() != tokenizer.vocab_size() {
         bail!(
             "checkpoint {} was trained with a vocabulary of {} tokens, tokenizer {} has {}",
             args.model.display(),
-            model.config().vocab_size,
+            model.vocab_size(),
             args.tokenizer.display(),
             tokenizer.vocab_size()
         );
@@ -249,6 +264,29 @@ fn run_distractors(g: &Globals, args: DistractorArgs) -> Result<()> {
     Ok(())
 }
 
+fn run_ensemble(args: EnsembleArgs) -> Result<()> {
+    if let Some(m) = args.members.iter().find(|m| **m == args.out) {
+        bail!(
+            "--out {} is also a member; write the ensemble elsewhere",
+            m.display()
+        );
+    }
+    let members: Vec<&Path> = args.members.iter().map(PathBuf::as_path).collect();
+    let meta = Ensemble::pack(&members, &args.out)?;
+    // Read back, so that what was written is known to load.
+    Ensemble::load(&args.out)?;
+    println!(
+        "wrote an ensemble of {} members to {} (sha256 {})",
+        meta.members.len(),
+        args.out.display(),
+        sha256_or_note(&args.out)
+    );
+    for (i, m) in meta.members.iter().enumerate() {
+        println!("  member{i}: {} (sha256 {})", m.packed_from, m.sha256);
+    }
+    Ok(())
+}
+
 #[derive(Serialize)]
 struct BenchReport {
     trajectories: usize,
@@ -298,7 +336,7 @@ fn run_bench(g: &Globals, args: BenchArgs) -> Result<()> {
             features: f,
         })
         .collect();
-    let tokens = tokenizer.encode(first.instruction(), model.config().max_tokens)?;
+    let tokens = tokenizer.encode(first.instruction(), model.max_tokens())?;
     let t0 = Instant::now();
     let text = model.embed_instruction(&tokens)?;
     let embed_ms = t0.elapsed().as_secs_f64() * 1e3;

@@ -86,9 +86,33 @@ enum Command {
     Reproduce(reproduce::ReproduceCommand),
 }
 
+impl Command {
+    /// Whether the command parallelises with rayon over many small model calls (episodes,
+    /// paths, ensemble members) rather than over the elements of a few large tensors.
+    fn parallel_over_calls(&self) -> bool {
+        matches!(
+            self,
+            Command::Compat(_)
+                | Command::Agent(_)
+                | Command::Run(_)
+                | Command::Regress(_)
+                | Command::Reproduce(_)
+        )
+    }
+}
+
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
     let g = &cli.globals;
+    if cli.command.parallel_over_calls() && std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        // candle splits large element-wise operations over its own pool of spinning
+        // threads, one call at a time: calls from several rayon threads queue and spin on it
+        // (scoring 64 trajectories with the three-seed compatibility ensemble took 25 ms
+        // with the pool, 15 ms without). Element-wise results do not depend on the split,
+        // so this changes only the speed. Set before any thread starts; a user's own
+        // CANDLE_NUM_THREADS wins.
+        std::env::set_var("CANDLE_NUM_THREADS", "1");
+    }
     match cli.command {
         Command::Eval(args) => eval::run(g, args),
         Command::Data(cmd) => data::run(g, cmd),

@@ -16,15 +16,17 @@ use compat_model::{ModelConfig, ObsKind};
 use r2r::connectivity::load_graphs;
 use r2r::{Dataset, Split};
 
-use crate::commands::compat::{observations, sha256_or_note, DEFAULT_MODEL, DEFAULT_TOKENIZER};
+use crate::commands::compat::{observations, sha256_or_note, DEFAULT_TOKENIZER};
 use crate::commands::Globals;
 
 /// Arguments of `vln-bench train compat`.
 #[derive(Debug, clap::Args)]
 pub struct CompatArgs {
-    /// Where to write the best checkpoint (and its .json beside it)
-    #[arg(long, default_value = DEFAULT_MODEL, value_name = "FILE.safetensors")]
-    out: PathBuf,
+    /// Where to write the best checkpoint (and its .json beside it) [default:
+    /// runs/compat/seed<SEED>.safetensors]; `vln-bench compat ensemble` packs several seeds
+    /// into the shipped models/compat.safetensors
+    #[arg(long, value_name = "FILE.safetensors")]
+    out: Option<PathBuf>,
     /// The tokenizer
     #[arg(long, default_value = DEFAULT_TOKENIZER, value_name = "FILE")]
     tokenizer: PathBuf,
@@ -81,10 +83,14 @@ pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
         ..TrainConfig::default()
     };
     let model_config = ModelConfig::new(tokenizer.vocab_size());
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/compat/seed{}.safetensors", args.seed)));
     let log_file = args
         .log
         .clone()
-        .unwrap_or_else(|| args.out.with_extension("log"));
+        .unwrap_or_else(|| out.with_extension("log"));
     if let Some(dir) = log_file.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
@@ -99,7 +105,6 @@ pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
     let mut pb = None;
     let mut epoch_losses = (0.0f64, 0usize);
     let mut best: Option<EpochReport> = None;
-    let out = args.out.clone();
     let mut on_event = |e: Event<'_>| -> Result<(), compat_model::CompatError> {
         match e {
             Event::Start { batches } => {

@@ -1,0 +1,482 @@
+//! Several compatibility models trained alike with different seeds, scored as one: the
+//! mean of their scores. This is what evaluation and the planner load.
+//!
+//! Why: the seeds of one training recipe differ by ±0.01 in every ranking number on
+//! val_seen, and those differences do not carry over to unseen buildings; averaging three
+//! seeds' scores removes much of that variance (val_seen r_at_1 0.543 for seed 1 alone,
+//! 0.578 for seeds 1–3 together; see `models/README.md`).
+//!
+//! An ensemble checkpoint is one safetensors file holding every member's tensors under
+//! `member<i>.`, and a JSON file ([`EnsembleMeta`]) with each member's config, training
+//! record and the sha256 of the checkpoint it was packed from. A single checkpoint written
+//! by `vln-bench train compat` loads as an ensemble of one.
+//!
+//! A score is `Σₘ (scaleₘ / M) · cos(textₘ, trajectoryₘ)`: an instruction's embedding is
+//! the concatenation of the members' unit embeddings, each weighted by its member's scale
+//! over M, and a trajectory's the concatenation of the members' unit embeddings, so that a
+//! score is one dot product.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use candle_core::Tensor;
+use r2r::NavGraph;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::model::{
+    checkpoint_format, no_extra_tensors, read_checkpoint, CheckpointMeta, CompatModel, ModelConfig,
+    PaddedSteps, FORMAT,
+};
+use crate::{CompatError, Scorer, TextEmbedding, TrajectoryInput};
+
+/// The format tag of an ensemble's JSON file.
+pub const ENSEMBLE_FORMAT: &str = "vln-bench compat ensemble v1";
+
+/// The JSON file beside an ensemble's weights.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EnsembleMeta {
+    /// [`ENSEMBLE_FORMAT`].
+    pub format: String,
+    /// The members, in the order of their `member<i>.` tensors.
+    pub members: Vec<MemberMeta>,
+}
+
+/// One member of an ensemble: the checkpoint it was packed from.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct MemberMeta {
+    /// The member checkpoint's path when the ensemble was packed.
+    pub packed_from: String,
+    /// The sha256 of that safetensors file.
+    pub sha256: String,
+    /// Its config and training record.
+    pub checkpoint: CheckpointMeta,
+}
+
+static NEXT_ID: AtomicU64 = AtomicU64::new(1);
+
+/// Compatibility models scored as one.
+#[derive(Debug)]
+pub struct Ensemble {
+    members: Vec<CompatModel>,
+    /// The members' common architecture.
+    config: ModelConfig,
+    /// Each member's scale over the number of members.
+    weights: Vec<f32>,
+    id: u64,
+}
+
+impl Ensemble {
+    /// An ensemble of `members` (at least one; all of one architecture).
+    pub fn new(members: Vec<CompatModel>) -> Result<Self, CompatError> {
+        let Some(first) = members.first() else {
+            return Err(CompatError::Input("an ensemble needs a member".into()));
+        };
+        if let Some(i) = members.iter().position(|m| m.config() != first.config()) {
+            return Err(CompatError::Input(format!(
+                "ensemble member {i} has another architecture than member 0"
+            )));
+        }
+        let n = members.len() as f32;
+        let weights = members
+            .iter()
+            .map(|m| Ok(m.scale()? / n))
+            .collect::<Result<Vec<_>, CompatError>>()?;
+        Ok(Ensemble {
+            config: first.config().clone(),
+            members,
+            weights,
+            id: NEXT_ID.fetch_add(1, Ordering::Relaxed),
+        })
+    }
+
+    /// Loads an ensemble checkpoint, or a single model's as an ensemble of one (`weights`
+    /// is the safetensors file, its JSON beside it). Every problem is an error naming the
+    /// file.
+    pub fn load(weights: &Path) -> Result<Self, CompatError> {
+        if checkpoint_format(weights)? == FORMAT {
+            let (model, _) = CompatModel::load(weights)?;
+            return Self::new(vec![model]);
+        }
+        let (meta, mut tensors) = read_checkpoint::<EnsembleMeta>(weights, ENSEMBLE_FORMAT)?;
+        if meta.members.is_empty() {
+            return Err(CompatError::Checkpoint {
+                path: weights.with_extension("json").display().to_string(),
+                msg: "lists no members".into(),
+            });
+        }
+        let mut members = Vec::with_capacity(meta.members.len());
+        for (i, m) in meta.members.iter().enumerate() {
+            let prefix = format!("member{i}.");
+            let own: Vec<String> = tensors
+                .keys()
+                .filter(|k| k.starts_with(&prefix))
+                .cloned()
+                .collect();
+            let mine: HashMap<String, Tensor> = own
+                .into_iter()
+                .filter_map(|k| {
+                    let t = tensors.remove(&k)?;
+                    Some((k[prefix.len()..].to_string(), t))
+                })
+                .collect();
+            let (model, rest) = CompatModel::from_tensors(&m.checkpoint.config, mine, weights)?;
+            no_extra_tensors(
+                &rest
+                    .into_iter()
+                    .map(|(k, t)| (format!("{prefix}{k}"), t))
+                    .collect(),
+                weights,
+            )?;
+            members.push(model);
+        }
+        no_extra_tensors(&tensors, weights)?;
+        Self::new(members)
+    }
+
+    /// Packs the single checkpoints `members` into one ensemble checkpoint at `out` (and
+    /// its JSON beside it), both written whole, then renamed.
+    pub fn pack(members: &[&Path], out: &Path) -> Result<EnsembleMeta, CompatError> {
+        let mut tensors: HashMap<String, Tensor> = HashMap::new();
+        let mut metas = Vec::with_capacity(members.len());
+        for (i, file) in members.iter().enumerate() {
+            let (meta, ts) = read_checkpoint::<CheckpointMeta>(file, FORMAT)?;
+            // Loading checks the tensors against the config.
+            CompatModel::load(file)?;
+            let sha256 = r2r::manifest::sha256_file(file).map_err(|e| CompatError::io(file, e))?;
+            if let Some(j) = metas.iter().position(|m: &MemberMeta| m.sha256 == sha256) {
+                return Err(CompatError::Input(format!(
+                    "{} is member {j} already ({})",
+                    file.display(),
+                    metas[j].packed_from
+                )));
+            }
+            if let Some(first) = metas.first() {
+                if first.checkpoint.config != meta.config {
+                    return Err(CompatError::Input(format!(
+                        "{} has another architecture than {}",
+                        file.display(),
+                        first.packed_from
+                    )));
+                }
+            }
+            tensors.extend(ts.into_iter().map(|(k, t)| (format!("member{i}.{k}"), t)));
+            metas.push(MemberMeta {
+                packed_from: file.display().to_string(),
+                sha256,
+                checkpoint: meta,
+            });
+        }
+        if metas.is_empty() {
+            return Err(CompatError::Input("an ensemble needs a member".into()));
+        }
+        let meta = EnsembleMeta {
+            format: ENSEMBLE_FORMAT.into(),
+            members: metas,
+        };
+        crate::model::write_checkpoint_files(out, &meta, |tmp| {
+            candle_core::safetensors::save(&tensors, tmp)
+        })?;
+        Ok(meta)
+    }
+
+    /// The members.
+    pub fn members(&self) -> &[CompatModel] {
+        &self.members
+    }
+
+    /// The tokenizer vocabulary size the members were trained with.
+    pub fn vocab_size(&self) -> usize {
+        self.config.vocab_size
+    }
+
+    /// Instructions are cut to this many tokens.
+    pub fn max_tokens(&self) -> usize {
+        self.config.max_tokens
+    }
+
+    /// Instruction embeddings: per instruction the members' unit embeddings, each times its
+    /// weight, concatenated.
+    pub fn embed_instructions(&self, batch: &[&[u32]]) -> Result<Vec<Vec<f32>>, CompatError> {
+        let parts = self
+            .members
+            .par_iter()
+            .zip(&self.weights)
+            .map(|(m, &w)| Ok((m.encode_instructions(batch)? * f64::from(w))?.to_vec2::<f32>()?))
+            .collect::<Result<Vec<_>, CompatError>>()?;
+        Ok(concat_rows(parts, batch.len()))
+    }
+
+    /// Trajectory embeddings: per trajectory the members' unit embeddings, concatenated.
+    /// The step features are built once for all members.
+    pub fn embed_trajectories(
+        &self,
+        batch: &[(&NavGraph, TrajectoryInput<'_>)],
+    ) -> Result<Vec<Vec<f32>>, CompatError> {
+        if batch.is_empty() {
+            return Ok(Vec::new());
+        }
+        let steps = PaddedSteps::build(batch)?;
+        // One task per member, whatever the thread count, so that the numbers do not
+        // depend on it.
+        let parts = self
+            .members
+            .par_iter()
+            .map(|m| Ok(m.encode_padded(&steps)?.to_vec2::<f32>()?))
+            .collect::<Result<Vec<_>, CompatError>>()?;
+        Ok(concat_rows(parts, batch.len()))
+    }
+}
+
+/// Row `r` of the result is row `r` of every part, concatenated.
+fn concat_rows(parts: Vec<Vec<Vec<f32>>>, rows: usize) -> Vec<Vec<f32>> {
+    (0..rows)
+        .map(|r| {
+            parts
+                .iter()
+                .flat_map(|p| p.get(r).into_iter().flatten().copied())
+                .collect()
+        })
+        .collect()
+}
+
+/// The dot product of an instruction's and a trajectory's ensemble embeddings.
+pub(crate) fn dot(text: &[f32], traj: &[f32]) -> f32 {
+    text.iter().zip(traj).map(|(a, b)| a * b).sum()
+}
+
+impl Scorer for Ensemble {
+    fn embed_instruction(&self, tokens: &[u32]) -> Result<TextEmbedding, CompatError> {
+        let unit = self
+            .embed_instructions(&[tokens])?
+            .into_iter()
+            .next()
+            .unwrap_or_default();
+        Ok(TextEmbedding {
+            unit,
+            model_id: self.id,
+        })
+    }
+
+    fn score(
+        &self,
+        text: &TextEmbedding,
+        graph: &NavGraph,
+        trajectories: &[TrajectoryInput<'_>],
+    ) -> Result<Vec<f32>, CompatError> {
+        let width = self.members.len() * self.config.out_dim;
+        if text.model_id != self.id || text.unit.len() != width {
+            return Err(CompatError::Input(
+                "the instruction was embedded by another model".into(),
+            ));
+        }
+        let batch: Vec<(&NavGraph, TrajectoryInput<'_>)> =
+            trajectories.iter().map(|t| (graph, *t)).collect();
+        // The dot products are taken row by row, so that a trajectory's score cannot depend
+        // on the shape of a batched product.
+        Ok(self
+            .embed_trajectories(&batch)?
+            .iter()
+            .map(|row| dot(&text.unit, row))
+            .collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::tests::{feats, graph, small};
+    use crate::model::{save_checkpoint, CheckpointMeta, FORMAT};
+    use crate::Features;
+    use candle_nn::VarMap;
+    use r2r::Node;
+
+    fn inputs<'a>(paths: &'a [Vec<Node>], fs: &'a [Vec<Features>]) -> Vec<TrajectoryInput<'a>> {
+        paths
+            .iter()
+            .zip(fs)
+            .map(|(p, f)| TrajectoryInput {
+                nodes: p,
+                features: f,
+            })
+            .collect()
+    }
+
+    fn paths_and_features() -> (Vec<Vec<Node>>, Vec<Vec<Features>>) {
+        let paths: Vec<Vec<Node>> = vec![
+            vec![0, 1, 2, 3],
+            vec![0],
+            vec![0, 4, 8, 9, 10, 6, 2],
+            vec![5, 6],
+        ];
+        let fs = paths
+            .iter()
+            .enumerate()
+            .map(|(i, p)| feats(p.len(), i))
+            .collect();
+        (paths, fs)
+    }
+
+    /// A checkpoint of a fresh model drawn with `seed`, in `dir`.
+    fn member(dir: &Path, seed: u64) -> std::path::PathBuf {
+        let map = VarMap::new();
+        CompatModel::init(&small(), &map, seed).unwrap();
+        let file = dir.join(format!("m{seed}.safetensors"));
+        let meta = CheckpointMeta {
+            format: FORMAT.into(),
+            config: small(),
+            training: serde_json::json!({ "seed": seed }),
+        };
+        save_checkpoint(&map, &meta, &file).unwrap();
+        file
+    }
+
+    #[test]
+    fn scores_are_batch_invariant_and_embeddings_belong_to_their_model() {
+        let (_dir, g) = graph();
+        let model = CompatModel::init(&small(), &VarMap::new(), 7).unwrap();
+        let ens = Ensemble::new(vec![model.clone(), model]).unwrap();
+        let text = ens.embed_instruction(&[3, 4, 5, 9, 2]).unwrap();
+        let (paths, fs) = paths_and_features();
+        let inputs = inputs(&paths, &fs);
+        let together = ens.score(&text, &g, &inputs).unwrap();
+        for (i, t) in inputs.iter().enumerate() {
+            let alone = ens.score(&text, &g, std::slice::from_ref(t)).unwrap();
+            assert!(
+                (alone[0] - together[i]).abs() < 1e-5,
+                "trajectory {i}: alone {} vs in a batch {}",
+                alone[0],
+                together[i]
+            );
+        }
+        // Reversed order, duplicated: same scores.
+        let mut rev = inputs.clone();
+        rev.reverse();
+        rev.extend(inputs.iter().copied());
+        let again = ens.score(&text, &g, &rev).unwrap();
+        for i in 0..inputs.len() {
+            assert!((again[inputs.len() - 1 - i] - together[i]).abs() < 1e-5);
+            assert!((again[inputs.len() + i] - together[i]).abs() < 1e-5);
+        }
+        // A batch of instructions embeds each as it is embedded alone.
+        let batch = ens
+            .embed_instructions(&[&[3, 4, 5, 9, 2], &[1, 2]])
+            .unwrap();
+        for (a, b) in batch[0].iter().zip(text.as_slice()) {
+            assert!((a - b).abs() < 1e-5);
+        }
+        let other =
+            Ensemble::new(vec![CompatModel::init(&small(), &VarMap::new(), 7).unwrap()]).unwrap();
+        assert!(
+            other.score(&text, &g, &inputs).is_err(),
+            "another model's embedding"
+        );
+        assert!(
+            ens.embed_instruction(&[99]).is_err(),
+            "token outside the vocabulary"
+        );
+        assert!(ens.score(&text, &g, &[]).unwrap().is_empty());
+        let bad = [0u32, 1];
+        let short = feats(1, 0);
+        let wrong = TrajectoryInput {
+            nodes: &bad,
+            features: &short,
+        };
+        assert!(ens.score(&text, &g, &[wrong]).is_err());
+    }
+
+    #[test]
+    fn an_ensemble_scores_the_mean_of_its_members_and_survives_packing() {
+        let (_dir, g) = graph();
+        let tmp = tempfile::tempdir().unwrap();
+        let files = [member(tmp.path(), 1), member(tmp.path(), 2)];
+        let (paths, fs) = paths_and_features();
+        let inputs = inputs(&paths, &fs);
+        let tokens = [3u32, 4, 5, 9, 2];
+        let scores = |e: &Ensemble| {
+            e.score(&e.embed_instruction(&tokens).unwrap(), &g, &inputs)
+                .unwrap()
+        };
+        let alone: Vec<Vec<f32>> = files
+            .iter()
+            .map(|f| scores(&Ensemble::load(f).unwrap()))
+            .collect();
+        assert_ne!(alone[0], alone[1], "two seeds, two models");
+        let out = tmp.path().join("ens.safetensors");
+        let meta = Ensemble::pack(&[&files[0], &files[1]], &out).unwrap();
+        assert_eq!(meta.members.len(), 2);
+        assert_eq!(meta.members[1].checkpoint.training["seed"], 2);
+        let packed = Ensemble::load(&out).unwrap();
+        assert_eq!(packed.members().len(), 2);
+        for (i, s) in scores(&packed).iter().enumerate() {
+            let mean = (alone[0][i] + alone[1][i]) / 2.0;
+            assert!((s - mean).abs() < 1e-5, "trajectory {i}: {s} vs {mean}");
+        }
+        // Packing is deterministic.
+        let again = tmp.path().join("again.safetensors");
+        Ensemble::pack(&[&files[0], &files[1]], &again).unwrap();
+        assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&again).unwrap());
+    }
+
+    #[test]
+    fn bad_members_and_damaged_ensembles_are_errors_naming_the_file() {
+        let tmp = tempfile::tempdir().unwrap();
+        let a = member(tmp.path(), 1);
+        let out = tmp.path().join("ens.safetensors");
+        let e = Ensemble::pack(&[&a, &a], &out).unwrap_err().to_string();
+        assert!(
+            e.contains("m1.safetensors") && e.contains("member 0"),
+            "{e}"
+        );
+        // A member of another architecture.
+        let map = VarMap::new();
+        let mut wide = small();
+        wide.out_dim = 12;
+        CompatModel::init(&wide, &map, 4).unwrap();
+        let w = tmp.path().join("wide.safetensors");
+        let meta = CheckpointMeta {
+            format: FORMAT.into(),
+            config: wide,
+            training: serde_json::Value::Null,
+        };
+        save_checkpoint(&map, &meta, &w).unwrap();
+        let e = Ensemble::pack(&[&a, &w], &out).unwrap_err().to_string();
+        assert!(
+            e.contains("wide.safetensors") && e.contains("architecture"),
+            "{e}"
+        );
+        let missing = tmp.path().join("nothing.safetensors");
+        let e = Ensemble::pack(&[&a, &missing], &out)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("nothing.safetensors"), "{e}");
+        // Truncated ensemble weights; a JSON listing more members than the weights hold.
+        let b = member(tmp.path(), 2);
+        Ensemble::pack(&[&a, &b], &out).unwrap();
+        let bytes = std::fs::read(&out).unwrap();
+        std::fs::write(&out, &bytes[..bytes.len() / 2]).unwrap();
+        let e = Ensemble::load(&out).unwrap_err().to_string();
+        assert!(e.contains("ens.safetensors") && !e.contains('\n'), "{e}");
+        std::fs::write(&out, &bytes).unwrap();
+        let json = out.with_extension("json");
+        let mut meta: EnsembleMeta =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let extra = meta.members[0].clone();
+        meta.members.push(extra);
+        std::fs::write(&json, serde_json::to_string(&meta).unwrap()).unwrap();
+        let e = Ensemble::load(&out).unwrap_err().to_string();
+        assert!(
+            e.contains("ens.safetensors") && e.contains("missing"),
+            "{e}"
+        );
+        // One member fewer in the JSON: the weights hold a tensor nobody takes.
+        meta.members.truncate(1);
+        std::fs::write(&json, serde_json::to_string(&meta).unwrap()).unwrap();
+        let e = Ensemble::load(&out).unwrap_err().to_string();
+        assert!(e.contains("member1."), "{e}");
+        std::fs::write(&json, "{\"format\": \"something else\"}").unwrap();
+        let e = Ensemble::load(&out).unwrap_err().to_string();
+        assert!(e.contains("ens.json") && e.contains("format"), "{e}");
+    }
+}
