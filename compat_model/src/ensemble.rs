@@ -99,39 +99,38 @@ impl Ensemble {
             let (model, _) = CompatModel::load(weights)?;
             return Self::new(vec![model]);
         }
-        let (meta, mut tensors) = read_checkpoint::<EnsembleMeta>(weights, ENSEMBLE_FORMAT)?;
+        let (meta, tensors) = read_checkpoint::<EnsembleMeta>(weights, ENSEMBLE_FORMAT)?;
         if meta.members.is_empty() {
             return Err(CompatError::Checkpoint {
                 path: weights.with_extension("json").display().to_string(),
                 msg: "lists no members".into(),
             });
         }
-        let mut members = Vec::with_capacity(meta.members.len());
-        for (i, m) in meta.members.iter().enumerate() {
-            let prefix = format!("member{i}.");
-            let own: Vec<String> = tensors
-                .keys()
-                .filter(|k| k.starts_with(&prefix))
-                .cloned()
-                .collect();
-            let mine: HashMap<String, Tensor> = own
+        // Each tensor goes to the member its `member<i>.` prefix names; the rest is an error.
+        let mut own: Vec<HashMap<String, Tensor>> = vec![HashMap::new(); meta.members.len()];
+        let mut unclaimed = HashMap::new();
+        for (name, t) in tensors {
+            match member_of(&name).filter(|(i, _)| *i < own.len()) {
+                Some((i, rest)) => {
+                    let rest = rest.to_string();
+                    own[i].insert(rest, t);
+                }
+                None => {
+                    unclaimed.insert(name, t);
+                }
+            }
+        }
+        no_extra_tensors(&unclaimed, weights)?;
+        let mut members = Vec::with_capacity(own.len());
+        for (i, (m, tensors)) in meta.members.iter().zip(own).enumerate() {
+            let (model, rest) = CompatModel::from_tensors(&m.checkpoint.config, tensors, weights)?;
+            let rest = rest
                 .into_iter()
-                .filter_map(|k| {
-                    let t = tensors.remove(&k)?;
-                    Some((k[prefix.len()..].to_string(), t))
-                })
+                .map(|(k, t)| (format!("member{i}.{k}"), t))
                 .collect();
-            let (model, rest) = CompatModel::from_tensors(&m.checkpoint.config, mine, weights)?;
-            no_extra_tensors(
-                &rest
-                    .into_iter()
-                    .map(|(k, t)| (format!("{prefix}{k}"), t))
-                    .collect(),
-                weights,
-            )?;
+            no_extra_tensors(&rest, weights)?;
             members.push(model);
         }
-        no_extra_tensors(&tensors, weights)?;
         Self::new(members)
     }
 
@@ -142,8 +141,9 @@ impl Ensemble {
         let mut metas = Vec::with_capacity(members.len());
         for (i, file) in members.iter().enumerate() {
             let (meta, ts) = read_checkpoint::<CheckpointMeta>(file, FORMAT)?;
-            // Loading checks the tensors against the config.
-            CompatModel::load(file)?;
+            // Building the model checks the tensors against the config.
+            let (_, extra) = CompatModel::from_tensors(&meta.config, ts.clone(), file)?;
+            no_extra_tensors(&extra, file)?;
             let sha256 = r2r::manifest::sha256_file(file).map_err(|e| CompatError::io(file, e))?;
             if let Some(j) = metas.iter().position(|m: &MemberMeta| m.sha256 == sha256) {
                 return Err(CompatError::Input(format!(
@@ -227,6 +227,12 @@ impl Ensemble {
             .collect::<Result<Vec<_>, CompatError>>()?;
         Ok(concat_rows(parts, batch.len()))
     }
+}
+
+/// `member<i>.<rest>` as `(i, rest)`.
+fn member_of(name: &str) -> Option<(usize, &str)> {
+    let (head, rest) = name.strip_prefix("member")?.split_once('.')?;
+    Some((head.parse().ok()?, rest))
 }
 
 /// Row `r` of the result is row `r` of every part, concatenated.

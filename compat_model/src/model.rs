@@ -722,21 +722,6 @@ impl CompatModel {
         Ok(l2_normalize(&self.traj_proj.forward(&joint)?)?)
     }
 
-    /// Unit trajectory embeddings of trajectories that may lie in different scans.
-    pub fn encode_trajectories(
-        &self,
-        batch: &[(&NavGraph, TrajectoryInput<'_>)],
-    ) -> Result<Tensor, CompatError> {
-        if batch.is_empty() {
-            return Ok(Tensor::zeros(
-                (0, self.config.out_dim),
-                DType::F32,
-                &Device::Cpu,
-            )?);
-        }
-        self.encode_steps(&PaddedSteps::build(batch)?, None)
-    }
-
     /// Unit instruction embeddings of several instructions at once `[batch, out_dim]`.
     pub fn encode_instructions(&self, batch: &[&[u32]]) -> Result<Tensor, CompatError> {
         self.encode_text(batch, None)

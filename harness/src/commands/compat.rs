@@ -273,8 +273,6 @@ fn run_ensemble(args: EnsembleArgs) -> Result<()> {
     }
     let members: Vec<&Path> = args.members.iter().map(PathBuf::as_path).collect();
     let meta = Ensemble::pack(&members, &args.out)?;
-    // Read back, so that what was written is known to load.
-    Ensemble::load(&args.out)?;
     println!(
         "wrote an ensemble of {} members to {} (sha256 {})",
         meta.members.len(),
