@@ -1,6 +1,6 @@
 //! End-to-end tests of the world-model commands: `worldmodel eval` (JSON schema, `--paths`,
-//! bad checkpoints), `train structure-gen`, `dream`, `worldmodel bench|diversity|walks` and
-//! `reproduce worldmodel`, on the synthetic world and on the real data.
+//! bad checkpoints), `train structure-gen`, `dream`, `worldmodel bench|diversity|walks|bounds`
+//! and `reproduce worldmodel`, on the synthetic world and on the real data.
 
 mod common;
 
@@ -301,6 +301,16 @@ fn synthetic_world_trains_evaluates_dreams_and_reproduces() {
         "{md}"
     );
     assert!(results.join("worldmodel_diversity.json").is_file());
+    for split in ["val_seen", "val_unseen"] {
+        for ext in ["md", "json"] {
+            assert!(
+                results
+                    .join(format!("worldmodel_bounds_{split}.{ext}"))
+                    .is_file(),
+                "bounds {split}.{ext}"
+            );
+        }
+    }
 }
 
 #[test]
@@ -462,4 +472,74 @@ fn real_data_paths_file_and_shipped_checkpoint() {
             "steps1to6: {sg} vs {nn6}"
         );
     }
+}
+
+/// The real data: the bounds' guidance row is the guidance-only model one step ahead (the
+/// same cloud), every oracle is at least as good as the guidance, and the shares are
+/// fractions; a context no path exceeds is a one-line error.
+#[test]
+fn real_data_bounds_agree_with_the_guidance_baseline() {
+    let data = real_data();
+    let bounds = |context: &str, json: bool| {
+        let mut args = vec![
+            "--data-dir",
+            s(&data),
+            "worldmodel",
+            "bounds",
+            "--split",
+            "val_unseen",
+            "--context",
+            context,
+        ];
+        if json {
+            args.push("--json");
+        }
+        run(&args)
+    };
+    let out = bounds("1,2", true);
+    assert_ok(&out);
+    let v: Value = serde_json::from_str(&stdout(&out)).expect("JSON");
+    let rows = v["rows"].as_array().expect("rows");
+    assert_eq!(rows.len(), 8);
+    rows.iter().for_each(check_row);
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "worldmodel",
+        "eval",
+        "--split",
+        "val_unseen",
+        "--model",
+        "guidance",
+        "--context",
+        "1,2",
+        "--json",
+    ]);
+    assert_ok(&out);
+    let eval = self::rows(&out);
+    for (k, e) in eval.iter().enumerate() {
+        let b = &rows[4 * k];
+        assert_eq!(b["model"], "Guidance of the context");
+        assert_eq!(b["context"], e["context"]);
+        assert_eq!(b["step1"], e["step1"], "{b} vs {e}");
+        for oracle in &rows[4 * k + 1..4 * k + 4] {
+            assert!(
+                oracle["step1"].as_f64().unwrap() > b["step1"].as_f64().unwrap(),
+                "{oracle}"
+            );
+        }
+    }
+    for share in v["seen_share"].as_array().unwrap() {
+        for x in share["per_step"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(Value::as_f64)
+        {
+            assert!((0.0..=1.0).contains(&x), "{x}");
+        }
+    }
+    let out = bounds("40", false);
+    let e = assert_one_line_error(&out);
+    assert!(e.contains("context of 40"), "{e}");
 }

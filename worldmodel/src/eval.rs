@@ -44,13 +44,13 @@ pub struct EvalWorld<'a> {
 }
 
 impl EvalWorld<'_> {
-    fn graph(&self, scan: &str) -> Result<&NavGraph, WorldModelError> {
+    pub(crate) fn graph(&self, scan: &str) -> Result<&NavGraph, WorldModelError> {
         self.graphs
             .get(scan)
             .ok_or_else(|| WorldModelError::Data(r2r::Error::UnknownScan(scan.to_string())))
     }
 
-    fn pano(&self, scan: &str, node: Node) -> Result<&SemanticPano, WorldModelError> {
+    pub(crate) fn pano(&self, scan: &str, node: Node) -> Result<&SemanticPano, WorldModelError> {
         self.gt.pano(scan, node).ok_or_else(|| {
             WorldModelError::Invalid(format!("no ground truth for node {node} of {scan}"))
         })
@@ -244,6 +244,29 @@ impl Evaluation {
     }
 }
 
+/// The sequences longer than `context` (those with a step to predict) and the most steps
+/// any of them has; a context of no viewpoint is an error.
+pub(crate) fn usable_sequences(
+    sequences: &[Sequence],
+    context: usize,
+) -> Result<(Vec<&Sequence>, usize), WorldModelError> {
+    if context == 0 {
+        return Err(WorldModelError::Invalid(
+            "the context must hold at least one viewpoint".into(),
+        ));
+    }
+    let usable: Vec<&Sequence> = sequences
+        .iter()
+        .filter(|s| s.nodes.len() > context)
+        .collect();
+    let steps = usable
+        .iter()
+        .map(|s| s.nodes.len() - context)
+        .max()
+        .unwrap_or(0);
+    Ok((usable, steps))
+}
+
 /// Rolls `model` out along every sequence from `context` ground-truth viewpoints and
 /// accumulates the per-step confusion matrices; `progress` is told how many sequences are
 /// done.
@@ -254,21 +277,8 @@ pub fn evaluate(
     context: usize,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<Evaluation, WorldModelError> {
-    if context == 0 {
-        return Err(WorldModelError::Invalid(
-            "the context must hold at least one viewpoint".into(),
-        ));
-    }
     let size = world.gt.settings().size;
-    let usable: Vec<&Sequence> = sequences
-        .iter()
-        .filter(|s| s.nodes.len() > context)
-        .collect();
-    let steps = usable
-        .iter()
-        .map(|s| s.nodes.len() - context)
-        .max()
-        .unwrap_or(0);
+    let (usable, steps) = usable_sequences(sequences, context)?;
     let mut per_step = vec![Confusion::new(); steps];
     let mut per_step_sequences = vec![0usize; steps];
     for chunk in usable.chunks(CHUNK) {

@@ -7,6 +7,7 @@
 //! - [`net`] and [`sg`]: the Structure Generator (candle) and its checkpoints.
 //! - [`train`]: training on random walks over the train scans, teacher forcing then
 //!   recurrent.
+//! - [`bounds`]: how much of a target the context determines (oracle upper bounds).
 //! - [`eval`]: rollouts along paths and the mIOU of the paper's Table 1 ([`miou`]), and the
 //!   best-of-k diversity measurement.
 //! - [`walks`]: random walks over a navigation graph.
@@ -16,6 +17,7 @@
 //! depth) at each.
 
 pub mod baselines;
+pub mod bounds;
 pub mod cloud;
 pub mod conv;
 pub mod eval;

@@ -1,6 +1,7 @@
 //! `vln-bench reproduce worldmodel`: the paper's Table 1 on val_seen and val_unseen, a plot
-//! of mIOU against step, best-of-k diversity, and rollouts along random walks over the 18
-//! test scans (never trained on, no gold paths) through the `--paths` machinery.
+//! of mIOU against step, the upper bounds of what the context determines on each split,
+//! best-of-k diversity, and rollouts along random walks over the 18 test scans (never
+//! trained on, no gold paths) through the `--paths` machinery.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -12,8 +13,8 @@ use worldmodel::eval::{random_walk_paths, Row};
 use worldmodel::{Stage, StructureGenerator};
 
 use crate::commands::worldmodel::{
-    checkpoint_path, diversity, evaluate_rows, markdown_table, pct, per_step_table, write_file,
-    ModelChoice, World, DEFAULT_CHECKPOINT,
+    bounds, checkpoint_path, diversity, evaluate_rows, markdown_table, pct, per_step_table,
+    write_file, ModelChoice, World, DEFAULT_CHECKPOINT,
 };
 use crate::commands::Globals;
 use crate::plot::{color, line_plot, Series};
@@ -71,6 +72,18 @@ pub fn run(g: &Globals, args: WorldmodelArgs) -> Result<()> {
             Some(&label),
             &provenance,
             seqs.len(),
+        )?;
+        let report = bounds::measure(&world, &seqs, &CONTEXTS)?;
+        let md = format!(
+            "# World model on R2R {label}: how much of each target the context determines\n\n{} paths.\n\n{}\nProduced by `vln-bench reproduce worldmodel` (also `vln-bench worldmodel bounds --split {label} --context 1,2,3`); no model is involved.\n",
+            seqs.len(),
+            bounds::markdown(&report)
+        );
+        let stem = format!("worldmodel_bounds_{label}");
+        write_file(&args.out_dir.join(format!("{stem}.md")), md.as_bytes())?;
+        write_file(
+            &args.out_dir.join(format!("{stem}.json")),
+            (serde_json::to_string_pretty(&report)? + "\n").as_bytes(),
         )?;
         let secs = t.elapsed().as_secs_f64();
         summary.push(format!("{label}: {} rows in {secs:.0} s", rows.len()));

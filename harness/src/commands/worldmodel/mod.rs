@@ -1,7 +1,9 @@
 //! `vln-bench worldmodel …`: the Pathdreamer-style world model — Table 1 evaluation, the
-//! diversity of its samples, its speed, and random-walk path files for `--paths`.
+//! diversity of its samples, its speed, random-walk path files for `--paths`, and the
+//! upper bounds of what the context determines.
 
 mod bench;
+pub(crate) mod bounds;
 pub(crate) mod diversity;
 mod eval;
 mod walks;
@@ -38,6 +40,9 @@ pub enum WorldmodelCommand {
     Bench(bench::BenchArgs),
     /// Write random walks over a split's scans as an R2R-format file (for `eval --paths`)
     Walks(walks::WalksArgs),
+    /// How much of each target the context determines: the guidance beside oracle upper
+    /// bounds (vanished objects removed, exact target shapes, seen objects only)
+    Bounds(bounds::BoundsArgs),
 }
 
 pub fn run(g: &Globals, cmd: WorldmodelCommand) -> Result<()> {
@@ -46,6 +51,7 @@ pub fn run(g: &Globals, cmd: WorldmodelCommand) -> Result<()> {
         WorldmodelCommand::Diversity(args) => diversity::run(g, args),
         WorldmodelCommand::Bench(args) => bench::run(g, args),
         WorldmodelCommand::Walks(args) => walks::run(g, args),
+        WorldmodelCommand::Bounds(args) => bounds::run(g, args),
     }
 }
 
