@@ -161,18 +161,17 @@ pub fn bounds(
                 let guidance = all.guidance(pos);
                 let kept = cloud_of(&|i| here.contains(&i)).guidance(pos);
                 let vanished = cloud_of(&|i| !here.contains(&i)).guidance(pos);
-                let is_seen = |p: usize| truth.class[p] != 0 && seen.contains(&truth.instance[p]);
-                let exact: Vec<u8> = (0..size.pixels())
-                    .map(|p| {
-                        if is_seen(p) {
-                            truth.class[p]
-                        } else {
-                            vanished.class[p]
-                        }
-                    })
+                // The target's own pixels of seen objects (void elsewhere).
+                let only: Vec<u8> = truth
+                    .class
+                    .iter()
+                    .zip(&truth.instance)
+                    .map(|(&c, i)| if seen.contains(i) { c } else { 0 })
                     .collect();
-                let only: Vec<u8> = (0..size.pixels())
-                    .map(|p| if is_seen(p) { truth.class[p] } else { 0 })
+                let exact: Vec<u8> = only
+                    .iter()
+                    .zip(&vanished.class)
+                    .map(|(&o, &v)| if o != 0 { o } else { v })
                     .collect();
                 let [c0, c1, c2, c3] = &mut acc.confusions[step];
                 c0.add_all(&truth.class, &guidance.class);
@@ -180,10 +179,8 @@ pub fn bounds(
                 c2.add_all(&truth.class, &exact);
                 c3.add_all(&truth.class, &only);
                 acc.sequences[step] += 1;
-                let annotated = truth.class.iter().filter(|&&c| c != 0).count() as u64;
-                let of_seen = (0..size.pixels()).filter(|&p| is_seen(p)).count() as u64;
-                acc.seen[step].0 += of_seen;
-                acc.seen[step].1 += annotated;
+                acc.seen[step].0 += only.iter().filter(|&&c| c != 0).count() as u64;
+                acc.seen[step].1 += truth.class.iter().filter(|&&c| c != 0).count() as u64;
             }
             progress(1);
             Ok(acc)

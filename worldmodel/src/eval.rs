@@ -357,10 +357,7 @@ pub fn best_of_k(
 ) -> Result<BestOfK, WorldModelError> {
     let size = world.gt.settings().size;
     let kmax = ks.iter().copied().max().unwrap_or(0);
-    let usable: Vec<&Sequence> = sequences
-        .iter()
-        .filter(|s| s.nodes.len() > context)
-        .collect();
+    let (usable, _) = usable_sequences(sequences, context)?;
     let mut best = vec![Confusion::new(); ks.len()];
     let mut mean = Confusion::new();
     for chunk in usable.chunks(CHUNK) {

@@ -75,14 +75,14 @@ pub fn measure(world: &World, seqs: &[Sequence], contexts: &[usize]) -> Result<B
     let mut seen_share = Vec::new();
     for &k in contexts {
         let n = seqs.iter().filter(|s| s.nodes.len() > k).count();
-        let pb = bar(n, &format!("bounds, context {k}"));
-        let b = worldmodel::bounds::bounds(&ew, seqs, k, &|d| pb.inc(d as u64))?;
-        pb.finish_and_clear();
-        if b.evaluations.first().is_none_or(|(_, e)| e.sequences == 0) {
+        if n == 0 {
             anyhow::bail!(
                 "no path is longer than the context of {k} viewpoints: nothing to measure"
             );
         }
+        let pb = bar(n, &format!("bounds, context {k}"));
+        let b = worldmodel::bounds::bounds(&ew, seqs, k, &|d| pb.inc(d as u64))?;
+        pb.finish_and_clear();
         rows.extend(b.evaluations.iter().map(|(bound, e)| e.row(bound.name())));
         seen_share.push(SeenShare {
             context: k,
