@@ -4,7 +4,11 @@
 //! - NE: distance from the final node to the goal; SR: NE < 3 m.
 //! - Oracle error: the smallest distance of any trajectory node to the goal; OSR: < 3 m.
 //! - TL: the sum of the distances of the moves.
-//! - SPL: SR · d(start, goal) / max(TL, d(start, goal)).
+//! - SPL: SR · d(start, goal) / max(TL, d(start, goal)). Where the optimal path has length
+//!   0 (the goal is the start, as in R4R paths that end where they start), SPL is SR: the
+//!   textbook formula is 0/0 for an agent that stays put and 0 for any that moves, so it
+//!   would score every agent that follows such an instruction's loop as failing. No R2R
+//!   episode has a zero-length optimal path, so R2R numbers are unchanged.
 //! - nDTW: exp(−DTW / (3 · |reference|)), DTW with distances as cost; sDTW: nDTW when
 //!   the final node is within 3 m of the goal (inclusive, as in Ilharco et al. 2019).
 //! - CLS (Jain et al. 2019): PC · LS, PC = mean over reference nodes of exp(−d(r, P)/3),
@@ -61,11 +65,13 @@ pub fn score(graph: &NavGraph, reference: &[Node], trajectory: &[Node]) -> Episo
     let length = path_length(graph, trajectory);
     let success = indicator(nav_error < SUCCESS_RADIUS);
     let shortest = d(start, goal);
-    let denom = length.max(shortest);
-    let spl = if denom > 0.0 {
-        success * shortest / denom
-    } else {
+    let spl = if shortest == 0.0 {
+        // No optimal path to measure efficiency against (module docs).
         success
+    } else if shortest.is_finite() {
+        success * shortest / length.max(shortest)
+    } else {
+        0.0
     };
     let ndtw =
         (-dtw(graph, reference, trajectory) / (SUCCESS_RADIUS * reference.len() as f64)).exp();
@@ -330,6 +336,25 @@ mod tests {
         assert!(edge.sdtw > 0.0 && close(edge.sdtw, edge.ndtw));
         let far = score(&g, &[0], &[0, 1, 2, 3, 4]);
         assert_eq!((far.success, far.sdtw), (0.0, 0.0));
+    }
+
+    #[test]
+    fn spl_is_sr_where_the_goal_is_the_start() {
+        let g = line();
+        // An R4R-style loop: out to node 2 and back.
+        let reference = [0, 1, 2, 1, 0];
+        let stay = score(&g, &reference, &[0]);
+        let follow = score(&g, &reference, &reference);
+        let wander = score(&g, &reference, &[0, 1, 2, 3, 4]);
+        assert_eq!((stay.success, stay.spl), (1.0, 1.0));
+        assert_eq!((follow.success, follow.spl, follow.ndtw), (1.0, 1.0, 1.0));
+        assert!(close(follow.length, 4.0) && close(follow.cls, 1.0));
+        assert_eq!((wander.success, wander.spl), (0.0, 0.0));
+        // Staying put scores worse on the path-fidelity metrics, as it should.
+        assert!(stay.ndtw < 1.0 && stay.cls < 1.0);
+        for m in [stay, follow, wander] {
+            assert!(m.values().iter().all(|v| v.is_finite()), "{m:?}");
+        }
     }
 
     #[test]
