@@ -43,6 +43,9 @@ pub enum Error {
     /// A split name that is not one of R2R's.
     #[error("unknown split {0:?} (expected train, val_seen, val_unseen or test)")]
     UnknownSplit(String),
+    /// A `--split` value that is neither a split name nor an existing file.
+    #[error("unknown split {0:?}: neither train, val_seen, val_unseen, test nor an existing R2R-format episode file")]
+    UnknownSplitOrFile(String),
     /// A scan id that is not in the data.
     #[error("unknown scan {0:?}")]
     UnknownScan(String),

@@ -3,7 +3,8 @@
 //! - [`data_dir`]: where the data lives; [`manifest`]: which files, their checksums and
 //!   upstream URLs.
 //! - [`connectivity`] and [`navgraph`]: the Matterport3D navigation graphs.
-//! - [`splits`]: the R2R instructions and gold paths.
+//! - [`splits`]: the R2R instructions and gold paths; [`episode_file`]: any R2R-format
+//!   episode file as a dataset, and what a `--split` flag names.
 //! - [`boxes`] and [`categories`]: REVERIE's annotated objects and their mpcat40 classes.
 //! - [`geometry`]: the simulator's camera conventions.
 //! - [`metrics`] and [`submission`]: the official metrics and the leaderboard format.
@@ -13,6 +14,7 @@ pub mod boxes;
 pub mod categories;
 pub mod connectivity;
 pub mod data_dir;
+pub mod episode_file;
 pub mod error;
 pub mod geometry;
 pub mod manifest;

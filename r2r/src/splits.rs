@@ -7,6 +7,7 @@ use rustc_hash::FxHashMap as HashMap;
 use serde::{Deserialize, Serialize};
 
 use crate::data_dir::DataDir;
+use crate::episode_file::EpisodeFile;
 use crate::error::{Error, Result};
 
 /// One of R2R's four splits.
@@ -114,14 +115,17 @@ impl<'a> Episode<'a> {
     }
 }
 
-/// A loaded split.
+/// A loaded split, or the episodes of an R2R-format file (see [`crate::episode_file`]).
 #[derive(Debug, Clone)]
 pub struct Dataset {
-    /// Which split.
+    /// Which split; for an episode file, the split of its environments (see
+    /// [`crate::episode_file::load_episode_file`]). [`Dataset::source`] names the episodes.
     pub split: Split,
     /// Its paths in file order.
     pub paths: Vec<R2rPath>,
     by_instr: HashMap<String, (usize, usize)>,
+    /// The episode file the paths came from, if not a built-in split.
+    pub(crate) file: Option<EpisodeFile>,
 }
 
 impl Dataset {
@@ -150,6 +154,7 @@ impl Dataset {
             split,
             paths,
             by_instr,
+            file: None,
         })
     }
 

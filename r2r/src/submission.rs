@@ -316,8 +316,8 @@ pub fn resolve<'a>(
         let id = &p.instr_id;
         let episode = dataset.episode(id).ok_or_else(|| {
             err(format!(
-                "entry {i}: unknown instr_id {id} (not an instruction of the {} split)",
-                dataset.split
+                "entry {i}: unknown instr_id {id} (not an instruction of {})",
+                dataset.describe()
             ))
         })?;
         if !seen.insert(id.as_str()) {
@@ -336,8 +336,9 @@ pub fn resolve<'a>(
                 .ok_or_else(|| Error::UnknownScan(scan.clone()))?;
             let reference = nodes_of(graph, &episode.path.path).map_err(|vp| {
                 Error::Invalid(format!(
-                    "path {} of the {} split names viewpoint {vp}, which is not in scan {scan}",
-                    episode.path.path_id, dataset.split
+                    "path {} of {} names viewpoint {vp}, which is not in scan {scan}",
+                    episode.path.path_id,
+                    dataset.describe()
                 ))
             })?;
             let nodes = check_trajectory(graph, &p.trajectory, reference.first().copied())
@@ -357,11 +358,11 @@ pub fn resolve<'a>(
         .collect();
     if !missing.is_empty() && !allow_missing {
         return Err(err(format!(
-            "{} of the {} instructions of the {} split have no prediction (first missing instr_id: {}); \
+            "{} of the {} instructions of {} have no prediction (first missing instr_id: {}); \
              the leaderboard needs all of them, or pass --allow-missing to score a subset",
             missing.len(),
             dataset.num_instructions(),
-            dataset.split,
+            dataset.describe(),
             missing[0]
         )));
     }
