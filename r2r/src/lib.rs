@@ -4,7 +4,7 @@
 //!   upstream URLs.
 //! - [`connectivity`] and [`navgraph`]: the Matterport3D navigation graphs.
 //! - [`splits`]: the R2R instructions and gold paths; [`episode_file`]: any R2R-format
-//!   episode file as a dataset, and what a `--split` flag names.
+//!   episode file as a dataset, and what a `--split` flag names; [`r4r`]: R4R built from R2R.
 //! - [`boxes`] and [`categories`]: REVERIE's annotated objects and their mpcat40 classes.
 //! - [`geometry`]: the simulator's camera conventions.
 //! - [`metrics`] and [`submission`]: the official metrics and the leaderboard format.
@@ -22,6 +22,7 @@ pub mod metrics;
 pub mod navgraph;
 pub mod objects;
 pub mod observation;
+pub mod r4r;
 pub mod splits;
 pub mod submission;
 pub mod synthetic;
