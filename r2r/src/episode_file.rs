@@ -137,7 +137,21 @@ impl SplitSource {
     }
 }
 
+impl fmt::Display for SplitSource {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.label())
+    }
+}
+
 impl Dataset {
+    /// Other paths from the same source (a subset, say), checked as [`Dataset::from_paths`]
+    /// checks them.
+    pub fn with_paths(&self, paths: Vec<R2rPath>) -> std::result::Result<Dataset, String> {
+        let mut dataset = Dataset::from_paths(self.split, paths)?;
+        dataset.file = self.file.clone();
+        Ok(dataset)
+    }
+
     /// Where the episodes come from.
     pub fn source(&self) -> SplitSource {
         match &self.file {

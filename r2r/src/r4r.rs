@@ -141,7 +141,7 @@ pub fn load_floor_graph(data: &DataDir, scan: &str) -> Result<NavGraph> {
                 format!("viewpoint {} has no camera height", v.image_id),
             )
         })?;
-        // Row-major 4x4: element 11 is the z translation (checked to exist by from_raw).
+        // Row-major 4x4: element 11 is the z translation; from_raw refuses short poses.
         if let Some(z) = v.pose.get_mut(11) {
             *z -= height;
         }
@@ -213,76 +213,77 @@ pub fn build(r2r: &Dataset, graphs: &BTreeMap<String, NavGraph>, max_join: f64) 
 /// A path resolved against its scan's graph.
 struct Resolved<'a> {
     path: &'a R2rPath,
+    /// Its viewpoints, at least one.
     nodes: Vec<Node>,
+    start: Node,
+    end: Node,
     distance: f64,
+}
+
+impl<'a> Resolved<'a> {
+    fn new(graph: &NavGraph, path: &'a R2rPath) -> Result<Self> {
+        let nodes = path
+            .path
+            .iter()
+            .map(|v| {
+                graph.node(v).ok_or_else(|| Error::UnknownViewpoint {
+                    scan: path.scan.clone(),
+                    viewpoint: v.clone(),
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let (Some(&start), Some(&end)) = (nodes.first(), nodes.last()) else {
+            return Err(Error::Invalid(format!(
+                "R2R path {} has no viewpoints",
+                path.path_id
+            )));
+        };
+        let distance = path.distance.unwrap_or_else(|| path_length(graph, &nodes));
+        Ok(Resolved {
+            path,
+            nodes,
+            start,
+            end,
+            distance,
+        })
+    }
 }
 
 /// Every joinable ordered pair of one scan's paths (with `path_id` still unset), and the
 /// number of pairs too far apart.
 fn join_scan(graph: &NavGraph, paths: &[&R2rPath], max_join: f64) -> Result<(Vec<R4rPath>, usize)> {
-    let resolved: Vec<Resolved<'_>> = paths
+    let resolved = paths
         .iter()
-        .map(|p| {
-            let nodes = p
-                .path
-                .iter()
-                .map(|v| {
-                    graph.node(v).ok_or_else(|| Error::UnknownViewpoint {
-                        scan: p.scan.clone(),
-                        viewpoint: v.clone(),
-                    })
-                })
-                .collect::<Result<Vec<_>>>()?;
-            let distance = p.distance.unwrap_or_else(|| path_length(graph, &nodes));
-            Ok(Resolved {
-                path: p,
-                nodes,
-                distance,
-            })
-        })
-        .collect::<Result<_>>()?;
+        .map(|p| Resolved::new(graph, p))
+        .collect::<Result<Vec<_>>>()?;
     let mut joined = Vec::new();
     let mut filtered = 0;
     for first in &resolved {
-        let (Some(&start), Some(&end)) = (first.nodes.first(), first.nodes.last()) else {
-            continue;
-        };
         for second in &resolved {
-            let (Some(&next), Some(&goal)) = (second.nodes.first(), second.nodes.last()) else {
-                continue;
-            };
             // The end of P1 recurs over this loop: its row is the one reused.
-            let gap = graph.distance(end, next);
+            let gap = graph.distance(first.end, second.start);
             // Unreachable starts are never joined, whatever the threshold.
             if !gap.is_finite() || gap > max_join {
                 filtered += 1;
                 continue;
             }
-            joined.push(join(graph, first, second, start, end, next, goal, gap));
+            joined.push(join(graph, first, second, gap));
         }
     }
     Ok((joined, filtered))
 }
 
-/// P1, the shortest path from its end to P2's start, then P2.
-#[allow(clippy::too_many_arguments)]
-fn join(
-    graph: &NavGraph,
-    first: &Resolved<'_>,
-    second: &Resolved<'_>,
-    start: Node,
-    end: Node,
-    next: Node,
-    goal: Node,
-    gap: f64,
-) -> R4rPath {
+/// P1, the shortest path from its end to P2's start (`gap` metres), then P2.
+fn join(graph: &NavGraph, first: &Resolved<'_>, second: &Resolved<'_>, gap: f64) -> R4rPath {
     let ids = |nodes: &[Node]| -> Vec<String> {
         nodes.iter().map(|&n| graph.id(n).to_string()).collect()
     };
-    let connection = graph.shortest_path(end, next);
-    let mut nodes: Vec<Node> = first.nodes[..first.nodes.len() - 1].to_vec();
-    nodes.extend_from_slice(&connection);
-    nodes.extend_from_slice(&second.nodes[1..]);
+    // The connection starts at P1's last viewpoint and ends at P2's first.
+    let before = first.nodes.split_last().map_or(&[][..], |(_, init)| init);
+    let after = second.nodes.split_first().map_or(&[][..], |(_, rest)| rest);
+    let mut nodes = before.to_vec();
+    nodes.extend(graph.shortest_path(first.end, second.start));
+    nodes.extend_from_slice(after);
     let instructions = first
         .path
         .instructions
@@ -304,8 +305,8 @@ fn join(
             distance: Some(first.distance + gap + second.distance),
             instructions,
         },
-        shortest_path: ids(&graph.shortest_path(start, goal)),
-        shortest_path_distance: graph.distance(start, goal),
+        shortest_path: ids(&graph.shortest_path(first.start, second.end)),
+        shortest_path_distance: graph.distance(first.start, second.end),
         first_path_id: first.path.path_id,
         second_path_id: second.path.path_id,
     }

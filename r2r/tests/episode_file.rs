@@ -99,6 +99,9 @@ fn a_copy_of_a_split_loads_as_its_episodes() {
         assert_eq!(ga.keys().collect::<Vec<_>>(), gb.keys().collect::<Vec<_>>());
         assert!(a.source().same_episodes(&SplitSource::Split(split)));
         assert!(!a.source().same_episodes(&b.source()));
+        let half = b.with_paths(b.paths[..2].to_vec()).unwrap();
+        assert_eq!((half.source(), half.split), (b.source(), b.split));
+        assert_eq!(half.paths.len(), 2);
     }
 }
 

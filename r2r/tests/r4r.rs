@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use r2r::connectivity::{load_graph, load_graphs};
-use r2r::episode_file::load_episode_file;
+use r2r::episode_file::{check_episodes, load_episode_file};
 use r2r::metrics::{score, Summary};
 use r2r::r4r::{self, R4rPath, MAX_JOIN_DISTANCE};
 use r2r::{DataDir, Dataset, NavGraph, Node, Split};
@@ -223,6 +223,9 @@ fn real_r4r_has_the_published_counts() {
     let mut built = BTreeMap::new();
     for split in [Split::ValSeen, Split::ValUnseen, Split::Train] {
         let r2r = Dataset::load(&data, split).unwrap();
+        // R2R itself passes the checks every episode file gets.
+        let camera = load_graphs(&data, &r2r.scans()).unwrap();
+        check_episodes(&r2r.paths, &camera).unwrap();
         built.insert(
             split,
             r4r::generate(&data, &r2r, MAX_JOIN_DISTANCE).unwrap(),
