@@ -3,29 +3,13 @@
 use std::collections::BTreeMap;
 
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
 
 use crate::data_dir::DataDir;
 use crate::error::{Error, Result};
 use crate::navgraph::NavGraph;
-
-/// One entry of a connectivity file, in its upstream format.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RawViewpoint {
-    /// The viewpoint id (the skybox prefix).
-    pub image_id: String,
-    /// Row-major 4x4 camera-to-world matrix; the translation column is the position.
-    pub pose: Vec<f64>,
-    /// Whether the simulator includes this viewpoint.
-    pub included: bool,
-    /// `visible[j]`: viewpoint j can be seen from this one.
-    pub visible: Vec<bool>,
-    /// `unobstructed[j]`: an agent can move from this viewpoint to j.
-    pub unobstructed: Vec<bool>,
-    /// Estimated camera height above the floor.
-    #[serde(default)]
-    pub height: Option<f64>,
-}
+// The upstream entry format lives beside the graph built from it, so that the graph does
+// not import the loader.
+pub use crate::navgraph::RawViewpoint;
 
 /// Parses a connectivity file.
 ///

@@ -9,7 +9,6 @@ use std::path::{Path, PathBuf};
 use serde::de::DeserializeOwned;
 
 use crate::error::{Error, Result};
-use crate::splits::Split;
 
 /// Environment variable naming the data directory.
 pub const DATA_ENV: &str = "VLN_BENCH_DATA";
@@ -70,11 +69,10 @@ impl DataDir {
             .join(format!("{scan}_connectivity.json"))
     }
 
-    /// The R2R instructions of `split`.
-    pub fn split_file(&self, split: Split) -> PathBuf {
-        self.root
-            .join("R2R")
-            .join(format!("R2R_{}.json", split.name()))
+    /// The R2R instructions of the split named `split` (`Split::name`); by name, so that
+    /// the data directory does not import the splits that read it.
+    pub fn split_file(&self, split: &str) -> PathBuf {
+        self.root.join("R2R").join(format!("R2R_{split}.json"))
     }
 
     /// The REVERIE object boxes seen from one viewpoint.

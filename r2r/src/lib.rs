@@ -7,7 +7,9 @@
 //! - [`boxes`] and [`categories`]: REVERIE's annotated objects and their mpcat40 classes.
 //! - [`geometry`]: the simulator's camera conventions.
 //! - [`metrics`] and [`submission`]: the official metrics and the leaderboard format.
-//! - [`synthetic`]: a tiny world written in the real file formats, for tests.
+//! - [`stats`]: small statistics (quantiles) for every crate's summaries.
+//! - `synthetic` (with the `test-support` feature, or in this crate's tests): a tiny world
+//!   written in the real file formats, for tests.
 
 pub mod boxes;
 pub mod categories;
@@ -21,7 +23,9 @@ pub mod navgraph;
 pub mod objects;
 pub mod observation;
 pub mod splits;
+pub mod stats;
 pub mod submission;
+#[cfg(any(test, feature = "test-support"))]
 pub mod synthetic;
 
 pub use data_dir::DataDir;

@@ -9,7 +9,25 @@ use std::sync::OnceLock;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::connectivity::RawViewpoint;
+use serde::{Deserialize, Serialize};
+
+/// One entry of a connectivity file, in its upstream format.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RawViewpoint {
+    /// The viewpoint id (the skybox prefix).
+    pub image_id: String,
+    /// Row-major 4x4 camera-to-world matrix; the translation column is the position.
+    pub pose: Vec<f64>,
+    /// Whether the simulator includes this viewpoint.
+    pub included: bool,
+    /// `visible[j]`: viewpoint j can be seen from this one.
+    pub visible: Vec<bool>,
+    /// `unobstructed[j]`: an agent can move from this viewpoint to j.
+    pub unobstructed: Vec<bool>,
+    /// Estimated camera height above the floor.
+    #[serde(default)]
+    pub height: Option<f64>,
+}
 
 /// Index of a viewpoint inside its [`NavGraph`].
 pub type Node = u32;

@@ -61,6 +61,7 @@ use crate::geometry::{
     focal_length, view_elevation, view_heading, Camera, NUM_VIEWS, VIEW_HEIGHT, VIEW_WIDTH,
 };
 use crate::navgraph::{NavGraph, Node};
+use crate::stats::quantile;
 
 /// REVERIE annotates the objects within this distance (metres) of a viewpoint.
 pub const ANNOTATION_RADIUS: f64 = 3.0;
@@ -662,17 +663,6 @@ fn half_extent(rays: &[Ray], c: &Vector3<f64>) -> Vector3<f64> {
     Vector3::new(horizontal, horizontal, vertical)
 }
 
-/// The `q` quantile (linear interpolation between order statistics); sorts `values`.
-fn quantile(values: &mut [f64], q: f64) -> Option<f64> {
-    values.sort_by(f64::total_cmp);
-    let last = values.len().checked_sub(1)?;
-    let pos = q.clamp(0.0, 1.0) * last as f64;
-    let lo = pos.floor() as usize;
-    let hi = (lo + 1).min(last);
-    let (a, b) = (*values.get(lo)?, *values.get(hi)?);
-    Some(a + (b - a) * (pos - lo as f64))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -895,16 +885,6 @@ mod tests {
         // Nothing was triangulated, so the prior is half the annotation radius.
         let eye = Vector3::from(graph.position(0));
         assert!(((unmapped.centroid - eye).norm() - ANNOTATION_RADIUS / 2.0).abs() < 1e-9);
-    }
-
-    #[test]
-    fn quantiles_interpolate() {
-        assert_eq!(quantile(&mut [], 0.5), None);
-        assert_eq!(quantile(&mut [3.0, 1.0], 0.5), Some(2.0));
-        assert_eq!(quantile(&mut [5.0, 1.0, 3.0], 0.5), Some(3.0));
-        let mut v: Vec<f64> = (0..=10).map(f64::from).collect();
-        assert_eq!(quantile(&mut v, 0.9), Some(9.0));
-        assert_eq!(quantile(&mut v, 1.0), Some(10.0));
     }
 
     /// The real data: `$VLN_BENCH_DATA`, else `../shared/data` beside the workspace.

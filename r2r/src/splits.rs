@@ -127,7 +127,7 @@ pub struct Dataset {
 impl Dataset {
     /// Loads `R2R_<split>.json` from the data directory.
     pub fn load(data: &DataDir, split: Split) -> Result<Self> {
-        let file = data.split_file(split);
+        let file = data.split_file(split.name());
         let paths: Vec<R2rPath> = data.read_json(&file)?;
         Self::from_paths(split, paths).map_err(|msg| Error::format(&file, msg))
     }

@@ -5,9 +5,8 @@ use std::collections::BTreeMap;
 
 use rayon::prelude::*;
 
-use super::painting::ScanPainter;
 use super::pano::{Frusta, SemanticPano};
-use super::store::ObsSettings;
+use super::painting::{ObsSettings, ScanPainter};
 use crate::boxes::{load_scan_boxes, ObjectBoxes};
 use crate::categories::Categories;
 use crate::connectivity::{load_graphs, read_scans};

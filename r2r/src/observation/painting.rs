@@ -21,6 +21,27 @@ use crate::geometry::heading_elevation;
 use crate::navgraph::{NavGraph, Node};
 use crate::objects::{MapObject, ObjectMap};
 
+/// What determines a ground-truth panorama.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ObsSettings {
+    /// Panorama size.
+    pub size: PanoSize,
+    /// Which annotations are drawn.
+    pub layers: Layers,
+}
+
+impl Default for ObsSettings {
+    /// The default: 32x64 panoramas with the far layer within 4 m, the setting with the
+    /// largest grounding gap in `vln-bench obs grounding --split val_unseen` (gold 0.445 vs
+    /// random 0.343; the own layer alone gives 0.282 vs 0.219).
+    fn default() -> Self {
+        ObsSettings {
+            size: PanoSize::DEFAULT,
+            layers: Layers::OwnAndFar { radius_m: 4.0 },
+        }
+    }
+}
+
 /// Which annotations a ground-truth panorama shows.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum Layers {

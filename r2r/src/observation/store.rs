@@ -14,8 +14,11 @@ use serde::{Deserialize, Serialize};
 
 use super::annotations::Annotations;
 use super::features::{view_features, FEATURE_DIM};
-use super::painting::{Layers, ScanPainter};
-use super::pano::{Frusta, PanoSize, SemanticPano};
+use super::painting::ScanPainter;
+// Defined beside the layers it holds, so that the annotations can paint with it without
+// importing this store (which builds on them).
+pub use super::painting::ObsSettings;
+use super::pano::{Frusta, SemanticPano};
 use crate::categories::Categories;
 use crate::data_dir::DataDir;
 use crate::error::{Error, Result};
@@ -24,27 +27,6 @@ use crate::navgraph::Node;
 
 /// Bump when the painting or the object map changes what a panorama holds.
 pub const GROUND_TRUTH_VERSION: u32 = 1;
-
-/// What determines a ground-truth panorama.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct ObsSettings {
-    /// Panorama size.
-    pub size: PanoSize,
-    /// Which annotations are drawn.
-    pub layers: Layers,
-}
-
-impl Default for ObsSettings {
-    /// The default: 32x64 panoramas with the far layer within 4 m, the setting with the
-    /// largest grounding gap in `vln-bench obs grounding --split val_unseen` (gold 0.445 vs
-    /// random 0.343; the own layer alone gives 0.282 vs 0.219).
-    fn default() -> Self {
-        ObsSettings {
-            size: PanoSize::DEFAULT,
-            layers: Layers::OwnAndFar { radius_m: 4.0 },
-        }
-    }
-}
 
 /// Ground truth of one scan.
 #[derive(Debug, Clone)]
