@@ -9,12 +9,19 @@
 //! - [`trivial`]: the sanity agents — stop, random walk, shortest path (oracle).
 //! - [`trajectory`]: walks as leaderboard trajectories (headings along the direction of
 //!   travel).
+//! - [`observations`]: fixed observations (ground truth or blank everywhere), which the
+//!   compatibility model reads too.
+//! - [`nn`]: the network parts and training plumbing that every crate's networks share
+//!   (seeded initialisation, Linear, LSTM, dropout, the learning-rate schedule, progress
+//!   events).
 //!
 //! The plug point is [`Proposer`]: candidate futures from any episode state, where every
 //! viewpoint's observation comes through an [`Observe`] callback, never from ground truth.
 
 pub mod error;
 pub mod follower;
+pub mod nn;
+pub mod observations;
 pub mod tokenizer;
 pub mod train;
 pub mod trajectory;

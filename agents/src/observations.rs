@@ -1,50 +1,52 @@
-//! The observation features that training and evaluation read: ground truth at every
-//! viewpoint, or the blank panorama's features everywhere (geometry only).
+//! Fixed observations: the ground-truth features of every viewpoint, or a blank panorama's
+//! features everywhere (the ablation: geometry only). What the follower and the
+//! compatibility model observe when no observation source imagines anything (agent
+//! evaluation, training, the compatibility model's evaluation).
 
 use std::collections::BTreeMap;
 use std::str::FromStr;
 
-use r2r::observation::features::{view_features, FEATURE_DIM};
+use r2r::observation::features::view_features;
 use r2r::observation::pano::{Frusta, PanoSize, SemanticPano};
 use r2r::observation::store::GroundTruth;
 use r2r::{NavGraph, Node};
 
-use crate::{CompatError, Features};
+use crate::{AgentError, Features};
 
-/// Which observations a trajectory is scored with.
+/// Which fixed observations.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum ObsKind {
+pub enum ObservationKind {
     /// The ground-truth semantic panoramas' features.
     Gt,
     /// The features of a blank panorama at every viewpoint.
     Blank,
 }
 
-impl ObsKind {
+impl ObservationKind {
     /// The name used on the command line.
     pub fn name(self) -> &'static str {
         match self {
-            ObsKind::Gt => "gt",
-            ObsKind::Blank => "blank",
+            ObservationKind::Gt => "gt",
+            ObservationKind::Blank => "blank",
         }
     }
 }
 
-impl FromStr for ObsKind {
-    type Err = CompatError;
-    fn from_str(s: &str) -> Result<Self, CompatError> {
+impl FromStr for ObservationKind {
+    type Err = AgentError;
+    fn from_str(s: &str) -> Result<Self, AgentError> {
         match s {
-            "gt" => Ok(ObsKind::Gt),
-            "blank" => Ok(ObsKind::Blank),
-            _ => Err(CompatError::Input(format!(
+            "gt" => Ok(ObservationKind::Gt),
+            "blank" => Ok(ObservationKind::Blank),
+            _ => Err(AgentError::Other(format!(
                 "unknown observations {s:?}: expected gt or blank"
             ))),
         }
     }
 }
 
-impl std::fmt::Display for ObsKind {
+impl std::fmt::Display for ObservationKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.name())
     }
@@ -60,7 +62,7 @@ pub fn blank_features() -> Features {
 /// Features of every included viewpoint of every scan.
 #[derive(Debug, Clone)]
 pub struct Observations {
-    kind: ObsKind,
+    kind: ObservationKind,
     per_scan: BTreeMap<String, Vec<Features>>,
     blank: Features,
 }
@@ -70,13 +72,13 @@ impl Observations {
     pub fn ground_truth(
         gt: &GroundTruth,
         graphs: &BTreeMap<String, NavGraph>,
-    ) -> Result<Self, CompatError> {
+    ) -> Result<Self, AgentError> {
         let mut per_scan = BTreeMap::new();
         for (scan, g) in graphs {
             let feats = (0..g.len() as Node)
                 .map(|n| {
                     gt.features(scan, n).map(Features::from).ok_or_else(|| {
-                        CompatError::Input(format!(
+                        AgentError::Other(format!(
                             "no ground-truth observation of viewpoint {} of scan {scan}",
                             g.id(n)
                         ))
@@ -86,7 +88,7 @@ impl Observations {
             per_scan.insert(scan.clone(), feats);
         }
         Ok(Observations {
-            kind: ObsKind::Gt,
+            kind: ObservationKind::Gt,
             per_scan,
             blank: blank_features(),
         })
@@ -95,14 +97,14 @@ impl Observations {
     /// Blank features everywhere.
     pub fn blank() -> Self {
         Observations {
-            kind: ObsKind::Blank,
+            kind: ObservationKind::Blank,
             per_scan: BTreeMap::new(),
             blank: blank_features(),
         }
     }
 
     /// Which observations these are.
-    pub fn kind(&self) -> ObsKind {
+    pub fn kind(&self) -> ObservationKind {
         self.kind
     }
 
@@ -119,15 +121,4 @@ impl Observations {
     pub fn along(&self, scan: &str, nodes: &[Node]) -> Vec<Features> {
         nodes.iter().map(|&n| self.get(scan, n)).collect()
     }
-}
-
-/// Checks that a feature vector has `FEATURE_DIM` numbers.
-pub(crate) fn check_features(f: &[f32]) -> Result<(), CompatError> {
-    if f.len() != FEATURE_DIM {
-        return Err(CompatError::Input(format!(
-            "observation features have {} numbers, expected {FEATURE_DIM}",
-            f.len()
-        )));
-    }
-    Ok(())
 }

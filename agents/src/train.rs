@@ -28,6 +28,7 @@ use crate::error::{AgentError, Result};
 use crate::follower::inputs::{candidate_input, check_features, CAND_DIM};
 use crate::follower::net::{Dropout, Net, Params, StepInputs};
 use crate::follower::{push_row, row_index, EpisodeStart, Follower};
+use crate::nn::Progress;
 use crate::Features;
 
 /// The features of a viewpoint of a graph (the training and validation observations).
@@ -247,19 +248,22 @@ impl Trainer {
         batches
     }
 
-    /// One epoch over `episodes` (0-based `epoch`); `progress` is told the number of
-    /// batches done after each one.
+    /// One epoch over `episodes` (0-based `epoch`). `progress` sees the epoch begin, each
+    /// batch's mean loss per decision, and the epoch's stats.
     pub fn train_epoch(
         &mut self,
         epoch: usize,
         episodes: &[LabeledEpisode<'_>],
         features: &FeatureFn<'_>,
-        progress: &mut dyn FnMut(usize, usize),
+        progress: &mut dyn FnMut(Progress<'_, f64, EpochStats>),
     ) -> Result<EpochStats> {
         let lengths: Vec<usize> = episodes.iter().map(|e| e.tokens.len()).collect();
         let batches = self.batches(episodes.len(), &lengths, epoch);
         let forcing = self.settings.forcing(epoch);
         let (mut loss_sum, mut decisions) = (0.0f64, 0usize);
+        progress(Progress::Begin {
+            steps: batches.len(),
+        });
         for (bi, batch) in batches.iter().enumerate() {
             let eps: Vec<&LabeledEpisode<'_>> = batch.iter().map(|&i| &episodes[i]).collect();
             let mut rng =
@@ -272,16 +276,18 @@ impl Trainer {
                 features,
                 &mut rng,
             )?;
+            let mut batch_loss = 0.0;
             if n > 0 {
                 let mean = (loss / n as f64)?;
-                loss_sum += f64::from(mean.to_scalar::<f32>()?) * n as f64;
+                batch_loss = f64::from(mean.to_scalar::<f32>()?);
+                loss_sum += batch_loss * n as f64;
                 decisions += n;
                 let grads = mean.backward()?;
                 self.update(&grads)?;
             }
-            progress(bi + 1, batches.len());
+            progress(Progress::Step(&batch_loss));
         }
-        Ok(EpochStats {
+        let stats = EpochStats {
             loss: if decisions > 0 {
                 loss_sum / decisions as f64
             } else {
@@ -289,7 +295,9 @@ impl Trainer {
             },
             decisions,
             batches: batches.len(),
-        })
+        };
+        progress(Progress::End(&stats));
+        Ok(stats)
     }
 
     /// One Adam step with clipping.
@@ -602,7 +610,7 @@ mod tests {
         )
         .unwrap();
         for epoch in 0..epochs {
-            t.train_epoch(epoch, &eps, &|g, n| w.features(g, n), &mut |_, _| {})
+            t.train_epoch(epoch, &eps, &|g, n| w.features(g, n), &mut |_| {})
                 .unwrap();
         }
         t
@@ -655,7 +663,7 @@ mod tests {
             Trainer::new(Params::init(w.config(), 99).unwrap(), settings(3, 2)).unwrap();
         resumed.load_state(&state).unwrap();
         resumed
-            .train_epoch(1, &eps, &|g, n| w.features(g, n), &mut |_, _| {})
+            .train_epoch(1, &eps, &|g, n| w.features(g, n), &mut |_| {})
             .unwrap();
         assert_eq!(values(&a), values(&resumed));
         std::fs::write(&state, b"not a state").unwrap();
@@ -683,7 +691,7 @@ mod tests {
         let mut losses = Vec::new();
         for epoch in 0..40 {
             losses.push(
-                t.train_epoch(epoch, &eps, &features, &mut |_, _| {})
+                t.train_epoch(epoch, &eps, &features, &mut |_| {})
                     .unwrap()
                     .loss,
             );

@@ -9,9 +9,10 @@ pub fn stop(start: Node) -> Vec<Node> {
     vec![start]
 }
 
-/// A random walk of 3 to 6 moves (the length range of R2R's gold paths) from `start`,
-/// avoiding the viewpoint it just left where it can; the same `seed` gives the same walk.
-pub fn random_walk(graph: &NavGraph, start: Node, seed: u64) -> Vec<Node> {
+/// The random agent: a walk of 3 to 6 moves (the length range of R2R's gold paths) from
+/// `start`, avoiding the viewpoint it just left where it can (`r2r::navgraph::random_walk`);
+/// the same `seed` gives the same walk.
+pub fn random(graph: &NavGraph, start: Node, seed: u64) -> Vec<Node> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let moves = rng.random_range(3..=6);
     r2r::navgraph::random_walk(graph, start, moves + 1, &mut rng)
@@ -47,8 +48,8 @@ mod tests {
             assert_eq!((s[0], *s.last().unwrap()), (start, goal));
             let len = r2r::metrics::path_length(g, &s);
             assert!((len - g.distance(goal, start)).abs() < 1e-9);
-            let r = random_walk(g, start, i as u64);
-            assert_eq!(r, random_walk(g, start, i as u64));
+            let r = random(g, start, i as u64);
+            assert_eq!(r, random(g, start, i as u64));
             assert!((4..=7).contains(&r.len()));
             assert!(r[0] == start && r.windows(2).all(|p| g.is_adjacent(p[0], p[1])));
         }

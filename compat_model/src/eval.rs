@@ -10,7 +10,7 @@ use rayon::prelude::*;
 use crate::distractors::{DistractorSet, PathDistractors};
 use crate::ensemble::{dot, Ensemble};
 use crate::metrics::{InstructionScores, Summary};
-use crate::obs::Observations;
+use agents::observations::Observations;
 use crate::{CompatError, Features, TrajectoryInput};
 
 /// Trajectories embedded together (a few paths' worth).

@@ -9,21 +9,18 @@
 //! - [`distractors`]: the fixed-seed distractor sets of the evaluation, written and read back.
 //! - [`metrics`]: ranks, AUC and progress consistency from score lists.
 //! - [`eval`]: the evaluation of a model on a split; [`train`]: contrastive training.
-//! - [`obs`]: ground-truth or blank observation features of every viewpoint.
 
 pub mod distractors;
 pub mod ensemble;
 pub mod eval;
 pub mod metrics;
 pub mod model;
-pub mod obs;
 pub mod steps;
 pub mod train;
 pub mod walks;
 
 pub use ensemble::Ensemble;
 pub use model::{CompatModel, ModelConfig};
-pub use obs::{ObsKind, Observations};
 
 /// The observation features of one viewpoint: `r2r::observation::features::FEATURE_DIM`
 /// floats (36 views x 41), the same type the follower agent passes around.

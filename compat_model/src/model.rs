@@ -9,16 +9,16 @@
 //! - Score: `exp(log_scale) · cos`, `log_scale` learned.
 //!
 //! The weights live in a safetensors file beside a JSON file holding the [`ModelConfig`]
-//! and the training record. CPU parameter initialisation in candle cannot be seeded, so the
-//! parameters are drawn here from a seeded generator in a fixed order.
+//! and the training record. The parameters are drawn by the seeded initialisation of
+//! `agents::nn` in a fixed order; the linear and LSTM layers and dropout are `agents::nn`'s.
 
 use std::collections::HashMap;
 use std::path::Path;
 
+use agents::nn::{dropout, Init, Linear, Lstm};
 use candle_core::{DType, Device, Tensor, Var, D};
 use candle_nn::VarMap;
 use r2r::NavGraph;
-use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -87,16 +87,6 @@ pub struct CheckpointMeta {
     pub training: serde_json::Value,
 }
 
-/// How a parameter is initialised.
-#[derive(Debug, Clone, Copy)]
-enum Init {
-    Uniform(f64),
-    Normal(f64),
-    Const(f64),
-    /// An LSTM bias: 1 on the forget gate's `hidden` entries, 0 elsewhere.
-    ForgetGate(usize),
-}
-
 /// Where parameters come from: drawn from a seeded generator into a [`VarMap`], or taken
 /// from a checkpoint's tensors.
 enum Source<'a> {
@@ -114,21 +104,7 @@ impl Source<'_> {
     fn param(&mut self, name: &str, shape: &[usize], init: Init) -> Result<Tensor, CompatError> {
         match self {
             Source::Init { rng, map } => {
-                let n: usize = shape.iter().product();
-                let values: Vec<f32> = (0..n)
-                    .map(|ix| match init {
-                        Init::Uniform(k) => rng.random_range(-k..k) as f32,
-                        Init::Normal(sd) => {
-                            // Box-Muller from two uniforms, so only `rand` is needed.
-                            let u1: f64 = rng.random_range(f64::EPSILON..1.0);
-                            let u2: f64 = rng.random::<f64>();
-                            (sd * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos())
-                                as f32
-                        }
-                        Init::Const(c) => c as f32,
-                        Init::ForgetGate(h) => f32::from(u8::from((h..2 * h).contains(&ix))),
-                    })
-                    .collect();
+                let values = init.draw(shape.iter().product(), rng.as_mut());
                 let var = Var::from_tensor(&Tensor::from_vec(values, shape, &Device::Cpu)?)?;
                 let t = var.as_tensor().clone();
                 map.data()
@@ -160,116 +136,38 @@ impl Source<'_> {
     }
 }
 
-/// A linear layer `x · wᵀ + b`.
-#[derive(Debug, Clone)]
-struct Linear {
-    w: Tensor,
-    b: Tensor,
+/// A linear layer with a bias, both drawn uniformly in ±1/√`inp`.
+fn linear(src: &mut Source<'_>, name: &str, inp: usize, out: usize) -> Result<Linear, CompatError> {
+    let init = Init::fan_in(inp);
+    let w = src.param(&format!("{name}.weight"), &[out, inp], init)?;
+    let b = src.param(&format!("{name}.bias"), &[out], init)?;
+    Ok(Linear::new(&w, Some(b))?)
 }
 
-impl Linear {
-    fn new(src: &mut Source<'_>, name: &str, inp: usize, out: usize) -> Result<Self, CompatError> {
-        let k = 1.0 / (inp as f64).sqrt();
-        Ok(Linear {
-            w: src.param(&format!("{name}.weight"), &[out, inp], Init::Uniform(k))?,
-            b: src.param(&format!("{name}.bias"), &[out], Init::Uniform(k))?,
-        })
-    }
-
-    /// `x` is `[rows, inp]`.
-    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        x.matmul(&self.w.t()?)?.broadcast_add(&self.b)
-    }
+/// An LSTM layer, its weights drawn uniformly in ±1/√`hidden` and its forget gate open.
+fn lstm(src: &mut Source<'_>, name: &str, inp: usize, hidden: usize) -> Result<Lstm, CompatError> {
+    let init = Init::fan_in(hidden);
+    let w_ih = src.param(&format!("{name}.w_ih"), &[4 * hidden, inp], init)?;
+    let w_hh = src.param(&format!("{name}.w_hh"), &[4 * hidden, hidden], init)?;
+    let b = src.param(&format!("{name}.bias"), &[4 * hidden], Init::ForgetGate { hidden })?;
+    Ok(Lstm::new(&w_ih, &w_hh, b)?)
 }
 
-/// An LSTM layer whose steps are masked: where the mask is 0 the state is carried over
-/// unchanged, so padded positions do not change the result.
-#[derive(Debug, Clone)]
-struct Lstm {
-    w_ih: Tensor,
-    w_hh: Tensor,
-    b: Tensor,
-    hidden: usize,
-}
-
-impl Lstm {
-    fn new(
-        src: &mut Source<'_>,
-        name: &str,
-        inp: usize,
-        hidden: usize,
-    ) -> Result<Self, CompatError> {
-        let k = 1.0 / (hidden as f64).sqrt();
-        let w_ih = src.param(
-            &format!("{name}.w_ih"),
-            &[4 * hidden, inp],
-            Init::Uniform(k),
-        )?;
-        let w_hh = src.param(
-            &format!("{name}.w_hh"),
-            &[4 * hidden, hidden],
-            Init::Uniform(k),
-        )?;
-        // Gate order input, forget, cell, output; the forget gate starts open.
-        let b = src.param(
-            &format!("{name}.bias"),
-            &[4 * hidden],
-            Init::ForgetGate(hidden),
-        )?;
-        Ok(Lstm {
-            w_ih,
-            w_hh,
-            b,
-            hidden,
-        })
+/// Runs `lstm` forward over the steps whose [input projections](Lstm::project) are
+/// `gates_in` (each `[batch, 4 · hidden]`) with `mask` (`[batch, time]`, 1 = real step),
+/// and returns the final state `[batch, hidden]`.
+///
+/// The steps come as separate tensors: in training, slices of one `[batch, time, inp]`
+/// tensor would make the backward pass write a gradient the size of the whole tensor,
+/// once per step, which made training ten times slower.
+fn run_lstm(lstm: &Lstm, gates_in: &[Tensor], mask: &Tensor) -> candle_core::Result<Tensor> {
+    let b = mask.dim(0)?;
+    let mut h = Tensor::zeros((b, lstm.hidden()), DType::F32, mask.device())?;
+    let mut c = h.clone();
+    for (k, xp) in gates_in.iter().enumerate() {
+        (h, c) = lstm.masked_step(xp, &h, &c, &mask.narrow(1, k, 1)?)?;
     }
-
-    /// The input's share of the gates, `x · w_ihᵀ + b`, for inputs `[rows, inp]`.
-    fn input_gates(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        x.matmul(&self.w_ih.t()?)?.broadcast_add(&self.b)
-    }
-
-    /// Runs over the steps whose [input gates](Self::input_gates) are `gates_in` (each
-    /// `[batch, 4 · hidden]`) with `mask` (`[batch, time]`, 1 = real step), forward or
-    /// backward in time. Returns the final state `[batch, hidden]` and, when `want_sum`, the
-    /// sum of the masked outputs.
-    ///
-    /// The steps come as separate tensors: in training, slices of one `[batch, time, inp]`
-    /// tensor would make the backward pass write a gradient the size of the whole tensor,
-    /// once per step, which made training ten times slower.
-    fn run(
-        &self,
-        gates_in: &[Tensor],
-        mask: &Tensor,
-        reverse: bool,
-        want_sum: bool,
-    ) -> candle_core::Result<(Tensor, Option<Tensor>)> {
-        let t = gates_in.len();
-        let b = mask.dim(0)?;
-        let hs = self.hidden;
-        let whh = self.w_hh.t()?;
-        let mut h = Tensor::zeros((b, hs), DType::F32, mask.device())?;
-        let mut c = h.clone();
-        let mut sum = want_sum.then(|| h.clone());
-        for step in 0..t {
-            let k = if reverse { t - 1 - step } else { step };
-            let gates = (&gates_in[k] + h.matmul(&whh)?)?;
-            let sig = candle_nn::ops::sigmoid(&gates.narrow(1, 0, 2 * hs)?)?;
-            let ig = sig.narrow(1, 0, hs)?;
-            let fg = sig.narrow(1, hs, hs)?;
-            let gg = gates.narrow(1, 2 * hs, hs)?.tanh()?;
-            let og = candle_nn::ops::sigmoid(&gates.narrow(1, 3 * hs, hs)?)?;
-            let c_new = ((fg * &c)? + (ig * gg)?)?;
-            let h_new = (og * c_new.tanh()?)?;
-            let m = mask.narrow(1, k, 1)?;
-            c = (&c + (c_new - &c)?.broadcast_mul(&m)?)?;
-            if let Some(s) = sum.as_mut() {
-                *s = (&*s + h_new.broadcast_mul(&m)?)?;
-            }
-            h = (&h + (h_new - &h)?.broadcast_mul(&m)?)?;
-        }
-        Ok((h, sum))
-    }
+    Ok(h)
 }
 
 /// A self-attention block (one head, post-norm): attention, then a ReLU feed-forward
@@ -300,10 +198,10 @@ impl Block {
             ))
         };
         Ok(Block {
-            qkv: Linear::new(src, &format!("{name}.qkv"), dim, 3 * dim)?,
-            out: Linear::new(src, &format!("{name}.out"), dim, dim)?,
-            ff1: Linear::new(src, &format!("{name}.ff1"), dim, hidden)?,
-            ff2: Linear::new(src, &format!("{name}.ff2"), hidden, dim)?,
+            qkv: linear(src, &format!("{name}.qkv"), dim, 3 * dim)?,
+            out: linear(src, &format!("{name}.out"), dim, dim)?,
+            ff1: linear(src, &format!("{name}.ff1"), dim, hidden)?,
+            ff2: linear(src, &format!("{name}.ff2"), hidden, dim)?,
             norm1: norm(src, "norm1")?,
             norm2: norm(src, "norm2")?,
             dim,
@@ -388,18 +286,6 @@ impl PaddedSteps {
             last: Tensor::from_vec(last, (n, time, 1), &dev)?,
         })
     }
-}
-
-/// Dropout with a mask drawn from a seeded generator (candle's own dropout is not seedable).
-fn dropout(x: &Tensor, p: f32, rng: &mut ChaCha8Rng) -> candle_core::Result<Tensor> {
-    if p <= 0.0 {
-        return Ok(x.clone());
-    }
-    let keep = 1.0 / (1.0 - p);
-    let mask: Vec<f32> = (0..x.elem_count())
-        .map(|_| if rng.random::<f32>() < p { 0.0 } else { keep })
-        .collect();
-    x * Tensor::from_vec(mask, x.shape(), x.device())?
 }
 
 fn l2_normalize(x: &Tensor) -> candle_core::Result<Tensor> {
@@ -519,26 +405,26 @@ impl CompatModel {
         let embedding = src.param(
             "text.embedding",
             &[c.vocab_size, c.embed_dim],
-            Init::Normal(0.1),
+            Init::Normal { std: 0.1 },
         )?;
         let pos_start = src.param(
             "text.pos_start",
             &[c.max_tokens, c.embed_dim],
-            Init::Normal(0.1),
+            Init::Normal { std: 0.1 },
         )?;
         let pos_end = src.param(
             "text.pos_end",
             &[c.max_tokens, c.embed_dim],
-            Init::Normal(0.1),
+            Init::Normal { std: 0.1 },
         )?;
         let text_blocks = (0..c.text_layers)
             .map(|i| Block::new(src, &format!("text.block{i}"), c.embed_dim, c.text_hidden))
             .collect::<Result<Vec<_>, _>>()?;
-        let text_proj = Linear::new(src, "text.proj", 2 * c.embed_dim, c.out_dim)?;
-        let step1 = Linear::new(src, "traj.step1", c.step_dim, c.step_hidden)?;
-        let step2 = Linear::new(src, "traj.step2", c.step_hidden, c.step_hidden)?;
-        let traj = Lstm::new(src, "traj.lstm", c.step_hidden, c.traj_hidden)?;
-        let traj_proj = Linear::new(src, "traj.proj", c.traj_hidden + c.step_hidden, c.out_dim)?;
+        let text_proj = linear(src, "text.proj", 2 * c.embed_dim, c.out_dim)?;
+        let step1 = linear(src, "traj.step1", c.step_dim, c.step_hidden)?;
+        let step2 = linear(src, "traj.step2", c.step_hidden, c.step_hidden)?;
+        let traj = lstm(src, "traj.lstm", c.step_hidden, c.traj_hidden)?;
+        let traj_proj = linear(src, "traj.proj", c.traj_hidden + c.step_hidden, c.out_dim)?;
         let log_scale = src.param("log_scale", &[1], Init::Const(10f64.ln()))?;
         Ok(CompatModel {
             config: config.clone(),
@@ -687,9 +573,9 @@ impl CompatModel {
             let x = dropout(&x, self.config.dropout, rng)?;
             let x = self.step2.forward(&x)?.relu()?;
             last = (last + x.broadcast_mul(&p.last.narrow(1, k, 1)?.squeeze(1)?)?)?;
-            gates.push(self.traj.input_gates(&x)?);
+            gates.push(self.traj.project(&x)?);
         }
-        let (h, _) = self.traj.run(&gates, &p.mask, false, false)?;
+        let h = run_lstm(&self.traj, &gates, &p.mask)?;
         let joint = Tensor::cat(&[h, last], 1)?;
         Ok(l2_normalize(&self.traj_proj.forward(&joint)?)?)
     }
@@ -712,12 +598,12 @@ impl CompatModel {
             .sum(1)?;
         let all = self
             .traj
-            .input_gates(&x)?
+            .project(&x)?
             .reshape((n, time, 4 * self.config.traj_hidden))?;
         let gates = (0..time)
             .map(|k| all.narrow(1, k, 1)?.squeeze(1)?.contiguous())
             .collect::<candle_core::Result<Vec<_>>>()?;
-        let (h, _) = self.traj.run(&gates, &p.mask, false, false)?;
+        let h = run_lstm(&self.traj, &gates, &p.mask)?;
         let joint = Tensor::cat(&[h, last], 1)?;
         Ok(l2_normalize(&self.traj_proj.forward(&joint)?)?)
     }

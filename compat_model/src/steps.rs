@@ -23,10 +23,9 @@
 //! With blank observations the first 205 numbers are zero and only the geometry remains.
 
 use r2r::geometry::nearest_view;
-use r2r::observation::features::FEATURES_PER_VIEW;
+use r2r::observation::features::{FEATURES_PER_VIEW, FEATURE_DIM};
 use r2r::{NavGraph, Node};
 
-use crate::obs::check_features;
 use crate::{CompatError, TrajectoryInput};
 
 /// Egocentric heading sectors.
@@ -129,6 +128,17 @@ pub fn write_steps(
         g[5] = f32::from(u8::from(t == 0));
         g[6] = f32::from(u8::from(t + 1 == n));
         g[7] = t as f32 / 10.0;
+    }
+    Ok(())
+}
+
+/// Checks that a feature vector has `FEATURE_DIM` numbers.
+fn check_features(f: &[f32]) -> Result<(), CompatError> {
+    if f.len() != FEATURE_DIM {
+        return Err(CompatError::Input(format!(
+            "observation features have {} numbers, expected {FEATURE_DIM}",
+            f.len()
+        )));
     }
     Ok(())
 }

@@ -31,6 +31,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::time::Instant;
 
+use agents::nn::{CosineSchedule, Progress};
 use agents::tokenizer::InstructionTokenizer;
 use candle_core::{Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarMap};
@@ -45,7 +46,7 @@ use crate::ensemble::Ensemble;
 use crate::eval::evaluate;
 use crate::metrics::Summary;
 use crate::model::{CompatModel, ModelConfig, PaddedSteps};
-use crate::obs::Observations;
+use agents::observations::Observations;
 use crate::walks::{overshoot, walk_unlike, wrong_ending};
 use crate::{CompatError, Features, TrajectoryInput};
 
@@ -130,26 +131,18 @@ pub struct EpochReport {
     pub eval_s: f64,
 }
 
-/// Progress reported during training.
-pub enum Event<'a> {
-    /// The number of batches per epoch, once at the start.
-    Start {
-        /// Batches per epoch.
-        batches: usize,
-    },
-    /// A batch is done.
-    Batch {
-        /// Its loss.
-        loss: f64,
-    },
-    /// An epoch is done; `map` holds its weights.
-    Epoch {
-        /// The report.
-        report: &'a EpochReport,
-        /// The model's variables now.
-        map: &'a VarMap,
-    },
+/// The end of an epoch as training reports it (`Progress::End`): its report and the
+/// model's variables now, to save when the epoch is the best.
+pub struct EpochEnd<'a> {
+    /// The report.
+    pub report: &'a EpochReport,
+    /// The model's variables after the epoch.
+    pub map: &'a VarMap,
 }
+
+/// What training reports: each epoch's begin (its batches), every batch's loss, and each
+/// epoch's end.
+pub type Event<'a, 'b> = Progress<'a, f64, EpochEnd<'b>>;
 
 /// One training example: an instruction and its gold path.
 struct Example {
@@ -232,16 +225,6 @@ fn slots(
     (trajs, pairs)
 }
 
-/// Cosine schedule with linear warm-up.
-fn learning_rate(cfg: &TrainConfig, step: usize, total: usize) -> f64 {
-    if step < cfg.warmup {
-        return cfg.lr * (step + 1) as f64 / cfg.warmup as f64;
-    }
-    let t = (step - cfg.warmup) as f64 / (total.saturating_sub(cfg.warmup)).max(1) as f64;
-    let floor = 0.05;
-    cfg.lr * (floor + (1.0 - floor) * 0.5 * (1.0 + (std::f64::consts::PI * t.min(1.0)).cos()))
-}
-
 /// `softplus(x) = relu(x) + log(1 + exp(−|x|))`, stable for large |x|.
 fn softplus(x: &Tensor) -> candle_core::Result<Tensor> {
     x.relu()? + ((x.abs()?.neg()?.exp()? + 1.0)?.log()?)
@@ -253,7 +236,7 @@ pub fn train(
     cfg: &TrainConfig,
     model_config: &ModelConfig,
     data: &TrainData<'_>,
-    on_event: &mut dyn FnMut(Event<'_>) -> Result<(), CompatError>,
+    on_event: &mut dyn FnMut(Event<'_, '_>) -> Result<(), CompatError>,
 ) -> Result<(VarMap, Vec<EpochReport>), CompatError> {
     let start = Instant::now();
     let map = VarMap::new();
@@ -284,7 +267,6 @@ pub fn train(
             examples.len()
         )));
     }
-    on_event(Event::Start { batches })?;
     let params = ParamsAdamW {
         lr: cfg.lr,
         weight_decay: cfg.weight_decay,
@@ -301,7 +283,13 @@ pub fn train(
         named.into_iter().map(|(_, v)| v.clone()).collect()
     };
     let mut opt = AdamW::new(vars.clone(), params)?;
-    let total_steps = batches * cfg.epochs;
+    // Cosine decay to 5% of the peak over the whole run.
+    let schedule = CosineSchedule {
+        peak: cfg.lr,
+        floor: 0.05 * cfg.lr,
+        warmup: cfg.warmup,
+        steps: batches * cfg.epochs,
+    };
     let mut step = 0usize;
     let mut reports: Vec<EpochReport> = Vec::new();
     let mut best = f64::NEG_INFINITY;
@@ -322,6 +310,7 @@ pub fn train(
         batch_list.shuffle(&mut shuffle);
         let mut loss_sum = 0.0;
         let epoch_start = Instant::now();
+        on_event(Progress::Begin { steps: batches })?;
         for (b, members) in batch_list.iter().enumerate() {
             let mut rng = ChaCha8Rng::seed_from_u64(
                 cfg.seed
@@ -331,14 +320,14 @@ pub fn train(
             );
             let batch: Vec<&Example> = members.iter().map(|&i| &examples[i]).collect();
             let loss = batch_loss(&model, cfg, data, &gold, &by_start, &batch, &mut rng)?;
-            opt.set_learning_rate(learning_rate(cfg, step, total_steps));
+            opt.set_learning_rate(schedule.at(step));
             let mut grads = loss.backward()?;
             clip_gradients(&mut grads, &vars, cfg.clip)?;
             opt.step(&grads)?;
             step += 1;
             let l = f64::from(loss.to_scalar::<f32>()?);
             loss_sum += l;
-            on_event(Event::Batch { loss: l })?;
+            on_event(Progress::Step(&l))?;
         }
         let train_s = epoch_start.elapsed().as_secs_f64();
         let eval = evaluate(
@@ -364,10 +353,10 @@ pub fn train(
             train_s,
             eval_s: epoch_start.elapsed().as_secs_f64() - train_s,
         };
-        on_event(Event::Epoch {
+        on_event(Progress::End(&EpochEnd {
             report: &report,
             map: &map,
-        })?;
+        }))?;
         reports.push(report);
     }
     Ok((map, reports))

@@ -14,20 +14,20 @@
 //! logit_k = tanh(W_c u_k + b) · W_l h̃         over the candidate inputs u_k
 //! ```
 //!
-//! Parameters are plain candle `Var`s in a name-sorted map with our own seeded
-//! initialisation: candle's initialisers draw from an unseeded generator, and training must
-//! be reproducible from `--seed`.
+//! Parameters are plain candle `Var`s in a name-sorted map, drawn by the seeded
+//! initialisation of [`crate::nn::init`]; the layers are [`crate::nn`]'s.
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 use candle_core::{DType, Device, Tensor, Var, D};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::inputs::{CAND_DIM, VIEW_DIM};
 use crate::error::{AgentError, Result};
+use crate::nn::{dropout, Init, Linear, Lstm};
 use r2r::geometry::NUM_VIEWS;
 
 /// Added to the logits of padding entries: far below any real logit, still finite so that
@@ -79,36 +79,15 @@ impl NetConfig {
     }
 }
 
-#[derive(Debug, Clone, Copy)]
-enum Init {
-    /// Uniform in ±1/sqrt(fan_in), PyTorch's default for linear and recurrent layers.
-    Uniform {
-        fan_in: usize,
-    },
-    Normal {
-        std: f64,
-    },
-    Zeros,
-    /// LSTM bias: zeros, with the forget gate (second quarter) at 1 so that the cell keeps
-    /// its memory early in training.
-    LstmBias {
-        hidden: usize,
-    },
-}
-
 /// The names, shapes and initialisations of every parameter.
 fn specs(cfg: &NetConfig) -> Vec<(String, Vec<usize>, Init)> {
     let (v, e, h) = (cfg.vocab_size, cfg.embed_dim, cfg.hidden_dim);
     let he = h / 2;
     let mut s: Vec<(String, Vec<usize>, Init)> = Vec::new();
     let mut lin = |name: &str, out: usize, inp: usize, bias: bool| {
-        s.push((
-            format!("{name}.weight"),
-            vec![out, inp],
-            Init::Uniform { fan_in: inp },
-        ));
+        s.push((format!("{name}.weight"), vec![out, inp], Init::fan_in(inp)));
         if bias {
-            s.push((format!("{name}.bias"), vec![out], Init::Zeros));
+            s.push((format!("{name}.bias"), vec![out], Init::Const(0.0)));
         }
     };
     lin("init_h", h, h, true);
@@ -120,20 +99,12 @@ fn specs(cfg: &NetConfig) -> Vec<(String, Vec<usize>, Init)> {
     lin("cand", h, CAND_DIM, true);
     lin("logit_query", h, h, false);
     let mut lstm = |name: &str, inp: usize, hid: usize| {
-        s.push((
-            format!("{name}.weight_ih"),
-            vec![4 * hid, inp],
-            Init::Uniform { fan_in: hid },
-        ));
-        s.push((
-            format!("{name}.weight_hh"),
-            vec![4 * hid, hid],
-            Init::Uniform { fan_in: hid },
-        ));
+        s.push((format!("{name}.weight_ih"), vec![4 * hid, inp], Init::fan_in(hid)));
+        s.push((format!("{name}.weight_hh"), vec![4 * hid, hid], Init::fan_in(hid)));
         s.push((
             format!("{name}.bias"),
             vec![4 * hid],
-            Init::LstmBias { hidden: hid },
+            Init::ForgetGate { hidden: hid },
         ));
     };
     lstm("enc_fw", e, he);
@@ -168,24 +139,7 @@ impl Params {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut vars = BTreeMap::new();
         for (name, shape, init) in specs(&cfg) {
-            let n: usize = shape.iter().product();
-            let data: Vec<f32> = match init {
-                Init::Uniform { fan_in } => {
-                    let b = 1.0 / (fan_in as f64).sqrt();
-                    (0..n).map(|_| rng.random_range(-b..b) as f32).collect()
-                }
-                Init::Normal { std } => (0..n).map(|_| (normal(&mut rng) * std) as f32).collect(),
-                Init::Zeros => vec![0.0; n],
-                Init::LstmBias { hidden } => (0..n)
-                    .map(|i| {
-                        if (hidden..2 * hidden).contains(&i) {
-                            1.0
-                        } else {
-                            0.0
-                        }
-                    })
-                    .collect(),
-            };
+            let data = init.draw(shape.iter().product(), &mut rng);
             let var = Var::from_vec(data, shape, &Device::Cpu)?;
             vars.insert(name, var);
         }
@@ -220,24 +174,20 @@ impl Params {
                 v.as_detached_tensor()
             })
         };
-        let lin = |name: &str, bias: bool| -> Result<Lin> {
-            Ok(Lin {
-                w_t: get(&format!("{name}.weight"))?.t()?,
-                b: if bias {
-                    Some(get(&format!("{name}.bias"))?)
-                } else {
-                    None
-                },
-            })
+        let lin = |name: &str, bias: bool| -> Result<Linear> {
+            let b = if bias {
+                Some(get(&format!("{name}.bias"))?)
+            } else {
+                None
+            };
+            Ok(Linear::new(&get(&format!("{name}.weight"))?, b)?)
         };
         let lstm = |name: &str| -> Result<Lstm> {
-            let w_hh = get(&format!("{name}.weight_hh"))?;
-            Ok(Lstm {
-                hidden: w_hh.dim(1)?,
-                w_ih_t: get(&format!("{name}.weight_ih"))?.t()?,
-                w_hh_t: w_hh.t()?,
-                b: get(&format!("{name}.bias"))?,
-            })
+            Ok(Lstm::new(
+                &get(&format!("{name}.weight_ih"))?,
+                &get(&format!("{name}.weight_hh"))?,
+                get(&format!("{name}.bias"))?,
+            )?)
         };
         Ok(Net {
             cfg: self.cfg,
@@ -327,62 +277,6 @@ fn first_line(e: &impl std::fmt::Display) -> String {
     e.to_string().lines().next().unwrap_or("").to_string()
 }
 
-/// A standard normal draw (Box-Muller; `rand` alone has no normal distribution).
-fn normal(rng: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
-    let u2: f64 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-}
-
-/// A linear layer with its weight stored transposed, so a forward pass is one matmul.
-#[derive(Debug, Clone)]
-struct Lin {
-    w_t: Tensor,
-    b: Option<Tensor>,
-}
-
-impl Lin {
-    /// `x` of shape (N, in) to (N, out).
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let y = x.matmul(&self.w_t)?;
-        Ok(match &self.b {
-            Some(b) => y.broadcast_add(b)?,
-            None => y,
-        })
-    }
-}
-
-/// One LSTM layer (gates i, f, g, o as in PyTorch), stepped by hand so that the input
-/// projection of a whole sequence is one matmul.
-#[derive(Debug, Clone)]
-struct Lstm {
-    hidden: usize,
-    w_ih_t: Tensor,
-    w_hh_t: Tensor,
-    b: Tensor,
-}
-
-impl Lstm {
-    /// The input projection plus bias of `x` (N, in) → (N, 4H).
-    fn project(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(x.matmul(&self.w_ih_t)?.broadcast_add(&self.b)?)
-    }
-
-    /// One step from projected inputs `xp` (N, 4H).
-    fn step(&self, xp: &Tensor, h: &Tensor, c: &Tensor) -> Result<(Tensor, Tensor)> {
-        let hd = self.hidden;
-        let gates = (xp + h.matmul(&self.w_hh_t)?)?;
-        let sig = candle_nn::ops::sigmoid(&gates)?;
-        let i = sig.narrow(1, 0, hd)?;
-        let f = sig.narrow(1, hd, hd)?;
-        let o = sig.narrow(1, 3 * hd, hd)?;
-        let g = gates.narrow(1, 2 * hd, hd)?.tanh()?;
-        let c = ((f * c)? + (i * g)?)?;
-        let h = (o * c.tanh()?)?;
-        Ok((h, c))
-    }
-}
-
 /// The network over one set of parameter tensors (tracked for training or detached).
 #[derive(Debug, Clone)]
 pub struct Net {
@@ -390,15 +284,15 @@ pub struct Net {
     embedding: Tensor,
     enc_fw: Lstm,
     enc_bw: Lstm,
-    init_h: Lin,
-    init_c: Lin,
-    view_key: Lin,
-    view_query: Lin,
+    init_h: Linear,
+    init_c: Linear,
+    view_key: Linear,
+    view_query: Linear,
     dec: Lstm,
-    word_query: Lin,
-    out: Lin,
-    cand: Lin,
-    logit_query: Lin,
+    word_query: Linear,
+    out: Linear,
+    cand: Linear,
+    logit_query: Linear,
     stop: Tensor,
 }
 
@@ -412,20 +306,7 @@ pub struct Dropout {
 
 impl Dropout {
     fn apply(&mut self, x: &Tensor) -> Result<Tensor> {
-        if self.p <= 0.0 {
-            return Ok(x.clone());
-        }
-        let keep = 1.0 / (1.0 - self.p);
-        let mask: Vec<f32> = (0..x.elem_count())
-            .map(|_| {
-                if self.rng.random::<f32>() < self.p {
-                    0.0
-                } else {
-                    keep
-                }
-            })
-            .collect();
-        Ok((x * Tensor::from_vec(mask, x.shape(), x.device())?)?)
+        Ok(dropout(x, self.p, &mut self.rng)?)
     }
 }
 
@@ -519,7 +400,7 @@ impl Net {
             emb = d.apply(&emb)?;
         }
         let mask_tm = Tensor::from_vec(mask_tm, (len, b, 1), dev)?;
-        let he = self.enc_fw.hidden;
+        let he = self.enc_fw.hidden();
         let run = |lstm: &Lstm, order: &mut dyn Iterator<Item = usize>| -> Result<_> {
             let xp = lstm.project(&emb)?; // (L·B, 4He)
             let mut h = Tensor::zeros((b, he), DType::F32, dev)?;
@@ -527,12 +408,9 @@ impl Net {
             let mut outs: Vec<Option<Tensor>> = vec![None; len];
             for t in order {
                 let x = xp.narrow(0, t * b, b)?;
-                let (hn, cn) = lstm.step(&x, &h, &c)?;
                 // Padding keeps the state: the backward direction starts at each sequence's
                 // own end, and the forward one ends there.
-                let m = mask_tm.get(t)?;
-                h = (&h + (hn - &h)?.broadcast_mul(&m)?)?;
-                c = (&c + (cn - &c)?.broadcast_mul(&m)?)?;
+                (h, c) = lstm.masked_step(&x, &h, &c, &mask_tm.get(t)?)?;
                 outs[t] = Some(h.clone());
             }
             let outs: Vec<Tensor> = outs.into_iter().flatten().collect();
