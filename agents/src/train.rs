@@ -25,9 +25,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{AgentError, Result};
-use crate::follower::inputs::{candidate_input, check_features, CAND_DIM};
+use crate::follower::inputs::check_features;
 use crate::follower::net::{Dropout, Net, Params, StepInputs};
-use crate::follower::{push_row, row_index, EpisodeStart, Follower};
+use crate::follower::{carry, push_row, EpisodeStart, Follower, Walk};
 use crate::nn::Progress;
 use crate::Features;
 
@@ -410,12 +410,36 @@ impl Trainer {
     }
 }
 
-/// One walker of a training rollout.
+/// One walker of a training rollout: its episode and its walk.
 struct Walker<'a> {
     ep: &'a LabeledEpisode<'a>,
-    path: Vec<Node>,
-    heading: f64,
-    prev: Vec<f32>,
+    walk: Walk<'a>,
+}
+
+/// The action the teacher takes at `node`, step `t` of an episode rolled out under
+/// `forcing`: 0 for STOP, else 1 + the index of the move among the node's neighbours.
+/// Teacher forcing follows the gold path (back to it by a shortest path where the walk
+/// left it); student forcing is told the first move of a shortest path to the goal.
+fn teacher_action(ep: &LabeledEpisode<'_>, node: Node, t: usize, forcing: Forcing) -> u32 {
+    let g = ep.graph;
+    let goal = ep.gold.last().copied().unwrap_or(node);
+    let next = match forcing {
+        Forcing::Teacher => match ep.gold.get(t + 1) {
+            Some(&n) if g.is_adjacent(node, n) => Some(n),
+            Some(_) => teacher_move(g, node, goal),
+            None => None,
+        },
+        _ => teacher_move(g, node, goal),
+    };
+    let target = match next {
+        None => 0,
+        Some(n) => g
+            .neighbors(node)
+            .iter()
+            .position(|&m| m == n)
+            .map_or(0, |p| p + 1),
+    };
+    target as u32
 }
 
 /// Rolls a batch out under `forcing` and returns the summed cross-entropy of its decisions
@@ -442,9 +466,7 @@ fn rollout_loss(
         .iter()
         .map(|e| Walker {
             ep: e,
-            path: vec![e.gold.first().copied().unwrap_or(0)],
-            heading: e.heading,
-            prev: vec![0.0; CAND_DIM],
+            walk: Walk::new(e.graph, e.gold.first().copied().unwrap_or(0), e.heading),
         })
         .collect();
     let mut active: Vec<usize> = (0..eps.len()).collect();
@@ -457,8 +479,8 @@ fn rollout_loss(
         let max_cands = active
             .iter()
             .map(|&i| {
-                let w = &walkers[i];
-                w.ep.graph.neighbors(w.path[w.path.len() - 1]).len()
+                let w = &walkers[i].walk;
+                w.graph.neighbors(w.node()).len()
             })
             .max()
             .unwrap_or(0);
@@ -466,31 +488,13 @@ fn rollout_loss(
         let mut feats: Vec<Features> = Vec::with_capacity(active.len());
         let mut targets: Vec<u32> = Vec::with_capacity(active.len());
         for &i in &active {
-            let w = &walkers[i];
-            let g = w.ep.graph;
-            let node = w.path[w.path.len() - 1];
+            let Walker { ep, walk: w } = &walkers[i];
+            let (g, node) = (w.graph, w.node());
             let f = features(g, node);
             check_features(g, node, &f)?;
             push_row(&mut inputs, g, node, w.heading, &f, &w.prev);
             feats.push(f);
-            let goal = w.ep.gold.last().copied().unwrap_or(node);
-            let next = match forcing {
-                Forcing::Teacher => match w.ep.gold.get(t + 1) {
-                    Some(&n) if g.is_adjacent(node, n) => Some(n),
-                    Some(_) => teacher_move(g, node, goal),
-                    None => None,
-                },
-                _ => teacher_move(g, node, goal),
-            };
-            let target = match next {
-                None => 0,
-                Some(n) => g
-                    .neighbors(node)
-                    .iter()
-                    .position(|&m| m == n)
-                    .map_or(0, |p| p + 1),
-            };
-            targets.push(target as u32);
+            targets.push(teacher_action(ep, node, t, forcing));
         }
         let (logp, h, c) = net.step(&state, &state.h, &state.c, &inputs, Some(&mut drop))?;
         let idx = Tensor::from_vec(targets.clone(), (active.len(), 1), &Device::Cpu)?;
@@ -503,10 +507,8 @@ fn rollout_loss(
         let mut keep = Vec::with_capacity(active.len());
         let mut still = Vec::with_capacity(active.len());
         for (r, &i) in active.iter().enumerate() {
-            let w = &mut walkers[i];
-            let g = w.ep.graph;
-            let node = w.path[w.path.len() - 1];
-            let nbs = g.neighbors(node);
+            let w = &mut walkers[i].walk;
+            let nbs = w.graph.neighbors(w.node());
             // The coin is tossed for every step of a student epoch, so that the draws do not
             // depend on which steps end up following whom.
             let own = forcing != Forcing::Teacher && rng.random::<f64>() < student_prob;
@@ -518,18 +520,11 @@ fn rollout_loss(
             if a == 0 || a > nbs.len() {
                 continue;
             }
-            let next = nbs[a - 1];
-            w.prev = candidate_input(g, node, next, &feats[r], w.heading);
-            w.heading = g.heading(node, next);
-            w.path.push(next);
+            w.step_to(nbs[a - 1], &feats[r]);
             keep.push(r);
             still.push(i);
         }
-        state.h = h;
-        state.c = c;
-        if keep.len() < active.len() && !keep.is_empty() {
-            state = state.select(&row_index(&keep)?)?;
-        }
+        state = carry(state, h, c, &keep, active.len())?;
         active = still;
     }
     let total = if terms.is_empty() {

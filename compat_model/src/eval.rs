@@ -10,8 +10,8 @@ use rayon::prelude::*;
 use crate::distractors::{DistractorSet, PathDistractors};
 use crate::ensemble::{dot, Ensemble};
 use crate::metrics::{InstructionScores, Summary};
-use agents::observations::Observations;
 use crate::{CompatError, Features, TrajectoryInput};
+use agents::observations::Observations;
 
 /// Trajectories embedded together (a few paths' worth).
 const CHUNK_TRAJECTORIES: usize = 1024;

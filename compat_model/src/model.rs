@@ -149,7 +149,11 @@ fn lstm(src: &mut Source<'_>, name: &str, inp: usize, hidden: usize) -> Result<L
     let init = Init::fan_in(hidden);
     let w_ih = src.param(&format!("{name}.w_ih"), &[4 * hidden, inp], init)?;
     let w_hh = src.param(&format!("{name}.w_hh"), &[4 * hidden, hidden], init)?;
-    let b = src.param(&format!("{name}.bias"), &[4 * hidden], Init::ForgetGate { hidden })?;
+    let b = src.param(
+        &format!("{name}.bias"),
+        &[4 * hidden],
+        Init::ForgetGate { hidden },
+    )?;
     Ok(Lstm::new(&w_ih, &w_hh, b)?)
 }
 

@@ -46,9 +46,9 @@ use crate::ensemble::Ensemble;
 use crate::eval::evaluate;
 use crate::metrics::Summary;
 use crate::model::{CompatModel, ModelConfig, PaddedSteps};
-use agents::observations::Observations;
 use crate::walks::{overshoot, walk_unlike, wrong_ending};
 use crate::{CompatError, Features, TrajectoryInput};
+use agents::observations::Observations;
 
 /// Trajectories per instruction in a batch.
 pub const SLOTS: usize = 8;
@@ -246,19 +246,7 @@ pub fn train(
     for (i, (p, g)) in data.train.paths.iter().zip(&gold).enumerate() {
         by_start.entry((p.scan.as_str(), g[0])).or_default().push(i);
     }
-    let mut examples = Vec::new();
-    for (i, p) in data.train.paths.iter().enumerate() {
-        for text in &p.instructions {
-            let tokens = data
-                .tokenizer
-                .encode(text, model_config.max_tokens)
-                .map_err(|e| CompatError::Input(e.to_string()))?;
-            examples.push(Example { tokens, path: i });
-        }
-    }
-    if let Some(limit) = cfg.limit {
-        examples.truncate(limit);
-    }
+    let examples = examples(data, model_config.max_tokens, cfg.limit)?;
     let bs = cfg.batch_size.max(2);
     let batches = examples.len() / bs;
     if batches == 0 {
@@ -272,16 +260,7 @@ pub fn train(
         weight_decay: cfg.weight_decay,
         ..ParamsAdamW::default()
     };
-    // A fixed order of the variables, so that nothing depends on the hash map's.
-    let vars: Vec<candle_core::Var> = {
-        let data = map
-            .data()
-            .lock()
-            .map_err(|_| CompatError::Input("the parameter store is poisoned".into()))?;
-        let mut named: Vec<(&String, &candle_core::Var)> = data.iter().collect();
-        named.sort_by(|a, b| a.0.cmp(b.0));
-        named.into_iter().map(|(_, v)| v.clone()).collect()
-    };
+    let vars = sorted_vars(&map)?;
     let mut opt = AdamW::new(vars.clone(), params)?;
     // Cosine decay to 5% of the peak over the whole run.
     let schedule = CosineSchedule {
@@ -296,18 +275,7 @@ pub fn train(
     let mut order: Vec<usize> = (0..examples.len()).collect();
     let (val_set, val) = data.val_set.every_nth(data.val, cfg.val_every)?;
     for epoch in 1..=cfg.epochs {
-        let mut shuffle =
-            ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64));
-        order.shuffle(&mut shuffle);
-        // Batches of similar instruction lengths (within groups of 16 batches), in a shuffled
-        // order, so that little of the text encoder's work is padding.
-        let mut batch_list: Vec<Vec<usize>> = Vec::with_capacity(batches);
-        for group in order[..batches * bs].chunks(16 * bs) {
-            let mut g = group.to_vec();
-            g.sort_by_key(|&i| (examples[i].tokens.len(), i));
-            batch_list.extend(g.chunks(bs).map(<[usize]>::to_vec));
-        }
-        batch_list.shuffle(&mut shuffle);
+        let batch_list = epoch_batches(&mut order, &examples, bs, cfg.seed, epoch);
         let mut loss_sum = 0.0;
         let epoch_start = Instant::now();
         on_event(Progress::Begin { steps: batches })?;
@@ -360,6 +328,64 @@ pub fn train(
         reports.push(report);
     }
     Ok((map, reports))
+}
+
+/// One example per train instruction (the first `limit`), cut to `max_tokens` tokens.
+fn examples(
+    data: &TrainData<'_>,
+    max_tokens: usize,
+    limit: Option<usize>,
+) -> Result<Vec<Example>, CompatError> {
+    let mut examples = Vec::new();
+    for (i, p) in data.train.paths.iter().enumerate() {
+        for text in &p.instructions {
+            let tokens = data
+                .tokenizer
+                .encode(text, max_tokens)
+                .map_err(|e| CompatError::Input(e.to_string()))?;
+            examples.push(Example { tokens, path: i });
+        }
+    }
+    if let Some(limit) = limit {
+        examples.truncate(limit);
+    }
+    Ok(examples)
+}
+
+/// The variables of `map` in name order, so that nothing depends on the hash map's.
+fn sorted_vars(map: &VarMap) -> Result<Vec<candle_core::Var>, CompatError> {
+    let data = map
+        .data()
+        .lock()
+        .map_err(|_| CompatError::Input("the parameter store is poisoned".into()))?;
+    let mut named: Vec<(&String, &candle_core::Var)> = data.iter().collect();
+    named.sort_by(|a, b| a.0.cmp(b.0));
+    Ok(named.into_iter().map(|(_, v)| v.clone()).collect())
+}
+
+/// The batches of an epoch (1-based): `order` shuffled further (it carries over from epoch
+/// to epoch), cut into batches of similar instruction lengths within groups of 16 batches,
+/// in a shuffled order, so that little of the text encoder's work is padding. Whatever
+/// does not fill a batch is left out.
+fn epoch_batches(
+    order: &mut [usize],
+    examples: &[Example],
+    bs: usize,
+    seed: u64,
+    epoch: usize,
+) -> Vec<Vec<usize>> {
+    let mut shuffle =
+        ChaCha8Rng::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64));
+    order.shuffle(&mut shuffle);
+    let batches = examples.len() / bs;
+    let mut batch_list: Vec<Vec<usize>> = Vec::with_capacity(batches);
+    for group in order[..batches * bs].chunks(16 * bs) {
+        let mut g = group.to_vec();
+        g.sort_by_key(|&i| (examples[i].tokens.len(), i));
+        batch_list.extend(g.chunks(bs).map(<[usize]>::to_vec));
+    }
+    batch_list.shuffle(&mut shuffle);
+    batch_list
 }
 
 /// Scales the gradients down so that their global norm is at most `clip`.

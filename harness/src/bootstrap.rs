@@ -5,6 +5,7 @@
 //! instructions together. Every cell is scored on the same resampled paths, so differences
 //! and ratios between cells get paired intervals.
 
+use r2r::stats::quantile_of_sorted;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -66,19 +67,15 @@ impl PathSums {
     }
 }
 
-/// The 2.5th and 97.5th percentiles (linear interpolation); `None` for no samples.
+/// The 2.5th and 97.5th percentiles of the finite samples (linear interpolation); `None`
+/// for none.
 pub fn interval95(samples: &[f64]) -> Option<[f64; 2]> {
     let mut v: Vec<f64> = samples.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return None;
-    }
     v.sort_by(f64::total_cmp);
-    let q = |p: f64| {
-        let pos = p * (v.len() - 1) as f64;
-        let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
-        v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
-    };
-    Some([q(0.025), q(0.975)])
+    Some([
+        quantile_of_sorted(&v, 0.025)?,
+        quantile_of_sorted(&v, 0.975)?,
+    ])
 }
 
 #[cfg(test)]

@@ -6,22 +6,23 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
 use r2r::connectivity::load_graphs;
-use r2r::metrics::Summary;
 use r2r::observation::store::{GroundTruth, ObsSettings};
 use r2r::{DataDir, Dataset, Episode, NavGraph, Split};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::agent_eval::{follower_walks, Decoding};
 use crate::models::Models;
 use crate::planner::sources::{
     BlankSource, GroundTruthSource, ObservationSource, PathdreamerSource, RepeatedSource,
 };
-use crate::planner::{plan_episode, ObsKind, PlanSettings};
+use crate::planner::{plan_episode, PlanSettings, SourceKind};
+use crate::progress::episodes as progress;
 use crate::runs::journal::Journal;
 use crate::runs::record::EpisodeRecord;
 use crate::runs::shard::Shard;
+pub use crate::runs::summarize;
 
 /// Bump when a change makes earlier journals incomparable.
 pub const RUN_FORMAT_VERSION: u32 = 2;
@@ -63,7 +64,7 @@ pub struct RunConfig {
     /// The split.
     pub split: Split,
     /// The observation source of unvisited viewpoints.
-    pub obs: ObsKind,
+    pub obs: SourceKind,
     /// The planner's search.
     pub plan: PlanSettings,
     /// Which part of the split.
@@ -120,7 +121,7 @@ impl Experiment {
     }
 
     /// The config of a planning cell.
-    pub fn config(&self, obs: ObsKind, plan: PlanSettings, shard: Shard) -> RunConfig {
+    pub fn config(&self, obs: SourceKind, plan: PlanSettings, shard: Shard) -> RunConfig {
         RunConfig {
             version: RUN_FORMAT_VERSION,
             split: self.dataset.split,
@@ -128,7 +129,7 @@ impl Experiment {
             plan,
             shard,
             observations: self.truth.settings(),
-            models: self.models.fingerprints(obs == ObsKind::Pathdreamer),
+            models: self.models.fingerprints(obs == SourceKind::Pathdreamer),
         }
     }
 
@@ -227,35 +228,29 @@ impl Experiment {
                 start: *start,
             })
             .collect();
+        let observe = |i: usize, path: &[r2r::Node]| match prepared.get(i) {
+            Some((graph, _, _)) => features(graph, path),
+            None => agents::Features::from(Vec::new()),
+        };
         let bar = progress(episodes.len(), 0, "greedy");
-        let greedy = follower.greedy_all(
+        let greedy = follower_walks(
+            follower,
             &starts,
-            &|i, path: &[r2r::Node]| match prepared.get(i) {
-                Some((graph, _, _)) => features(graph, path),
-                None => agents::Features::from(Vec::new()),
-            },
-            64,
+            &observe,
+            Decoding::Greedy { batch: 64 },
+            MAX_MOVES,
+            &|| {},
         )?;
         bar.finish_and_clear();
         let bar = progress(episodes.len(), 0, &format!("beam {beam}"));
-        let beamed: Vec<Vec<r2r::Node>> = starts
-            .par_iter()
-            .map(|s| -> Result<Vec<r2r::Node>> {
-                let visited = [s.start];
-                let state = agents::EpisodeState {
-                    graph: s.graph,
-                    instruction: s.instruction,
-                    start_heading: s.start_heading,
-                    visited: &visited,
-                };
-                let observe = |path: &[r2r::Node]| features(s.graph, path);
-                let cands = follower.beam_search(&state, &observe, MAX_MOVES, beam)?;
-                bar.inc(1);
-                let mut walk = vec![s.start];
-                walk.extend(cands.first().map(|c| c.steps.clone()).unwrap_or_default());
-                Ok(walk)
-            })
-            .collect::<Result<_>>()?;
+        let beamed = follower_walks(
+            follower,
+            &starts,
+            &observe,
+            Decoding::Beam(beam),
+            MAX_MOVES,
+            &|| bar.inc(1),
+        )?;
         bar.finish_and_clear();
         let records = |walks: &[Vec<r2r::Node>]| -> Vec<EpisodeRecord> {
             episodes
@@ -273,12 +268,12 @@ impl Experiment {
         ])
     }
 
-    fn source(&self, kind: ObsKind) -> Result<Box<dyn ObservationSource + '_>> {
+    fn source(&self, kind: SourceKind) -> Result<Box<dyn ObservationSource + '_>> {
         Ok(match kind {
-            ObsKind::Gt => Box::new(GroundTruthSource { truth: &self.truth }),
-            ObsKind::Repeated => Box::new(RepeatedSource),
-            ObsKind::Blank => Box::new(BlankSource::new(&self.truth)),
-            ObsKind::Pathdreamer => Box::new(PathdreamerSource {
+            SourceKind::Gt => Box::new(GroundTruthSource { truth: &self.truth }),
+            SourceKind::Repeated => Box::new(RepeatedSource),
+            SourceKind::Blank => Box::new(BlankSource::new(&self.truth)),
+            SourceKind::Pathdreamer => Box::new(PathdreamerSource {
                 model: self.models.world_model()?,
                 truth: &self.truth,
             }),
@@ -286,29 +281,8 @@ impl Experiment {
     }
 }
 
-/// A progress bar over `total` episodes of which `done` are already finished.
-pub fn progress(total: usize, done: usize, label: &str) -> ProgressBar {
-    let bar = ProgressBar::new(total as u64).with_style(
-        ProgressStyle::with_template(&format!(
-            "{label} {{bar:30}} {{pos}}/{{len}} episodes, {{elapsed}} elapsed, eta {{eta}}"
-        ))
-        .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    bar.set_position(done as u64);
-    bar.reset_eta();
-    bar
-}
-
-/// The metrics of records (those of the test split have none), summed in instr_id order so
-/// that a merged or resumed run gives the same numbers to the last bit.
-pub fn summarize(records: &[EpisodeRecord]) -> Summary {
-    let mut sorted: Vec<&EpisodeRecord> = records.iter().collect();
-    sorted.sort_by(|a, b| a.instr_id.cmp(&b.instr_id));
-    Summary::of(sorted.iter().filter_map(|r| r.metrics.as_ref()))
-}
-
 /// The default run directory of a cell.
-pub fn default_dir(split: Split, obs: ObsKind, plan_steps: usize, shard: Shard) -> PathBuf {
+pub fn default_dir(split: Split, obs: SourceKind, plan_steps: usize, shard: Shard) -> PathBuf {
     let mut name = format!("{}-h{plan_steps}", obs.name());
     if shard != Shard::ALL {
         name.push_str(&format!("-shard{}of{}", shard.index + 1, shard.count));

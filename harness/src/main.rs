@@ -1,4 +1,6 @@
-//! `vln-bench`: the R2R benchmark and look-ahead planning harness.
+//! `vln-bench`: the R2R benchmark and look-ahead planning harness — the command line over
+//! the `harness` library (`src/lib.rs`). Each command's module in `commands/` parses and
+//! checks its arguments, calls the library and prints; no command imports another.
 //!
 //! Every error ends the program with one line on stderr and exit code 2.
 
@@ -7,17 +9,7 @@
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-mod bootstrap;
 mod commands;
-mod experiment;
-mod fetch;
-mod models;
-mod planner;
-mod plot;
-mod render;
-mod report;
-mod runs;
-mod timing;
 
 use clap::Parser as _;
 

@@ -69,10 +69,7 @@ impl Models {
         self.files
             .iter()
             .filter(|(name, _)| with_world_model || !name.starts_with("structure_gen"))
-            .map(|(name, path)| {
-                let sum = sha256_file(path).unwrap_or_else(|e| format!("unreadable: {e}"));
-                (name.clone(), sum)
-            })
+            .map(|(name, path)| (name.clone(), sha256_or_note(path)))
             .collect()
     }
 
@@ -105,4 +102,9 @@ impl Models {
             .map(|w| w as &dyn WorldModel)
             .ok_or_else(|| anyhow!("the world model was not loaded"))
     }
+}
+
+/// The sha256 of a file, or a note why there is none.
+pub fn sha256_or_note(path: &Path) -> String {
+    sha256_file(path).unwrap_or_else(|e| format!("unreadable: {e}"))
 }

@@ -1,10 +1,13 @@
-//! Printing metric summaries for people (Markdown, percent) and programs (JSON, CSV).
+//! Printing metric summaries for people (Markdown, percent) and programs (JSON, CSV), and
+//! the number formats the tables share.
 
 use std::io::Write;
 use std::path::Path;
 
 use anyhow::{Context, Result};
 use r2r::metrics::{EpisodeMetrics, Summary};
+
+use crate::markdown::Table;
 
 /// The output format of a metrics summary.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -15,35 +18,41 @@ pub enum Format {
     Md,
 }
 
-/// The Markdown header of a summary table (after a leading label column).
-pub const MD_HEADER: &str = "| Episodes | TL (m) | NE (m) | OSR | SR | SPL | nDTW | sDTW | CLS |";
+/// A fraction as a percentage with one decimal (`0.4463` → `44.6`).
+pub fn pct(fraction: f64) -> String {
+    format!("{:.1}", 100.0 * fraction)
+}
 
-/// One Markdown table row of a summary, percentages with one decimal.
-pub fn md_cells(s: &Summary) -> String {
-    let pct = |x: f64| format!("{:.1}", 100.0 * x);
-    format!(
-        "| {} | {:.2} | {:.2} | {} | {} | {} | {} | {} | {} |",
-        s.episodes,
-        s.length,
-        s.nav_error,
+/// A percentage with one decimal, or `—` where there is none.
+pub fn pct_or_dash(percent: Option<f64>) -> String {
+    percent.map_or("—".to_string(), |x| format!("{x:.1}"))
+}
+
+/// A summary as one Markdown table row (`label` first), in percent.
+pub fn summary_table(label: &str, s: &Summary) -> Table {
+    let mut t = Table::labelled(&[
+        "Run", "Episodes", "TL (m)", "NE (m)", "OSR", "SR", "SPL", "nDTW", "sDTW", "CLS",
+    ]);
+    t.row(&[
+        label.to_string(),
+        s.episodes.to_string(),
+        format!("{:.2}", s.length),
+        format!("{:.2}", s.nav_error),
         pct(s.oracle_success_rate),
         pct(s.success_rate),
         pct(s.spl),
         pct(s.ndtw),
         pct(s.sdtw),
-        pct(s.cls)
-    )
+        pct(s.cls),
+    ]);
+    t
 }
 
 /// Prints a summary in `format` with `label` naming the row.
 pub fn print_summary(label: &str, s: &Summary, format: Format) -> Result<()> {
     match format {
         Format::Json => println!("{}", serde_json::to_string(s)?),
-        Format::Md => {
-            println!("| Run {MD_HEADER}");
-            println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
-            println!("| {label} {}", md_cells(s));
-        }
+        Format::Md => print!("{}", summary_table(label, s)),
     }
     Ok(())
 }
@@ -69,5 +78,27 @@ pub fn write_per_episode<'a>(
         .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?
         .flush()
         .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
+/// Writes `bytes` to `path`, creating its folder.
+pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    create_parent(path)?;
+    std::fs::write(path, bytes).with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Writes `value` as pretty JSON and a final newline to `path`, creating its folder.
+pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
+    write_file(
+        path,
+        (serde_json::to_string_pretty(value)? + "\n").as_bytes(),
+    )
+}
+
+/// Creates the folder `path` lies in, if it has one.
+pub fn create_parent(path: &Path) -> Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
     Ok(())
 }

@@ -233,7 +233,7 @@ mod tests {
         };
         let g = &ann.graphs()["synthA"];
         let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
-        let walk = crate::walks::random_walk(g, &mut rng, 5).unwrap();
+        let walk = crate::walks::self_avoiding_walk(g, &mut rng, 5).unwrap();
         let a = walk[0];
         let seqs = [
             // The target is the context viewpoint itself: everything is seen and exact.

@@ -17,8 +17,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::cloud::{Guidance, PointCloud};
 use crate::miou::Confusion;
-use crate::sg::{Latent, StructureGenerator};
-use crate::walks::random_walk;
+use crate::structure_gen::{Latent, StructureGenerator};
+use crate::walks::self_avoiding_walk;
 use crate::{WorldModel, WorldModelError};
 
 /// Sequences evaluated together (one batch through the model per step).
@@ -151,7 +151,7 @@ pub fn random_walk_paths(
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             rng.set_stream(i as u64);
             let len = rand::Rng::random_range(&mut rng, min_len..=max_len.max(min_len));
-            let walk = random_walk(g, &mut rng, len)?;
+            let walk = self_avoiding_walk(g, &mut rng, len)?;
             Some(serde_json::json!({
                 "scan": g.scan(),
                 "path_id": i,

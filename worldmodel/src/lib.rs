@@ -4,13 +4,15 @@
 //! - [`cloud`]: the point-cloud memory of an episode ([`PointCloud`]) and its re-projection
 //!   into a target viewpoint ([`Guidance`]).
 //! - [`baselines`]: the paper's guidance-only and nearest-neighbour baselines.
-//! - [`net`] and [`sg`]: the Structure Generator (candle) and its checkpoints.
+//! - [`structure_gen`]: the Structure Generator (candle) — its network
+//!   ([`structure_gen::net`]), inference and checkpoints.
 //! - [`train`]: training on random walks over the train scans, teacher forcing then
 //!   recurrent.
 //! - [`bounds`]: how much of a target the context determines (oracle upper bounds).
 //! - [`eval`]: rollouts along paths and the mIOU of the paper's Table 1 ([`miou`]), and the
 //!   best-of-k diversity measurement.
-//! - [`walks`]: random walks over a navigation graph.
+//! - [`walks`]: self-avoiding random walks over a navigation graph (the training and
+//!   `--paths` sequences).
 //!
 //! The planner uses the [`WorldModel`] trait: given the guidance that an episode's point
 //! cloud re-projects into target viewpoints, predict a panorama (class probabilities and
@@ -19,17 +21,15 @@
 pub mod baselines;
 pub mod bounds;
 pub mod cloud;
-pub mod conv;
 pub mod eval;
 pub mod miou;
-pub mod net;
-pub mod sg;
+pub mod structure_gen;
 pub mod train;
 pub mod walks;
 
 pub use baselines::{GuidanceOnly, NearestNeighbor};
 pub use cloud::{Guidance, PointCloud};
-pub use sg::{Stage, StructureGenerator};
+pub use structure_gen::{Stage, StructureGenerator};
 
 use r2r::observation::pano::SoftPano;
 

@@ -24,6 +24,7 @@
 use std::collections::HashMap;
 use std::time::Instant;
 
+use agents::nn::{CosineSchedule, Init, Progress};
 use candle_core::{Device, Tensor, Var};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
 use r2r::observation::pano::{PanoSize, SemanticPano};
@@ -36,9 +37,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::cloud::{transform_columns, Guidance, PointCloud};
 use crate::miou::Confusion;
-use crate::net::{kl_mean, tensor, Net, NetConfig, DTYPE};
-use crate::sg::{forward, guidance_tensor, normal_noise, predict_net, target_tensor, Latent};
-use crate::walks::random_walk;
+use crate::structure_gen::net::{kl_mean, tensor, Net, NetConfig, DTYPE};
+use crate::structure_gen::{
+    forward, guidance_tensor, normal_noise, predict_net, target_tensor, Latent,
+};
+use crate::walks::self_avoiding_walk;
 use crate::WorldModelError;
 
 /// The training hyper-parameters.
@@ -311,10 +314,7 @@ pub fn new_net(cfg: &NetConfig, seed: u64) -> Result<(VarMap, Net), WorldModelEr
         let dims = t.dims().to_vec();
         let fan_in: usize = dims.iter().skip(1).product();
         let bound = (6.0 / fan_in.max(1) as f64).sqrt();
-        let n = t.elem_count();
-        let data: Vec<f32> = (0..n)
-            .map(|_| rng.random_range(-bound..bound) as f32)
-            .collect();
+        let data = Init::Uniform { bound }.draw(t.elem_count(), &mut rng);
         var.set(&Tensor::from_vec(data, dims, &Device::Cpu)?)?;
     }
     Ok((vm, net))
@@ -417,16 +417,6 @@ fn batch_loss(
     Ok((total, parts))
 }
 
-/// Cosine decay from `peak` to `peak / 10` over `steps`, after a short linear warm-up.
-fn cosine_lr(peak: f64, step: usize, steps: usize, warmup: usize) -> f64 {
-    if step < warmup {
-        return peak * (step + 1) as f64 / warmup as f64;
-    }
-    let t = (step - warmup) as f64 / (steps.saturating_sub(warmup).max(1)) as f64;
-    let floor = peak / 10.0;
-    floor + (peak - floor) * 0.5 * (1.0 + (std::f64::consts::PI * t.min(1.0)).cos())
-}
-
 /// A walk with the index of its graph.
 struct Walk {
     graph: usize,
@@ -449,7 +439,7 @@ fn draw_walk(
         if let Some(nodes) = world
             .graphs
             .get(graph)
-            .and_then(|g| random_walk(g, rng, len))
+            .and_then(|g| self_avoiding_walk(g, rng, len))
         {
             return Walk { graph, nodes };
         }
@@ -471,12 +461,74 @@ fn context_cloud(
     Ok(cloud)
 }
 
-/// Trains a Structure Generator; `on_step` sees every optimisation step.
+/// What a trainer reports: each phase's begin (its steps), every optimisation step, and
+/// each phase's end.
+pub type Event<'a> = Progress<'a, StepLog, Phase>;
+
+/// Trains a Structure Generator; `on_event` sees every phase and optimisation step.
 pub fn train(
     world: &TrainWorld,
     cfg: &TrainConfig,
-    on_step: &mut dyn FnMut(&StepLog),
+    on_event: &mut dyn FnMut(Event<'_>),
 ) -> Result<Trained, WorldModelError> {
+    let size = check(world, cfg)?;
+    let (vm, net) = new_net(&cfg.net, cfg.seed)?;
+    let mut optimiser = Optimiser {
+        opt: AdamW::new(
+            vm.all_vars(),
+            ParamsAdamW {
+                lr: cfg.lr,
+                weight_decay: 1e-4,
+                ..ParamsAdamW::default()
+            },
+        )?,
+        start: Instant::now(),
+    };
+    let cumulative = cumulative_sizes(world);
+
+    on_event(Progress::Begin {
+        steps: cfg.tf_steps,
+    });
+    for step in 0..cfg.tf_steps {
+        let mut rng = step_rng(cfg.seed, 1, step as u64);
+        let samples = teacher_forcing_batch(world, &cumulative, cfg, size, step, &mut rng)?;
+        let log = optimiser.step(&net, &samples, cfg, &mut rng, Phase::TeacherForcing, step)?;
+        on_event(Progress::Step(&log));
+    }
+    on_event(Progress::End(&Phase::TeacherForcing));
+    let teacher_forcing = snapshot(&vm)?;
+    let tf_calibration = calibrate_void_offset(&net, world, cfg.seed)?;
+
+    on_event(Progress::Begin {
+        steps: cfg.rec_steps,
+    });
+    let mut step = 0;
+    let mut round = 0u64;
+    while step < cfg.rec_steps {
+        let mut rng = step_rng(cfg.seed, 2, round);
+        round += 1;
+        let rollout = Rollout {
+            world,
+            cumulative: &cumulative,
+            cfg,
+            size,
+            void_offset: tf_calibration.void_offset,
+        };
+        rollout.run(&net, &mut optimiser, &mut step, &mut rng, on_event)?;
+    }
+    on_event(Progress::End(&Phase::Recurrent));
+    let rec_calibration = calibrate_void_offset(&net, world, cfg.seed)?;
+    Ok(Trained {
+        net: cfg.net.clone(),
+        teacher_forcing,
+        recurrent: snapshot(&vm)?,
+        tf_calibration,
+        rec_calibration,
+    })
+}
+
+/// The panorama size of the network, after checking that `world` and `cfg` can be trained.
+fn check(world: &TrainWorld, cfg: &TrainConfig) -> Result<PanoSize, WorldModelError> {
     if world.graphs.is_empty() {
         return Err(WorldModelError::Invalid("no train scans to walk".into()));
     }
@@ -499,78 +551,127 @@ pub fn train(
             size.width
         )));
     }
-    let start = Instant::now();
-    let (vm, net) = new_net(&cfg.net, cfg.seed)?;
-    let mut opt = AdamW::new(
-        vm.all_vars(),
-        ParamsAdamW {
-            lr: cfg.lr,
-            weight_decay: 1e-4,
-            ..ParamsAdamW::default()
-        },
-    )?;
-    let cumulative = cumulative_sizes(world);
+    Ok(size)
+}
 
-    // Teacher forcing.
-    for step in 0..cfg.tf_steps {
-        let mut rng = step_rng(cfg.seed, 1, step as u64);
-        let progress = step as f64 / cfg.tf_steps.saturating_sub(1).max(1) as f64;
-        let walks: Vec<Walk> = (0..cfg.batch)
-            .map(|_| draw_walk(world, &cumulative, cfg, &mut rng))
-            .collect();
-        let picks: Vec<(usize, usize, u64)> = walks
-            .iter()
-            .map(|w| {
-                let l = w.nodes.len();
-                let k = ((l - 1) as f64 - progress * (l - 2) as f64).round() as usize;
-                let k = k.clamp(1, l - 1);
-                (k, rng.random_range(k..l), rng.random())
-            })
-            .collect();
-        let samples = walks
-            .par_iter()
-            .zip(&picks)
-            .map(|(w, &(k, j, aug_seed))| {
-                let g = world.graphs[w.graph];
-                let cloud = context_cloud(world, w, k, size)?;
-                let guidance = cloud.guidance(g.position(w.nodes[j]));
-                let mut arng = ChaCha8Rng::seed_from_u64(aug_seed);
-                Ok(augment(
-                    &guidance,
-                    world.pano(w.graph, w.nodes[j])?,
-                    &mut arng,
-                ))
-            })
-            .collect::<Result<Vec<_>, WorldModelError>>()?;
-        let lr = cosine_lr(cfg.lr, step, cfg.tf_steps, 100);
-        opt.set_learning_rate(lr);
-        let (loss, parts) = batch_loss(&net, &samples, cfg, &mut rng)?;
-        opt.backward_step(&loss)?;
-        on_step(&StepLog {
-            phase: Phase::TeacherForcing,
+/// One teacher-forcing batch: walks with ground-truth context and a later target each,
+/// the context shrinking from all but the last viewpoint to one over the phase.
+fn teacher_forcing_batch(
+    world: &TrainWorld,
+    cumulative: &[usize],
+    cfg: &TrainConfig,
+    size: PanoSize,
+    step: usize,
+    rng: &mut ChaCha8Rng,
+) -> Result<Vec<Sample>, WorldModelError> {
+    let progress = step as f64 / cfg.tf_steps.saturating_sub(1).max(1) as f64;
+    let walks: Vec<Walk> = (0..cfg.batch)
+        .map(|_| draw_walk(world, cumulative, cfg, rng))
+        .collect();
+    let picks: Vec<(usize, usize, u64)> = walks
+        .iter()
+        .map(|w| {
+            let l = w.nodes.len();
+            let k = ((l - 1) as f64 - progress * (l - 2) as f64).round() as usize;
+            let k = k.clamp(1, l - 1);
+            (k, rng.random_range(k..l), rng.random())
+        })
+        .collect();
+    walks
+        .par_iter()
+        .zip(&picks)
+        .map(|(w, &(k, j, aug_seed))| {
+            let g = world.graphs[w.graph];
+            let cloud = context_cloud(world, w, k, size)?;
+            let guidance = cloud.guidance(g.position(w.nodes[j]));
+            let mut arng = ChaCha8Rng::seed_from_u64(aug_seed);
+            Ok(augment(
+                &guidance,
+                world.pano(w.graph, w.nodes[j])?,
+                &mut arng,
+            ))
+        })
+        .collect()
+}
+
+/// The optimiser and the clock of a run.
+struct Optimiser {
+    opt: AdamW,
+    start: Instant,
+}
+
+impl Optimiser {
+    /// One optimisation step on `samples`, step `step` of `phase` and its schedule.
+    fn step(
+        &mut self,
+        net: &Net,
+        samples: &[Sample],
+        cfg: &TrainConfig,
+        rng: &mut ChaCha8Rng,
+        phase: Phase,
+        step: usize,
+    ) -> Result<StepLog, WorldModelError> {
+        let (steps, schedule) = schedule(cfg, phase);
+        let lr = schedule.at(step);
+        self.opt.set_learning_rate(lr);
+        let (loss, parts) = batch_loss(net, samples, cfg, rng)?;
+        self.opt.backward_step(&loss)?;
+        Ok(StepLog {
+            phase,
             step,
-            steps: cfg.tf_steps,
+            steps,
             samples: samples.len(),
             lr,
             loss: loss.to_scalar::<f32>()?,
             ce: parts[0],
             l1: parts[1],
             kl: parts[2],
-            secs: start.elapsed().as_secs_f64(),
-        });
+            secs: self.start.elapsed().as_secs_f64(),
+        })
     }
-    let teacher_forcing = snapshot(&vm)?;
-    let tf_calibration = calibrate_void_offset(&net, world, cfg.seed)?;
-    let offset = tf_calibration.void_offset;
+}
 
-    // Recurrent.
-    let mut step = 0;
-    let mut round = 0u64;
-    while step < cfg.rec_steps {
-        let mut rng = step_rng(cfg.seed, 2, round);
-        round += 1;
+/// A phase's steps and learning rate: cosine decay to a tenth of its peak, after 100
+/// warm-up steps in teacher forcing (from `lr`) and none in recurrent training (from
+/// `rec_lr`).
+fn schedule(cfg: &TrainConfig, phase: Phase) -> (usize, CosineSchedule) {
+    let (peak, warmup, steps) = match phase {
+        Phase::TeacherForcing => (cfg.lr, 100, cfg.tf_steps),
+        Phase::Recurrent => (cfg.rec_lr, 0, cfg.rec_steps),
+    };
+    let schedule = CosineSchedule {
+        peak,
+        floor: peak / 10.0,
+        warmup,
+        steps,
+    };
+    (steps, schedule)
+}
+
+/// One round of recurrent training: a batch of walks rolled out step by step, each step
+/// of the rollout one optimisation step.
+struct Rollout<'a> {
+    world: &'a TrainWorld<'a>,
+    cumulative: &'a [usize],
+    cfg: &'a TrainConfig,
+    size: PanoSize,
+    void_offset: f32,
+}
+
+impl Rollout<'_> {
+    /// Rolls a new batch of walks out, counting optimisation steps in `step` (and stopping
+    /// at the phase's last).
+    fn run(
+        &self,
+        net: &Net,
+        optimiser: &mut Optimiser,
+        step: &mut usize,
+        rng: &mut ChaCha8Rng,
+        on_event: &mut dyn FnMut(Event<'_>),
+    ) -> Result<(), WorldModelError> {
+        let (world, cfg) = (self.world, self.cfg);
         let walks: Vec<Walk> = (0..cfg.batch)
-            .map(|_| draw_walk(world, &cumulative, cfg, &mut rng))
+            .map(|_| draw_walk(world, self.cumulative, cfg, rng))
             .collect();
         let contexts: Vec<usize> = walks
             .iter()
@@ -579,12 +680,12 @@ pub fn train(
         let mut clouds = walks
             .iter()
             .zip(&contexts)
-            .map(|(w, &k)| context_cloud(world, w, k, size))
+            .map(|(w, &k)| context_cloud(world, w, k, self.size))
             .collect::<Result<Vec<_>, _>>()?;
         let first = contexts.iter().copied().min().unwrap_or(1);
         let last = walks.iter().map(|w| w.nodes.len()).max().unwrap_or(0);
         for j in first..last {
-            if step >= cfg.rec_steps {
+            if *step >= cfg.rec_steps {
                 break;
             }
             let active: Vec<usize> = (0..walks.len())
@@ -610,38 +711,17 @@ pub fn train(
                 .collect::<Result<Vec<_>, WorldModelError>>()?;
             // The rollout: the model's own prediction (prior mean and void offset, as at
             // inference) joins each walk's memory before the weights move.
-            let preds = predict_net(&net, &guidance, Latent::Mean, offset)?;
+            let preds = predict_net(net, &guidance, Latent::Mean, self.void_offset)?;
             for (&i, p) in active.iter().zip(&preds) {
                 let w = &walks[i];
                 clouds[i].add_predicted(world.graphs[w.graph].position(w.nodes[j]), p);
             }
-            let lr = cosine_lr(cfg.rec_lr, step, cfg.rec_steps, 0);
-            opt.set_learning_rate(lr);
-            let (loss, parts) = batch_loss(&net, &samples, cfg, &mut rng)?;
-            opt.backward_step(&loss)?;
-            on_step(&StepLog {
-                phase: Phase::Recurrent,
-                step,
-                steps: cfg.rec_steps,
-                samples: samples.len(),
-                lr,
-                loss: loss.to_scalar::<f32>()?,
-                ce: parts[0],
-                l1: parts[1],
-                kl: parts[2],
-                secs: start.elapsed().as_secs_f64(),
-            });
-            step += 1;
+            let log = optimiser.step(net, &samples, cfg, rng, Phase::Recurrent, *step)?;
+            on_event(Progress::Step(&log));
+            *step += 1;
         }
+        Ok(())
     }
-    let rec_calibration = calibrate_void_offset(&net, world, cfg.seed)?;
-    Ok(Trained {
-        net: cfg.net.clone(),
-        teacher_forcing,
-        recurrent: snapshot(&vm)?,
-        tf_calibration,
-        rec_calibration,
-    })
 }
 
 /// The generator of one step of one phase.
@@ -649,16 +729,4 @@ fn step_rng(seed: u64, phase: u64, step: u64) -> ChaCha8Rng {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(phase << 40 | step);
     rng
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn learning_rate_warms_up_and_decays_to_a_tenth() {
-        assert!(cosine_lr(1.0, 0, 100, 10) < 0.2);
-        assert!((cosine_lr(1.0, 10, 100, 10) - 1.0).abs() < 1e-9);
-        assert!((cosine_lr(1.0, 100, 100, 10) - 0.1).abs() < 1e-9);
-    }
 }

@@ -1,4 +1,6 @@
-//! Random walks over a navigation graph: the training sequences of the Structure Generator.
+//! Self-avoiding random walks over a navigation graph: the training sequences of the
+//! Structure Generator and the `--paths` files of `worldmodel walks`. (The random agent's
+//! walk, which may revisit, is `r2r::navgraph::random_walk`.)
 
 use r2r::{NavGraph, Node};
 use rand::Rng;
@@ -9,7 +11,7 @@ const TRIES: usize = 64;
 /// A walk of exactly `len` distinct viewpoints, each a navigable neighbour of the one
 /// before, from a random start; `None` if none was found in a bounded number of tries (e.g.
 /// a graph too small for the length).
-pub fn random_walk<R: Rng>(graph: &NavGraph, rng: &mut R, len: usize) -> Option<Vec<Node>> {
+pub fn self_avoiding_walk<R: Rng>(graph: &NavGraph, rng: &mut R, len: usize) -> Option<Vec<Node>> {
     let n = graph.len();
     if n == 0 || len == 0 {
         return None;
@@ -48,7 +50,7 @@ mod tests {
         let g = r2r::connectivity::load_graph(&data, "synthA").unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         for len in 1..=8 {
-            let w = random_walk(&g, &mut rng, len).unwrap();
+            let w = self_avoiding_walk(&g, &mut rng, len).unwrap();
             assert_eq!(w.len(), len);
             for pair in w.windows(2) {
                 assert!(g.is_adjacent(pair[0], pair[1]));
@@ -58,11 +60,11 @@ mod tests {
             d.dedup();
             assert_eq!(d.len(), len);
         }
-        let a = random_walk(&g, &mut ChaCha8Rng::seed_from_u64(9), 6);
-        let b = random_walk(&g, &mut ChaCha8Rng::seed_from_u64(9), 6);
+        let a = self_avoiding_walk(&g, &mut ChaCha8Rng::seed_from_u64(9), 6);
+        let b = self_avoiding_walk(&g, &mut ChaCha8Rng::seed_from_u64(9), 6);
         assert_eq!(a, b);
         // The corridor of six cannot hold a walk of seven distinct viewpoints.
         let c = r2r::connectivity::load_graph(&data, "synthB").unwrap();
-        assert_eq!(random_walk(&c, &mut rng, 7), None);
+        assert_eq!(self_avoiding_walk(&c, &mut rng, 7), None);
     }
 }

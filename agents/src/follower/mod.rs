@@ -66,18 +66,56 @@ impl std::fmt::Debug for Follower {
 }
 
 /// One walker of a batch decode.
-struct Walk<'a> {
-    graph: &'a NavGraph,
-    path: Vec<Node>,
-    heading: f64,
-    prev: Vec<f32>,
+/// A walk being decoded (or rolled out in training): where it has been, its heading, and
+/// the candidate input of its last move.
+pub(crate) struct Walk<'a> {
+    pub(crate) graph: &'a NavGraph,
+    pub(crate) path: Vec<Node>,
+    pub(crate) heading: f64,
+    pub(crate) prev: Vec<f32>,
 }
 
-impl Walk<'_> {
-    fn node(&self) -> Node {
+impl<'a> Walk<'a> {
+    /// A walk standing at `start` with `heading`.
+    pub(crate) fn new(graph: &'a NavGraph, start: Node, heading: f64) -> Self {
+        Walk {
+            graph,
+            path: vec![start],
+            heading,
+            prev: vec![0.0; CAND_DIM],
+        }
+    }
+
+    /// The current viewpoint.
+    pub(crate) fn node(&self) -> Node {
         // A walk always holds its start.
         self.path.last().copied().unwrap_or(0)
     }
+
+    /// Moves to `next`, a neighbour of the current viewpoint, which was observed as
+    /// `features`.
+    pub(crate) fn step_to(&mut self, next: Node, features: &[f32]) {
+        let node = self.node();
+        self.prev = candidate_input(self.graph, node, next, features, self.heading);
+        self.heading = self.graph.heading(node, next);
+        self.path.push(next);
+    }
+}
+
+/// The decoder state after a step of `rows` walks, of which the rows `keep` walk on: the
+/// new `h` and `c`, narrowed to those rows.
+pub(crate) fn carry(
+    state: Encoded,
+    h: Tensor,
+    c: Tensor,
+    keep: &[usize],
+    rows: usize,
+) -> Result<Encoded> {
+    let state = Encoded { h, c, ..state };
+    if keep.len() < rows && !keep.is_empty() {
+        return state.select(&row_index(keep)?);
+    }
+    Ok(state)
 }
 
 /// Appends one row of step inputs: the views and candidates of `node` seen with `features`.
@@ -141,6 +179,54 @@ struct Hyp {
     log_prob: f64,
     /// Its row in the state tensors of the last step.
     row: usize,
+}
+
+impl Hyp {
+    /// Appends the hypothesis's extensions to `next`: STOP (finished), then each move in
+    /// neighbour order (finished as cut at `horizon` moves); `row` is its log-probabilities
+    /// over STOP and the moves, `r` its row in the step's tensors, `features` its
+    /// viewpoint's observation. Returns the STOP candidate.
+    fn expand(
+        &self,
+        g: &NavGraph,
+        r: usize,
+        row: &[f32],
+        features: &Features,
+        horizon: usize,
+        next: &mut Vec<Entry>,
+    ) -> Candidate {
+        let stop = Candidate {
+            steps: self.steps.clone(),
+            stops: true,
+            log_prob: self.log_prob + f64::from(row[0]),
+        };
+        next.push(Entry::Done(stop.clone()));
+        if self.steps.len() >= horizon {
+            return stop;
+        }
+        for (a, &n) in g.neighbors(self.node).iter().enumerate() {
+            let log_prob = self.log_prob + f64::from(row[a + 1]);
+            let mut steps = self.steps.clone();
+            steps.push(n);
+            if steps.len() == horizon {
+                next.push(Entry::Done(Candidate {
+                    steps,
+                    stops: false,
+                    log_prob,
+                }));
+            } else {
+                next.push(Entry::Live(Hyp {
+                    steps,
+                    node: n,
+                    heading: g.heading(self.node, n),
+                    prev: candidate_input(g, self.node, n, features, self.heading),
+                    log_prob,
+                    row: r,
+                }));
+            }
+        }
+        stop
+    }
 }
 
 enum Entry {
@@ -232,12 +318,7 @@ impl Follower {
         let mut state = self.net.encode(&tokens, None)?;
         let mut walks: Vec<Walk<'_>> = episodes
             .iter()
-            .map(|e| Walk {
-                graph: e.graph,
-                path: vec![e.start],
-                heading: e.start_heading,
-                prev: vec![0.0; CAND_DIM],
-            })
+            .map(|e| Walk::new(e.graph, e.start, e.start_heading))
             .collect();
         let mut active: Vec<usize> = (0..episodes.len()).collect();
         for _ in 0..self.config().max_steps {
@@ -264,24 +345,16 @@ impl Follower {
             let mut still = Vec::with_capacity(active.len());
             for (r, &i) in active.iter().enumerate() {
                 let w = &mut walks[i];
-                let node = w.node();
-                let nbs = w.graph.neighbors(node);
+                let nbs = w.graph.neighbors(w.node());
                 let a = argmax(&rows[r], nbs.len());
                 if a == 0 {
                     continue;
                 }
-                let next = nbs[a - 1];
-                w.prev = candidate_input(w.graph, node, next, &feats[r], w.heading);
-                w.heading = w.graph.heading(node, next);
-                w.path.push(next);
+                w.step_to(nbs[a - 1], &feats[r]);
                 keep.push(r);
                 still.push(i);
             }
-            state.h = h;
-            state.c = c;
-            if keep.len() < active.len() && !keep.is_empty() {
-                state = state.select(&row_index(&keep)?)?;
-            }
+            state = carry(state, h, c, &keep, active.len())?;
             active = still;
         }
         Ok(walks.into_iter().map(|w| w.path).collect())
@@ -444,40 +517,9 @@ impl Follower {
             }
             for (r, e) in expansions.into_iter().enumerate() {
                 let Entry::Live(h) = e else { continue };
-                let nbs = g.neighbors(h.node);
-                let row = &lp[r];
-                let stop = Candidate {
-                    steps: h.steps.clone(),
-                    stops: true,
-                    log_prob: h.log_prob + f64::from(row[0]),
-                };
+                let stop = h.expand(g, r, &lp[r], &feats[r], horizon, &mut next);
                 if h.steps.is_empty() && stop_now.is_none() {
-                    stop_now = Some(stop.clone());
-                }
-                next.push(Entry::Done(stop));
-                if h.steps.len() >= horizon {
-                    continue;
-                }
-                for (a, &n) in nbs.iter().enumerate() {
-                    let log_prob = h.log_prob + f64::from(row[a + 1]);
-                    let mut steps = h.steps.clone();
-                    steps.push(n);
-                    if steps.len() == horizon {
-                        next.push(Entry::Done(Candidate {
-                            steps,
-                            stops: false,
-                            log_prob,
-                        }));
-                    } else {
-                        next.push(Entry::Live(Hyp {
-                            steps,
-                            node: n,
-                            heading: g.heading(h.node, n),
-                            prev: candidate_input(g, h.node, n, &feats[r], h.heading),
-                            log_prob,
-                            row: r,
-                        }));
-                    }
+                    stop_now = Some(stop);
                 }
             }
             // Stable: ties keep the order of creation (earlier finished, then by

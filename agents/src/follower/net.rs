@@ -99,8 +99,16 @@ fn specs(cfg: &NetConfig) -> Vec<(String, Vec<usize>, Init)> {
     lin("cand", h, CAND_DIM, true);
     lin("logit_query", h, h, false);
     let mut lstm = |name: &str, inp: usize, hid: usize| {
-        s.push((format!("{name}.weight_ih"), vec![4 * hid, inp], Init::fan_in(hid)));
-        s.push((format!("{name}.weight_hh"), vec![4 * hid, hid], Init::fan_in(hid)));
+        s.push((
+            format!("{name}.weight_ih"),
+            vec![4 * hid, inp],
+            Init::fan_in(hid),
+        ));
+        s.push((
+            format!("{name}.weight_hh"),
+            vec![4 * hid, hid],
+            Init::fan_in(hid),
+        ));
         s.push((
             format!("{name}.bias"),
             vec![4 * hid],

@@ -75,7 +75,10 @@ mod tests {
         let normal = draw(Init::Normal { std: 2.0 });
         let mean = normal.iter().sum::<f32>() / 1000.0;
         let var = normal.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / 1000.0;
-        assert!(mean.abs() < 0.2 && (var.sqrt() - 2.0).abs() < 0.2, "{mean} {var}");
+        assert!(
+            mean.abs() < 0.2 && (var.sqrt() - 2.0).abs() < 0.2,
+            "{mean} {var}"
+        );
         let bias = Init::ForgetGate { hidden: 2 }.draw(8, &mut ChaCha8Rng::seed_from_u64(0));
         assert_eq!(bias, [0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0]);
         assert_eq!(draw(Init::Const(0.5))[999], 0.5);

@@ -115,8 +115,11 @@ mod tests {
 
     #[test]
     fn linear_and_lstm_compute_their_formulas() {
-        let lin = Linear::new(&t(&[1.0, 2.0, 3.0, 4.0], (2, 2)), Some(t(&[1.0, -1.0], (1, 2))))
-            .unwrap();
+        let lin = Linear::new(
+            &t(&[1.0, 2.0, 3.0, 4.0], (2, 2)),
+            Some(t(&[1.0, -1.0], (1, 2))),
+        )
+        .unwrap();
         let y = lin.forward(&t(&[1.0, 1.0], (1, 2))).unwrap();
         assert_eq!(y.to_vec2::<f32>().unwrap(), [[4.0, 6.0]]);
         // One unit, every weight zero: gates are sigmoid(b) and tanh(b).
@@ -130,9 +133,7 @@ mod tests {
         let want = 2.0 + 0.5 * 1f32.tanh();
         assert!((c - want).abs() < 1e-5, "{c} {want}");
         assert!((h.to_vec2::<f32>().unwrap()[0][0] - want.tanh()).abs() < 1e-5);
-        let (hm, cm) = lstm
-            .masked_step(&xp, &h0, &c0, &t(&[0.0], (1, 1)))
-            .unwrap();
+        let (hm, cm) = lstm.masked_step(&xp, &h0, &c0, &t(&[0.0], (1, 1))).unwrap();
         assert_eq!(hm.to_vec2::<f32>().unwrap(), [[0.0]]);
         assert_eq!(cm.to_vec2::<f32>().unwrap(), [[2.0]]);
     }
@@ -152,6 +153,11 @@ mod tests {
         assert_ne!(draw(1), draw(2));
         let mean = draw(1).iter().sum::<f32>() / 10_000.0;
         assert!((mean - 1.0).abs() < 0.05, "{mean}");
-        assert_eq!(dropout(&x, 0.0, &mut ChaCha8Rng::seed_from_u64(1)).unwrap().dims(), [100, 100]);
+        assert_eq!(
+            dropout(&x, 0.0, &mut ChaCha8Rng::seed_from_u64(1))
+                .unwrap()
+                .dims(),
+            [100, 100]
+        );
     }
 }

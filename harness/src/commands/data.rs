@@ -12,18 +12,17 @@ use r2r::{DataDir, Dataset, Split};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::Globals;
-use crate::fetch::{fetch, Source};
-use crate::timing::Timer;
+use super::args::{Globals, Json};
+use harness::fetch::{fetch, Source};
+use harness::timing::Timer;
 
 /// Subcommands of `vln-bench data`.
 #[derive(Debug, clap::Subcommand)]
 pub enum DataCommand {
     /// Count scans, viewpoints, edges, paths, instructions and annotated objects
     Stats {
-        /// Print one JSON object instead of a table
-        #[arg(long)]
-        json: bool,
+        #[command(flatten)]
+        json: Json,
     },
     /// Check that every expected file is present and matches its checksum
     Verify,
@@ -45,7 +44,7 @@ pub enum DataCommand {
 /// Runs one `vln-bench data` subcommand.
 pub fn run(g: &Globals, cmd: DataCommand) -> Result<()> {
     match cmd {
-        DataCommand::Stats { json } => stats(g, json),
+        DataCommand::Stats { json } => stats(g, json.json),
         DataCommand::Verify => verify_cmd(g),
         DataCommand::Fetch { from } => fetch_cmd(g, from.as_deref()),
     }

@@ -5,18 +5,19 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
+use harness::draw::{strip, upscale, Row};
+use harness::report::pct_or_dash as pct;
+use harness::world_eval::{load_stage, miou_against, World};
 use r2r::categories::Categories;
-use r2r::observation::pano::{PanoSize, SemanticPano, SoftPano};
-use worldmodel::miou::Confusion;
-use worldmodel::sg::Latent;
-use worldmodel::{PointCloud, Stage, StructureGenerator, WorldModel};
+use r2r::observation::pano::SoftPano;
+use worldmodel::structure_gen::Latent;
+use worldmodel::{PointCloud, Stage, WorldModel};
 
-use super::worldmodel::{checkpoint_path, pct, World, DEFAULT_CHECKPOINT};
-use super::Globals;
-use crate::render::{render, Row};
+use super::args::{Globals, SgCheckpoint};
 
 /// Arguments of `vln-bench dream`.
 #[derive(Debug, clap::Args)]
+#[command(mut_arg("checkpoint", |a| a.help("The Structure Generator checkpoint (recurrent-stage weights)")))]
 pub struct DreamArgs {
     /// The building
     #[arg(long)]
@@ -33,41 +34,14 @@ pub struct DreamArgs {
     /// Folder for the PNG strips (step1.png, step2.png, ...)
     #[arg(long)]
     out: PathBuf,
-    /// The Structure Generator checkpoint (recurrent-stage weights)
-    #[arg(long, default_value = DEFAULT_CHECKPOINT)]
-    checkpoint: PathBuf,
+    #[command(flatten)]
+    checkpoint: SgCheckpoint,
     /// Seed of the samples
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Width of each drawn panorama in pixels (nearest-neighbour upscaling)
     #[arg(long, default_value_t = 512)]
     width: usize,
-}
-
-/// A panorama scaled up by pixel replication.
-fn upscale(p: &SemanticPano, width: usize) -> SemanticPano {
-    let f = (width / p.size.width.max(1)).max(1);
-    let size = PanoSize {
-        height: p.size.height * f,
-        width: p.size.width * f,
-    };
-    let mut out = SemanticPano::blank(size);
-    for r in 0..size.height {
-        for c in 0..size.width {
-            let src = (r / f) * p.size.width + c / f;
-            let dst = r * size.width + c;
-            out.class[dst] = p.class.get(src).copied().unwrap_or(0);
-            out.depth[dst] = p.depth.get(src).copied().unwrap_or(0.0);
-            out.instance[dst] = p.instance.get(src).copied().unwrap_or(0);
-        }
-    }
-    out
-}
-
-fn miou_against(gt: &SemanticPano, pred: &SemanticPano) -> Option<f64> {
-    let mut c = Confusion::new();
-    c.add_all(&gt.class, &pred.class);
-    c.miou(false)
 }
 
 pub fn run(g: &Globals, args: DreamArgs) -> Result<()> {
@@ -84,8 +58,8 @@ pub fn run(g: &Globals, args: DreamArgs) -> Result<()> {
     if !(64..=4096).contains(&args.width) {
         bail!("--width {} must be in 64..=4096", args.width);
     }
-    let sg = StructureGenerator::load_stage(&checkpoint_path(&args.checkpoint)?, Stage::Recurrent)?;
-    let world = World::load(g)?;
+    let sg = load_stage(&args.checkpoint.checkpoint, Stage::Recurrent)?;
+    let world = World::load(&g.data()?)?;
     let categories = Categories::load(world.data())?;
     let graph = world
         .graphs()
@@ -171,7 +145,7 @@ pub fn run(g: &Globals, args: DreamArgs) -> Result<()> {
                 pano,
             })
             .collect();
-        let img = render(&rows, &categories);
+        let img = strip(&rows, &categories);
         let file = args.out.join(format!("step{step}.png"));
         img.save(&file)
             .with_context(|| format!("cannot write {}", file.display()))?;

@@ -3,22 +3,22 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
+use harness::report::{print_summary, write_per_episode, Format};
+use harness::timing::Timer;
 use r2r::connectivity::load_graphs;
 use r2r::metrics::{score, EpisodeMetrics, Summary};
 use r2r::submission::{read_predictions, resolve};
-use r2r::{Dataset, Split};
+use r2r::Dataset;
 use rayon::prelude::*;
 
-use super::Globals;
-use crate::report::{print_summary, write_per_episode, Format};
-use crate::timing::Timer;
+use super::args::{Globals, GoldSplit};
 
 /// Arguments of `vln-bench eval`.
 #[derive(Debug, clap::Args)]
+#[command(mut_arg("split", |a| a.help("The split the predictions answer: train, val_seen or val_unseen")))]
 pub struct EvalArgs {
-    /// The split the predictions answer: train, val_seen or val_unseen
-    #[arg(long)]
-    split: String,
+    #[command(flatten)]
+    split: GoldSplit,
     /// Predictions in the leaderboard format
     /// `[{"instr_id": "<path_id>_<k>", "trajectory": [[viewpoint, heading, elevation], ...]}]`
     predictions: PathBuf,
@@ -35,7 +35,7 @@ pub struct EvalArgs {
 
 pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
     let mut timer = Timer::new(g.timing);
-    let split: Split = args.split.parse()?;
+    let split = args.split.split;
     if !split.has_gold() {
         bail!(
             "the test split has no gold paths, so it cannot be scored here; submit {} to the R2R leaderboard",

@@ -5,12 +5,12 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
+use harness::experiment::RunConfig;
+use harness::runs::finish_run;
+use harness::runs::journal::{read_records, Journal};
+use harness::runs::shard::Shard;
 
-use super::run::finish_run;
-use super::Globals;
-use crate::experiment::RunConfig;
-use crate::runs::journal::{read_records, Journal};
-use crate::runs::shard::Shard;
+use super::args::{Globals, MetricsJson};
 
 /// Arguments of `vln-bench merge`.
 #[derive(Debug, clap::Args)]
@@ -24,9 +24,8 @@ pub struct MergeArgs {
     /// Also write a leaderboard file (always written for the test split)
     #[arg(long)]
     submit: Option<PathBuf>,
-    /// Print the metrics as JSON
-    #[arg(long)]
-    json: bool,
+    #[command(flatten)]
+    json: MetricsJson,
 }
 
 pub fn run(_g: &Globals, args: MergeArgs) -> Result<()> {
@@ -94,7 +93,7 @@ pub fn run(_g: &Globals, args: MergeArgs) -> Result<()> {
         config.split,
         &records,
         args.submit.as_deref(),
-        args.json,
+        args.json.json,
         start,
     )
 }

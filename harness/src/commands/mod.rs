@@ -1,12 +1,12 @@
-//! The command line: one module per subcommand.
-
-use std::path::PathBuf;
+//! The command line: one module per subcommand (or per group of subcommands), each parsing
+//! and checking its arguments, calling the `harness` library and printing. No command
+//! module imports another; what several share is in [`args`] or in the library.
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use r2r::DataDir;
 
 mod agent;
+pub mod args;
 mod compat;
 mod data;
 mod dream;
@@ -18,34 +18,24 @@ mod render;
 mod reproduce;
 mod run;
 mod train;
-pub(crate) mod worldmodel;
+mod worldmodel;
+
+pub use args::Globals;
 
 /// R2R benchmark and look-ahead planning harness with a Pathdreamer-style world model.
 #[derive(Debug, Parser)]
-#[command(name = "vln-bench", version, about, propagate_version = true)]
+#[command(
+    name = "vln-bench",
+    version,
+    // What `vln-bench --help` has always said (it was the package description).
+    about = "The vln-bench binary: evaluation, data tools, look-ahead planning runs and result tables.",
+    propagate_version = true
+)]
 pub struct Cli {
     #[command(flatten)]
     globals: Globals,
     #[command(subcommand)]
     command: Command,
-}
-
-/// Options every subcommand takes.
-#[derive(Debug, Clone, clap::Args)]
-pub struct Globals {
-    /// The data directory [default: $VLN_BENCH_DATA, else ./data]
-    #[arg(long, global = true, value_name = "DIR")]
-    pub data_dir: Option<PathBuf>,
-    /// Print the wall time of each phase on stderr
-    #[arg(long, global = true)]
-    pub timing: bool,
-}
-
-impl Globals {
-    /// The data directory chosen by `--data-dir`, `$VLN_BENCH_DATA` or `./data`.
-    pub fn data(&self) -> Result<DataDir> {
-        Ok(DataDir::resolve(self.data_dir.as_deref())?)
-    }
 }
 
 #[derive(Debug, Subcommand)]

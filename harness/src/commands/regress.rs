@@ -6,13 +6,13 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
+use harness::experiment::{default_plan, seconds, Experiment};
+use harness::planner::SourceKind;
+use harness::runs::record::EpisodeRecord;
+use harness::runs::shard::Shard;
 use r2r::Split;
 
-use super::Globals;
-use crate::experiment::{default_plan, seconds, Experiment};
-use crate::planner::ObsKind;
-use crate::runs::record::EpisodeRecord;
-use crate::runs::shard::Shard;
+use super::args::{Globals, ModelsDir};
 
 /// The first this many val_unseen instructions.
 pub const REGRESSION_EPISODES: usize = 60;
@@ -26,14 +26,13 @@ pub struct RegressArgs {
     /// Where the tables live
     #[arg(long, default_value = "results/regression")]
     dir: PathBuf,
-    /// Directory of the checkpoints
-    #[arg(long, default_value = "models")]
-    models: PathBuf,
+    #[command(flatten)]
+    models: ModelsDir,
 }
 
 /// The cells rerun: every source at every horizon.
-fn cells() -> Vec<(ObsKind, usize)> {
-    ObsKind::ALL
+fn cells() -> Vec<(SourceKind, usize)> {
+    SourceKind::ALL
         .into_iter()
         .flat_map(|o| (1..=3).map(move |h| (o, h)))
         .collect()
@@ -42,7 +41,7 @@ fn cells() -> Vec<(ObsKind, usize)> {
 pub fn run(g: &Globals, args: RegressArgs) -> Result<()> {
     let start = Instant::now();
     let data = g.data()?;
-    let exp = Experiment::load(&data, Split::ValUnseen, &args.models, true)?;
+    let exp = Experiment::load(&data, Split::ValUnseen, &args.models.models, true)?;
     let episodes = exp.episodes(Shard::ALL, Some(REGRESSION_EPISODES));
     let scratch = tempfile_dir()?;
     let mut changed = Vec::new();

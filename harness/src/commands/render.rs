@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
+use harness::draw::{strip, Row};
 use r2r::categories::Categories;
 use r2r::observation::annotations::Annotations;
 use r2r::observation::painting::Layers;
@@ -11,7 +12,6 @@ use r2r::observation::pano::PanoSize;
 use r2r::observation::store::ObsSettings;
 
 use super::Globals;
-use crate::render::{render, Row};
 
 /// Arguments of `vln-bench render`.
 #[derive(Debug, clap::Args)]
@@ -78,7 +78,7 @@ pub fn run(g: &Globals, args: RenderArgs) -> Result<()> {
             pano: p,
         })
         .collect();
-    let img = render(&rows, &categories);
+    let img = strip(&rows, &categories);
     img.save(&args.out)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     println!(

@@ -1,10 +1,11 @@
 //! Pictures of semantic panoramas: the classes in the mpcat40 palette, the depth below, a
 //! legend of the classes present and heading ticks, one panorama or a strip along a path.
 
-use font8x8::{UnicodeFonts, BASIC_FONTS};
 use image::{Rgb, RgbImage};
 use r2r::categories::{Categories, NUM_CLASSES};
-use r2r::observation::pano::SemanticPano;
+use r2r::observation::pano::{PanoSize, SemanticPano};
+
+use super::{fill, put, text};
 
 /// Depth that maps to black in the depth image; nearer is brighter.
 const FAR_M: f32 = 6.0;
@@ -26,7 +27,7 @@ pub struct Row<'a> {
 
 /// Draws the rows one under another (classes, then depth), with heading ticks over each
 /// and one legend of all the classes present at the bottom.
-pub fn render(rows: &[Row<'_>], categories: &Categories) -> RgbImage {
+pub fn strip(rows: &[Row<'_>], categories: &Categories) -> RgbImage {
     let w = rows.iter().map(|r| r.pano.size.width).max().unwrap_or(0) as u32;
     let h = rows.iter().map(|r| r.pano.size.height).max().unwrap_or(0) as u32;
     let mut counts = [0usize; NUM_CLASSES];
@@ -106,32 +107,22 @@ fn ticks(img: &mut RgbImage, x0: u32, y0: u32, w: u32) {
     }
 }
 
-pub(crate) fn fill(img: &mut RgbImage, x0: u32, y0: u32, w: u32, h: u32, c: Rgb<u8>) {
-    for y in y0..y0 + h {
-        for x in x0..x0 + w {
-            put(img, x, y, c);
+/// A panorama scaled up by pixel replication to about `width` pixels (at least its own).
+pub fn upscale(p: &SemanticPano, width: usize) -> SemanticPano {
+    let f = (width / p.size.width.max(1)).max(1);
+    let size = PanoSize {
+        height: p.size.height * f,
+        width: p.size.width * f,
+    };
+    let mut out = SemanticPano::blank(size);
+    for r in 0..size.height {
+        for c in 0..size.width {
+            let src = (r / f) * p.size.width + c / f;
+            let dst = r * size.width + c;
+            out.class[dst] = p.class.get(src).copied().unwrap_or(0);
+            out.depth[dst] = p.depth.get(src).copied().unwrap_or(0.0);
+            out.instance[dst] = p.instance.get(src).copied().unwrap_or(0);
         }
     }
-}
-
-pub(crate) fn put(img: &mut RgbImage, x: u32, y: u32, c: Rgb<u8>) {
-    if x < img.width() && y < img.height() {
-        img.put_pixel(x, y, c);
-    }
-}
-
-/// Draws `s` in the 8x8 bitmap font; characters without a glyph are skipped.
-pub(crate) fn text(img: &mut RgbImage, x0: u32, y0: u32, s: &str, c: Rgb<u8>) {
-    for (i, ch) in s.chars().enumerate() {
-        let Some(glyph) = BASIC_FONTS.get(ch) else {
-            continue;
-        };
-        for (dy, bits) in glyph.iter().enumerate() {
-            for dx in 0..8 {
-                if bits & (1 << dx) != 0 {
-                    put(img, x0 + i as u32 * 8 + dx, y0 + dy as u32, c);
-                }
-            }
-        }
-    }
+    out
 }

@@ -1,9 +1,9 @@
 //! Small line plots drawn straight into a PNG (no font files needed: the 8x8 bitmap font of
-//! [`crate::render`]).
+//! [`super`]).
 
 use image::{Rgb, RgbImage};
 
-use crate::render::{fill, put, text};
+use super::{fill, put, text};
 
 /// One line of a plot.
 #[derive(Debug, Clone)]
@@ -54,123 +54,148 @@ pub fn line_plot(
     x_ticks: &[f64],
 ) -> RgbImage {
     let mut img = RgbImage::from_pixel(W, H, Rgb([255, 255, 255]));
-    let ys = series.iter().flat_map(|s| {
-        s.points
-            .iter()
-            .map(|p| p.1)
-            .chain(s.intervals.iter().flatten().flat_map(|iv| [iv.0, iv.1]))
-    });
-    let (mut y0, mut y1) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
-        (a.min(y), b.max(y))
-    });
-    if !y0.is_finite() || !y1.is_finite() {
-        (y0, y1) = (0.0, 1.0);
-    }
-    let step = nice_step((y1 - y0).max(1e-9) / 5.0);
-    y0 = (y0 / step).floor() * step;
-    y1 = ((y1 / step).ceil() * step).max(y0 + step);
-    let xs = x_ticks
-        .iter()
-        .chain(series.iter().flat_map(|s| s.points.iter().map(|p| &p.0)));
-    let (x0, x1) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
-        (a.min(x), b.max(x))
-    });
-    let (x0, x1) = if x0.is_finite() && x1 > x0 {
-        (x0, x1)
-    } else {
-        (0.0, 1.0)
-    };
-    let pw = (W - LEFT - RIGHT) as f64;
-    let ph = (H - TOP - BOTTOM) as f64;
-    let px = |x: f64| LEFT as f64 + (x - x0) / (x1 - x0) * pw;
-    let py = |y: f64| TOP as f64 + (1.0 - (y - y0) / (y1 - y0)) * ph;
+    let frame = Frame::new(series, x_ticks);
     text(&mut img, LEFT, 8, title, INK);
-    let mut y = y0;
-    while y <= y1 + step / 2.0 {
-        let yy = py(y).round() as u32;
-        fill(&mut img, LEFT, yy, W - LEFT - RIGHT, 1, GRID);
-        let label = format!("{y:.1}");
-        text(
-            &mut img,
-            LEFT.saturating_sub(8 * label.len() as u32 + 4),
-            yy.saturating_sub(4),
-            &label,
-            INK,
-        );
-        y += step;
-    }
-    fill(&mut img, LEFT, TOP, 1, H - TOP - BOTTOM, INK);
-    fill(&mut img, LEFT, H - BOTTOM, W - LEFT - RIGHT, 1, INK);
-    for &t in x_ticks {
-        let xx = px(t).round() as u32;
-        fill(&mut img, xx, H - BOTTOM, 1, 5, INK);
-        let label = format!("{t}");
-        text(
-            &mut img,
-            xx.saturating_sub(4 * label.len() as u32),
-            H - BOTTOM + 8,
-            &label,
-            INK,
-        );
-    }
-    text(
-        &mut img,
-        LEFT + (pw as u32) / 2 - 4 * x_label.len() as u32,
-        H - 16,
-        x_label,
-        INK,
-    );
-    text(&mut img, 4, 8 + 12, y_label, INK);
+    frame.draw_axes(&mut img, x_ticks, x_label, y_label);
     for (i, s) in series.iter().enumerate() {
+        frame.draw_series(&mut img, i, s);
+    }
+    img
+}
+
+/// The plotting area: the data ranges and the y grid step.
+struct Frame {
+    x0: f64,
+    x1: f64,
+    y0: f64,
+    y1: f64,
+    step: f64,
+}
+
+impl Frame {
+    /// Ranges covering every point, interval and tick.
+    fn new(series: &[Series], x_ticks: &[f64]) -> Self {
+        let ys = series.iter().flat_map(|s| {
+            s.points
+                .iter()
+                .map(|p| p.1)
+                .chain(s.intervals.iter().flatten().flat_map(|iv| [iv.0, iv.1]))
+        });
+        let (mut y0, mut y1) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
+            (a.min(y), b.max(y))
+        });
+        if !y0.is_finite() || !y1.is_finite() {
+            (y0, y1) = (0.0, 1.0);
+        }
+        let step = nice_step((y1 - y0).max(1e-9) / 5.0);
+        y0 = (y0 / step).floor() * step;
+        y1 = ((y1 / step).ceil() * step).max(y0 + step);
+        let xs = x_ticks
+            .iter()
+            .chain(series.iter().flat_map(|s| s.points.iter().map(|p| &p.0)));
+        let (x0, x1) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+        let (x0, x1) = if x0.is_finite() && x1 > x0 {
+            (x0, x1)
+        } else {
+            (0.0, 1.0)
+        };
+        Frame {
+            x0,
+            x1,
+            y0,
+            y1,
+            step,
+        }
+    }
+
+    /// The plotting area's width and height in pixels.
+    fn size() -> (f64, f64) {
+        ((W - LEFT - RIGHT) as f64, (H - TOP - BOTTOM) as f64)
+    }
+
+    fn px(&self, x: f64) -> f64 {
+        LEFT as f64 + (x - self.x0) / (self.x1 - self.x0) * Self::size().0
+    }
+
+    fn py(&self, y: f64) -> f64 {
+        TOP as f64 + (1.0 - (y - self.y0) / (self.y1 - self.y0)) * Self::size().1
+    }
+
+    /// The y grid with its labels, the axes, the x ticks and the axis labels.
+    fn draw_axes(&self, img: &mut RgbImage, x_ticks: &[f64], x_label: &str, y_label: &str) {
+        let mut y = self.y0;
+        while y <= self.y1 + self.step / 2.0 {
+            let yy = self.py(y).round() as u32;
+            fill(img, LEFT, yy, W - LEFT - RIGHT, 1, GRID);
+            let label = format!("{y:.1}");
+            text(
+                img,
+                LEFT.saturating_sub(8 * label.len() as u32 + 4),
+                yy.saturating_sub(4),
+                &label,
+                INK,
+            );
+            y += self.step;
+        }
+        fill(img, LEFT, TOP, 1, H - TOP - BOTTOM, INK);
+        fill(img, LEFT, H - BOTTOM, W - LEFT - RIGHT, 1, INK);
+        for &t in x_ticks {
+            let xx = self.px(t).round() as u32;
+            fill(img, xx, H - BOTTOM, 1, 5, INK);
+            let label = format!("{t}");
+            text(
+                img,
+                xx.saturating_sub(4 * label.len() as u32),
+                H - BOTTOM + 8,
+                &label,
+                INK,
+            );
+        }
+        let pw = Self::size().0;
+        text(
+            img,
+            LEFT + (pw as u32) / 2 - 4 * x_label.len() as u32,
+            H - 16,
+            x_label,
+            INK,
+        );
+        text(img, 4, 8 + 12, y_label, INK);
+    }
+
+    /// Series `i`: its lines, its points with their error bars, and its legend entry.
+    fn draw_series(&self, img: &mut RgbImage, i: usize, s: &Series) {
         let c = Rgb(s.color);
         for w in s.points.windows(2) {
             line(
-                &mut img,
-                (px(w[0].0), py(w[0].1)),
-                (px(w[1].0), py(w[1].1)),
+                img,
+                (self.px(w[0].0), self.py(w[0].1)),
+                (self.px(w[1].0), self.py(w[1].1)),
                 c,
                 s.dashed,
             );
         }
         for (k, &(x, y)) in s.points.iter().enumerate() {
-            let (cx, cy) = (px(x).round() as u32, py(y).round() as u32);
-            fill(
-                &mut img,
-                cx.saturating_sub(2),
-                cy.saturating_sub(2),
-                5,
-                5,
-                c,
-            );
+            let (cx, cy) = (self.px(x).round() as u32, self.py(y).round() as u32);
+            fill(img, cx.saturating_sub(2), cy.saturating_sub(2), 5, 5, c);
             if let Some((lo, hi)) = s.intervals.as_ref().and_then(|iv| iv.get(k)) {
-                line(&mut img, (px(x), py(*lo)), (px(x), py(*hi)), c, false);
-                line(
-                    &mut img,
-                    (px(x) - 3.0, py(*lo)),
-                    (px(x) + 3.0, py(*lo)),
-                    c,
-                    false,
-                );
-                line(
-                    &mut img,
-                    (px(x) - 3.0, py(*hi)),
-                    (px(x) + 3.0, py(*hi)),
-                    c,
-                    false,
-                );
+                let (px, lo, hi) = (self.px(x), self.py(*lo), self.py(*hi));
+                line(img, (px, lo), (px, hi), c, false);
+                line(img, (px - 3.0, lo), (px + 3.0, lo), c, false);
+                line(img, (px - 3.0, hi), (px + 3.0, hi), c, false);
             }
         }
         let ly = TOP + 6 + 14 * i as u32;
         if s.dashed {
             for k in 0..3 {
-                fill(&mut img, W - RIGHT + 10 + 5 * k, ly, 3, 3, c);
+                fill(img, W - RIGHT + 10 + 5 * k, ly, 3, 3, c);
             }
         } else {
-            fill(&mut img, W - RIGHT + 10, ly, 12, 3, c);
+            fill(img, W - RIGHT + 10, ly, 12, 3, c);
         }
-        text(&mut img, W - RIGHT + 26, ly.saturating_sub(3), &s.name, INK);
+        text(img, W - RIGHT + 26, ly.saturating_sub(3), &s.name, INK);
     }
-    img
 }
 
 /// 1, 2 or 5 times a power of ten, at least `raw`.

@@ -1,6 +1,6 @@
-//! Look-ahead planning (DESIGN.md, "Planner"): at every step the follower proposes candidate
-//! futures by beam search, the compatibility model ranks "visited ⊕ candidate", and the agent
-//! takes the first step of the best candidate or stops.
+//! Look-ahead planning (ARCHITECTURE.md, "How an episode flows"): at every step the
+//! follower proposes candidate futures by beam search, the compatibility model ranks
+//! "visited ⊕ candidate", and the agent takes the first step of the best candidate or stops.
 //!
 //! Visited viewpoints always use their real observations. The unvisited viewpoints of a
 //! candidate — also the deeper steps the follower's beam search scores itself — are observed
@@ -15,4 +15,4 @@ pub mod sources;
 mod no_leak_tests;
 
 pub use episode::{plan_episode, PlanSettings};
-pub use sources::ObsKind;
+pub use sources::{Imagined, ObservationSource, SourceKind, Visited};

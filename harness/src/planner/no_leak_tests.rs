@@ -12,7 +12,7 @@ use r2r::{DataDir, Node, Split};
 use super::sources::{
     BlankSource, GroundTruthSource, ObservationSource, PathdreamerSource, RepeatedSource,
 };
-use super::{plan_episode, ObsKind, PlanSettings};
+use super::{plan_episode, PlanSettings, SourceKind};
 use crate::experiment::Experiment;
 use crate::runs::record::EpisodeRecord;
 
@@ -27,20 +27,20 @@ fn data_dir() -> DataDir {
 fn source<'a>(
     exp: &'a Experiment,
     truth: &'a GroundTruth,
-    kind: ObsKind,
+    kind: SourceKind,
 ) -> Box<dyn ObservationSource + 'a> {
     match kind {
-        ObsKind::Gt => Box::new(GroundTruthSource { truth }),
-        ObsKind::Repeated => Box::new(RepeatedSource),
-        ObsKind::Blank => Box::new(BlankSource::new(truth)),
-        ObsKind::Pathdreamer => Box::new(PathdreamerSource {
+        SourceKind::Gt => Box::new(GroundTruthSource { truth }),
+        SourceKind::Repeated => Box::new(RepeatedSource),
+        SourceKind::Blank => Box::new(BlankSource::new(truth)),
+        SourceKind::Pathdreamer => Box::new(PathdreamerSource {
             model: exp.models.world_model().expect("the shipped world model"),
             truth,
         }),
     }
 }
 
-fn plan(exp: &Experiment, truth: &GroundTruth, kind: ObsKind, index: usize) -> EpisodeRecord {
+fn plan(exp: &Experiment, truth: &GroundTruth, kind: SourceKind, index: usize) -> EpisodeRecord {
     let episode = exp.dataset.episodes().nth(index).expect("episode");
     let graph = &exp.graphs[&episode.path.scan];
     let tokens = exp.models.tokens(episode.instruction()).expect("tokens");
@@ -74,7 +74,7 @@ fn replacing_unvisited_panoramas_changes_no_decision_except_under_ground_truth()
         let episode = exp.dataset.episodes().nth(index).expect("episode");
         let scan = episode.path.scan.clone();
         let graph = &exp.graphs[&scan];
-        for kind in ObsKind::ALL {
+        for kind in SourceKind::ALL {
             let before = plan(&exp, &exp.truth, kind, index);
             let visited: Vec<Node> = before
                 .trajectory
@@ -90,7 +90,7 @@ fn replacing_unvisited_panoramas_changes_no_decision_except_under_ground_truth()
                 exp.truth.pano(s, (n + 1) % count).cloned()
             });
             let after = plan(&exp, &replaced, kind, index);
-            if kind == ObsKind::Gt {
+            if kind == SourceKind::Gt {
                 gt_changed += usize::from(after.decisions != before.decisions);
             } else {
                 assert_eq!(

@@ -12,10 +12,10 @@ use r2r::{NavGraph, Node};
 use serde::{Deserialize, Serialize};
 use worldmodel::{PointCloud, WorldModel};
 
-/// The four observation sources of the paper's Table 3.
+/// The four observation sources of the paper's Table 3 (`--obs`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
-pub enum ObsKind {
+pub enum SourceKind {
     /// The real panorama of each future viewpoint (an upper bound: it peeks).
     Gt,
     /// The world model's prediction from the episode's real observations so far plus its own
@@ -27,32 +27,32 @@ pub enum ObsKind {
     Blank,
 }
 
-impl ObsKind {
+impl SourceKind {
     /// All four, in the order of the paper's table.
-    pub const ALL: [ObsKind; 4] = [
-        ObsKind::Repeated,
-        ObsKind::Blank,
-        ObsKind::Pathdreamer,
-        ObsKind::Gt,
+    pub const ALL: [SourceKind; 4] = [
+        SourceKind::Repeated,
+        SourceKind::Blank,
+        SourceKind::Pathdreamer,
+        SourceKind::Gt,
     ];
 
     /// The command-line name.
     pub fn name(self) -> &'static str {
         match self {
-            ObsKind::Gt => "gt",
-            ObsKind::Pathdreamer => "pathdreamer",
-            ObsKind::Repeated => "repeated",
-            ObsKind::Blank => "blank",
+            SourceKind::Gt => "gt",
+            SourceKind::Pathdreamer => "pathdreamer",
+            SourceKind::Repeated => "repeated",
+            SourceKind::Blank => "blank",
         }
     }
 
     /// The name in the paper's table.
     pub fn paper_name(self) -> &'static str {
         match self {
-            ObsKind::Gt => "Ground truth",
-            ObsKind::Pathdreamer => "Pathdreamer",
-            ObsKind::Repeated => "Repeated pano",
-            ObsKind::Blank => "Blank pano",
+            SourceKind::Gt => "Ground truth",
+            SourceKind::Pathdreamer => "Pathdreamer",
+            SourceKind::Repeated => "Repeated pano",
+            SourceKind::Blank => "Blank pano",
         }
     }
 }

@@ -1,50 +1,54 @@
-//! `vln-bench worldmodel bench`: how fast the world model runs on this machine.
+//! How fast the world model runs on this machine (`worldmodel bench`): predictions per
+//! second at batch 1 and 16 beside a matmul peak, and the time of the point cloud's
+//! re-projection.
 
-use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Result};
+use r2r::stats::quantile;
+use r2r::Split;
 use serde::Serialize;
+use worldmodel::structure_gen::net::matmul_peak_gflops;
 use worldmodel::{
-    Guidance, GuidanceOnly, NearestNeighbor, PointCloud, Stage, StructureGenerator, WorldModel,
+    Guidance, GuidanceOnly, NearestNeighbor, PointCloud, StructureGenerator, WorldModel,
 };
 
-use super::{checkpoint_path, World, DEFAULT_CHECKPOINT};
-use crate::commands::Globals;
+use super::World;
 
-/// Arguments of `vln-bench worldmodel bench`.
-#[derive(Debug, clap::Args)]
-pub struct BenchArgs {
-    /// The Structure Generator checkpoint
-    #[arg(long, default_value = DEFAULT_CHECKPOINT)]
-    checkpoint: PathBuf,
-    /// Seconds to spend on each measurement (at least one repetition each)
-    #[arg(long, default_value_t = 2.0)]
-    seconds: f64,
-    /// Print JSON instead of text
-    #[arg(long)]
-    json: bool,
+/// The throughput of one model at one batch size.
+#[derive(Debug, Serialize)]
+pub struct Throughput {
+    /// The model.
+    pub model: &'static str,
+    /// Predictions per call.
+    pub batch: usize,
+    /// Predictions per second (median call).
+    pub predictions_per_s: f64,
+    /// Achieved GFLOP/s (the Structure Generator only).
+    pub gflops: Option<f64>,
 }
 
+/// The measurements.
 #[derive(Debug, Serialize)]
-struct Throughput {
-    model: &'static str,
-    batch: usize,
-    predictions_per_s: f64,
-    gflops: Option<f64>,
-}
-
-#[derive(Debug, Serialize)]
-struct Report {
-    threads: usize,
-    matmul_peak_gflops: f64,
-    sg_gflop_per_prediction: f64,
-    reprojection_history_views: usize,
-    reprojection_points: usize,
-    reprojection_ms_median: f64,
-    reprojection_ms_p90: f64,
-    clone_and_add_predicted_ms_median: f64,
-    throughput: Vec<Throughput>,
+pub struct Report {
+    /// rayon's threads.
+    pub threads: usize,
+    /// The best 1024×1024 f32 matmul rate.
+    pub matmul_peak_gflops: f64,
+    /// The Structure Generator's work per prediction.
+    pub sg_gflop_per_prediction: f64,
+    /// Views in the re-projected history.
+    pub reprojection_history_views: usize,
+    /// Points in the history's cloud, on average.
+    pub reprojection_points: usize,
+    /// Median re-projection time.
+    pub reprojection_ms_median: f64,
+    /// 90th percentile of the re-projection time.
+    pub reprojection_ms_p90: f64,
+    /// Median time to clone a cloud, add a predicted panorama and re-project.
+    pub clone_and_add_predicted_ms_median: f64,
+    /// Every model at batch 1 and 16.
+    pub throughput: Vec<Throughput>,
 }
 
 /// Repeats `f` for about `seconds` (at least `min` times) and returns the per-call times.
@@ -62,28 +66,19 @@ fn repeat(seconds: f64, min: usize, mut f: impl FnMut() -> Result<()>) -> Result
     Ok(times)
 }
 
-fn quantile(v: &[f64], q: f64) -> f64 {
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    s.get(((s.len() as f64 - 1.0) * q).round() as usize)
-        .copied()
-        .unwrap_or(0.0)
+/// The `q` quantile of `times` (0 for none).
+fn at(times: &mut [f64], q: f64) -> f64 {
+    quantile(times, q).unwrap_or(0.0)
 }
 
-pub fn run(g: &Globals, args: BenchArgs) -> Result<()> {
-    if !(args.seconds > 0.0 && args.seconds.is_finite()) {
-        bail!("--seconds {} must be positive", args.seconds);
-    }
-    let sg = StructureGenerator::load_stage(&checkpoint_path(&args.checkpoint)?, Stage::Recurrent)?;
-    let world = World::load(g)?;
-    let (seqs, _) = world.sequences(Some("val_unseen"), None)?;
+/// Point clouds of histories, each with the position of the viewpoint after it.
+type Histories = Vec<(PointCloud, [f64; 3])>;
 
-    // Matmul peak, same process, same threads.
-    let reps = (args.seconds * 20.0).ceil() as usize;
-    let peak = worldmodel::net::matmul_peak_gflops(1024, reps)?;
-
-    // Re-projection of a 5-view history into the 6th viewpoint of real paths (shorter
-    // histories only where no path is long enough, e.g. in the synthetic test world).
+/// Point clouds of a 5-view history (shorter only where no path is long enough, e.g. in the
+/// synthetic test world) of up to 50 val_unseen paths, with the position of the next
+/// viewpoint; and the history's length.
+fn histories(world: &World) -> Result<(Histories, usize)> {
+    let (seqs, _) = world.sequences(Some(Split::ValUnseen), None)?;
     let size = world.gt().settings().size;
     let longest = seqs.iter().map(|s| s.nodes.len()).max().unwrap_or(0);
     let history = longest.saturating_sub(1).min(5);
@@ -106,9 +101,18 @@ pub fn run(g: &Globals, args: BenchArgs) -> Result<()> {
         }
         clouds.push((cloud, graph.position(s.nodes[history])));
     }
+    Ok((clouds, history))
+}
+
+/// Measures for about `seconds` (positive) each.
+pub fn measure(world: &World, sg: &StructureGenerator, seconds: f64) -> Result<Report> {
+    // Matmul peak, same process, same threads.
+    let reps = (seconds * 20.0).ceil() as usize;
+    let peak = matmul_peak_gflops(1024, reps)?;
+    let (clouds, history) = histories(world)?;
     let points = clouds.iter().map(|c| c.0.len()).sum::<usize>() / clouds.len();
     let mut i = 0;
-    let rp = repeat(args.seconds, clouds.len(), || {
+    let mut rp = repeat(seconds, clouds.len(), || {
         let (c, p) = &clouds[i % clouds.len()];
         i += 1;
         std::hint::black_box(c.guidance(*p));
@@ -124,7 +128,7 @@ pub fn run(g: &Globals, args: BenchArgs) -> Result<()> {
         .collect();
     let pred = sg.predict(&guidance[..1])?;
     let mut j = 0;
-    let ca = repeat(args.seconds, 10, || {
+    let mut ca = repeat(seconds, 10, || {
         let (c, p) = &clouds[j % clouds.len()];
         j += 1;
         let mut c2 = c.clone();
@@ -135,17 +139,17 @@ pub fn run(g: &Globals, args: BenchArgs) -> Result<()> {
     let flops = sg.net().flops_per_prediction();
     let mut throughput = Vec::new();
     let models: [(&'static str, &dyn WorldModel, bool); 3] = [
-        ("Structure Generator", &sg, true),
+        ("Structure Generator", sg, true),
         ("Nearest Neighbor", &NearestNeighbor, false),
         ("Guidance only", &GuidanceOnly, false),
     ];
     for (name, model, is_sg) in models {
         for batch in [1usize, 16] {
-            let t = repeat(args.seconds, 2, || {
+            let mut t = repeat(seconds, 2, || {
                 model.predict(&guidance[..batch])?;
                 Ok(())
             })?;
-            let per_s = batch as f64 / quantile(&t, 0.5);
+            let per_s = batch as f64 / at(&mut t, 0.5);
             throughput.push(Throughput {
                 model: name,
                 batch,
@@ -154,53 +158,15 @@ pub fn run(g: &Globals, args: BenchArgs) -> Result<()> {
             });
         }
     }
-    let report = Report {
+    Ok(Report {
         threads: rayon::current_num_threads(),
         matmul_peak_gflops: peak,
         sg_gflop_per_prediction: flops / 1e9,
         reprojection_history_views: history,
         reprojection_points: points,
-        reprojection_ms_median: 1e3 * quantile(&rp, 0.5),
-        reprojection_ms_p90: 1e3 * quantile(&rp, 0.9),
-        clone_and_add_predicted_ms_median: 1e3 * quantile(&ca, 0.5),
+        reprojection_ms_median: 1e3 * at(&mut rp, 0.5),
+        reprojection_ms_p90: 1e3 * at(&mut rp, 0.9),
+        clone_and_add_predicted_ms_median: 1e3 * at(&mut ca, 0.5),
         throughput,
-    };
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
-        return Ok(());
-    }
-    println!("threads: {}", report.threads);
-    println!(
-        "matmul peak (1024x1024 f32, best run): {:.1} GFLOP/s",
-        report.matmul_peak_gflops
-    );
-    println!(
-        "re-projection of a {}-view history ({} points on average) into one target: median {:.3} ms, p90 {:.3} ms",
-        report.reprojection_history_views,
-        report.reprojection_points, report.reprojection_ms_median, report.reprojection_ms_p90
-    );
-    println!(
-        "clone the cloud + add one predicted panorama + re-project: median {:.3} ms",
-        report.clone_and_add_predicted_ms_median
-    );
-    println!(
-        "Structure Generator: {:.3} GFLOP per prediction (encoder, prior, decoder)",
-        report.sg_gflop_per_prediction
-    );
-    println!("| model | batch | predictions/s | GFLOP/s | of matmul peak |");
-    println!("|---|---:|---:|---:|---:|");
-    for t in &report.throughput {
-        let (gf, frac) = match t.gflops {
-            Some(g) => (
-                format!("{g:.1}"),
-                format!("{:.0}%", 100.0 * g / report.matmul_peak_gflops),
-            ),
-            None => ("—".into(), "—".into()),
-        };
-        println!(
-            "| {} | {} | {:.1} | {gf} | {frac} |",
-            t.model, t.batch, t.predictions_per_s
-        );
-    }
-    Ok(())
+    })
 }

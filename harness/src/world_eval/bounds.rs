@@ -1,32 +1,14 @@
-//! `vln-bench worldmodel bounds`: how much of each target panorama the context determines
-//! (oracle upper bounds beside the guidance; see [`worldmodel::bounds`]).
-
-use std::path::PathBuf;
+//! How much of each target panorama the context determines: oracle upper bounds beside the
+//! guidance (see [`worldmodel::bounds`]), for `worldmodel bounds` and `reproduce worldmodel`.
 
 use anyhow::Result;
 use serde::Serialize;
 use worldmodel::eval::{Row, Sequence};
 
-use super::{bar, markdown_table, parse_contexts, pct, per_step_table, World};
-use crate::commands::Globals;
-use crate::timing::Timer;
-
-/// Arguments of `vln-bench worldmodel bounds`.
-#[derive(Debug, clap::Args)]
-pub struct BoundsArgs {
-    /// The R2R split whose gold paths are rolled out along: val_seen, val_unseen (or train)
-    #[arg(long, conflicts_with = "paths", required_unless_present = "paths")]
-    split: Option<String>,
-    /// Any R2R-format JSON file (a list of objects with `scan` and `path`), on any scan
-    #[arg(long, value_name = "FILE")]
-    paths: Option<PathBuf>,
-    /// Ground-truth viewpoints given as context
-    #[arg(long, value_delimiter = ',', default_value = "1")]
-    context: Vec<usize>,
-    /// Print JSON (`rows` in the schema of `worldmodel eval --json`, and `seen_share`)
-    #[arg(long)]
-    json: bool,
-}
+use super::{markdown_table, per_step_table, step_header, World};
+use crate::markdown::{Align, Table};
+use crate::progress::bar;
+use crate::report::pct_or_dash;
 
 /// The share of the targets' annotated pixels that belong to objects the context saw.
 #[derive(Debug, Clone, Serialize)]
@@ -44,28 +26,6 @@ pub struct BoundsReport {
     pub rows: Vec<Row>,
     /// One entry per context.
     pub seen_share: Vec<SeenShare>,
-}
-
-pub fn run(g: &Globals, args: BoundsArgs) -> Result<()> {
-    let mut timer = Timer::new(g.timing);
-    let contexts = parse_contexts(&args.context)?;
-    let world = World::load(g)?;
-    let (seqs, label) = world.sequences(args.split.as_deref(), args.paths.as_deref())?;
-    timer.phase("load");
-    let report = measure(&world, &seqs, &contexts)?;
-    timer.phase("measure");
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
-    } else {
-        println!(
-            "what the context determines on {label} ({} paths; mIOU, void excluded from the mean unless noted)",
-            seqs.len()
-        );
-        println!();
-        print!("{}", markdown(&report));
-    }
-    timer.total();
-    Ok(())
 }
 
 /// Measures the bounds at each context length, with a progress bar.
@@ -106,20 +66,15 @@ pub fn markdown(report: &BoundsReport) -> String {
         .map(|x| x.per_step.len())
         .max()
         .unwrap_or(0);
-    s.push_str("| Context |");
-    for k in 1..=steps {
-        s.push_str(&format!(" step {k} |"));
-    }
-    s.push_str("\n|---:|");
-    s.push_str(&"---:|".repeat(steps));
-    s.push('\n');
+    let header = step_header(&["Context"], steps);
+    let align = vec![Align::Right; header.len()];
+    let mut t = Table::new(&header, &align);
     for x in &report.seen_share {
-        s.push_str(&format!("| {} |", x.context));
-        for v in &x.per_step {
-            s.push_str(&format!(" {} |", pct(v.map(|f| 100.0 * f))));
-        }
-        s.push('\n');
+        let mut cells = vec![x.context.to_string()];
+        cells.extend(x.per_step.iter().map(|v| pct_or_dash(v.map(|f| 100.0 * f))));
+        t.row(&cells);
     }
+    s.push_str(&t.finish());
     s.push_str(
         "\nThe cloud holds the context's ground truth only. \"Vanished\" objects are seen in the context but absent from the target's annotations. The oracle rows read the target's ground truth (its instance ids): they are not models but ceilings, saying which error of the guidance costs what. \"Seen objects only, exact shapes\" is the most a world model can reach from the context without placing objects it never saw.\n",
     );

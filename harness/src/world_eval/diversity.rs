@@ -1,40 +1,15 @@
-//! `vln-bench worldmodel diversity`: best-of-k mIOU of prior samples at step 1.
-
-use std::path::PathBuf;
+//! Best-of-k mIOU of Structure Generator prior samples at step 1: how much real alternatives
+//! the noise carries (`worldmodel diversity`, `reproduce worldmodel`).
 
 use anyhow::Result;
 use serde::Serialize;
 use worldmodel::eval::{best_of_k, Sequence};
-use worldmodel::{Stage, StructureGenerator};
+use worldmodel::StructureGenerator;
 
-use super::{bar, checkpoint_path, pct, World, DEFAULT_CHECKPOINT};
-use crate::commands::Globals;
-
-/// Arguments of `vln-bench worldmodel diversity`.
-#[derive(Debug, clap::Args)]
-pub struct DiversityArgs {
-    /// The split whose gold paths give the step-1 targets
-    #[arg(long, default_value = "val_unseen", conflicts_with = "paths")]
-    split: String,
-    /// Any R2R-format JSON file instead of a split
-    #[arg(long, value_name = "FILE")]
-    paths: Option<PathBuf>,
-    /// The values of k
-    #[arg(long, value_delimiter = ',', default_value = "1,4,8")]
-    samples: Vec<usize>,
-    /// Ground-truth context viewpoints
-    #[arg(long, default_value_t = 1)]
-    context: usize,
-    /// Seed of the prior samples
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// The Structure Generator checkpoint (recurrent-stage weights)
-    #[arg(long, default_value = DEFAULT_CHECKPOINT)]
-    checkpoint: PathBuf,
-    /// Print JSON instead of a table
-    #[arg(long)]
-    json: bool,
-}
+use super::World;
+use crate::markdown::{Align, Table};
+use crate::progress::bar;
+use crate::report::pct_or_dash;
 
 /// Best-of-k results.
 #[derive(Debug, Clone, Serialize)]
@@ -88,34 +63,13 @@ pub fn measure(
 
 /// The Markdown table of a measurement.
 pub fn markdown(d: &Diversity) -> String {
-    let mut s = format!(
-        "Best-of-k step-1 mIOU (void excluded) of Structure Generator prior samples on {}, context {}, {} sequences, seed {}:\n\n| k | best-of-k mIOU |\n|---:|---:|\n",
-        d.paths, d.context, d.sequences, d.seed
-    );
+    let mut t = Table::new(&["k", "best-of-k mIOU"], &[Align::Right, Align::Right]);
     for (k, v) in &d.best_of {
-        s.push_str(&format!("| {k} | {} |\n", pct(*v)));
+        t.row(&[k.to_string(), pct_or_dash(*v)]);
     }
-    s.push_str(&format!("| prior mean | {} |\n", pct(d.prior_mean)));
-    s
-}
-
-pub fn run(g: &Globals, args: DiversityArgs) -> Result<()> {
-    let sg = StructureGenerator::load_stage(&checkpoint_path(&args.checkpoint)?, Stage::Recurrent)?;
-    let world = World::load(g)?;
-    let (seqs, label) = world.sequences(Some(&args.split), args.paths.as_deref())?;
-    let d = measure(
-        &world,
-        &sg,
-        &seqs,
-        &label,
-        args.context,
-        &args.samples,
-        args.seed,
-    )?;
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&d)?);
-    } else {
-        print!("{}", markdown(&d));
-    }
-    Ok(())
+    t.row(&["prior mean".to_string(), pct_or_dash(d.prior_mean)]);
+    format!(
+        "Best-of-k step-1 mIOU (void excluded) of Structure Generator prior samples on {}, context {}, {} sequences, seed {}:\n\n{t}",
+        d.paths, d.context, d.sequences, d.seed
+    )
 }

@@ -1,59 +1,33 @@
-//! `vln-bench worldmodel …`: the Pathdreamer-style world model — Table 1 evaluation, the
-//! diversity of its samples, its speed, random-walk path files for `--paths`, and the
-//! upper bounds of what the context determines.
+//! The world model seen from the harness: the world it is evaluated in (every scan's graph
+//! and ground truth), the models that can be evaluated with the paper's Table 1 numbers
+//! beside them, their evaluation at several context lengths, and the tables of the results
+//! — for `vln-bench worldmodel …`, `dream`, `reproduce worldmodel` and `train
+//! structure-gen`.
 
-mod bench;
-pub(crate) mod bounds;
-pub(crate) mod diversity;
-mod eval;
-mod walks;
+pub mod bench;
+pub mod bounds;
+pub mod diversity;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
+use anyhow::Result;
 use r2r::categories::Categories;
 use r2r::observation::annotations::Annotations;
+use r2r::observation::pano::SemanticPano;
 use r2r::observation::store::{GroundTruth, ObsSettings};
-use r2r::NavGraph;
-use worldmodel::eval::{EvalWorld, Row};
+use r2r::{DataDir, NavGraph, Split};
+use serde::Serialize;
+use worldmodel::eval::{evaluate, EvalWorld, Row, Sequence};
+use worldmodel::miou::Confusion;
 use worldmodel::{GuidanceOnly, NearestNeighbor, Stage, StructureGenerator, WorldModel};
 
-use super::Globals;
-
-pub(crate) use eval::evaluate_rows;
+use crate::markdown::Table;
+use crate::progress::bar;
+use crate::report::pct_or_dash;
 
 /// Where the shipped Structure Generator lives, relative to the repository root.
 pub const DEFAULT_CHECKPOINT: &str = "models/structure_gen.safetensors";
-
-/// Subcommands of `vln-bench worldmodel`.
-#[derive(Debug, clap::Subcommand)]
-pub enum WorldmodelCommand {
-    /// mIOU of predicted panoramas along R2R paths (the paper's Table 1)
-    Eval(eval::EvalArgs),
-    /// Best-of-k mIOU of prior samples at step 1: how much real alternatives the noise
-    /// carries
-    Diversity(diversity::DiversityArgs),
-    /// Predictions per second at batch 1 and 16, achieved GFLOP/s beside a matmul peak, and
-    /// the re-projection time
-    Bench(bench::BenchArgs),
-    /// Write random walks over a split's scans as an R2R-format file (for `eval --paths`)
-    Walks(walks::WalksArgs),
-    /// How much of each target the context determines: the guidance beside oracle upper
-    /// bounds (vanished objects removed, exact target shapes, seen objects only)
-    Bounds(bounds::BoundsArgs),
-}
-
-pub fn run(g: &Globals, cmd: WorldmodelCommand) -> Result<()> {
-    match cmd {
-        WorldmodelCommand::Eval(args) => eval::run(g, args),
-        WorldmodelCommand::Diversity(args) => diversity::run(g, args),
-        WorldmodelCommand::Bench(args) => bench::run(g, args),
-        WorldmodelCommand::Walks(args) => walks::run(g, args),
-        WorldmodelCommand::Bounds(args) => bounds::run(g, args),
-    }
-}
 
 /// The world models the harness can evaluate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -101,56 +75,66 @@ impl ModelChoice {
         }
     }
 
-    /// Loads the model (the Structure Generator from `checkpoint`).
+    /// The paper's (1 step, 1–6 steps) for a table row: its model's name and context.
+    pub fn paper_for_row(row: &Row, split: &str) -> Option<(f64, f64)> {
+        ModelChoice::ALL
+            .iter()
+            .find(|m| m.display() == row.model)
+            .and_then(|m| m.paper(split))
+            .and_then(|p| p.get(row.context.wrapping_sub(1)).copied())
+    }
+
+    /// Loads the model (the Structure Generator from `checkpoint`, which must exist).
     pub fn load(self, checkpoint: &Path) -> Result<Box<dyn WorldModel + Send>> {
         Ok(match self {
             ModelChoice::Guidance => Box::new(GuidanceOnly),
             ModelChoice::Nn => Box::new(NearestNeighbor),
-            ModelChoice::Sg => Box::new(StructureGenerator::load_stage(
-                checkpoint,
-                Stage::Recurrent,
-            )?),
-            ModelChoice::SgTf => Box::new(StructureGenerator::load_stage(
-                checkpoint,
-                Stage::TeacherForcing,
-            )?),
+            ModelChoice::Sg => Box::new(load_stage(checkpoint, Stage::Recurrent)?),
+            ModelChoice::SgTf => Box::new(load_stage(checkpoint, Stage::TeacherForcing)?),
         })
     }
 }
 
+/// One stage of a Structure Generator checkpoint, which must exist.
+pub fn load_stage(checkpoint: &Path, stage: Stage) -> Result<StructureGenerator> {
+    Ok(StructureGenerator::load_stage(
+        &checkpoint_path(checkpoint)?,
+        stage,
+    )?)
+}
+
 /// Every scan's graph and ground truth.
 pub struct World {
-    data: r2r::DataDir,
+    data: DataDir,
     annotations: Annotations,
     gt: GroundTruth,
 }
 
 impl World {
     /// Loads the annotations and paints the ground truth (default settings).
-    pub fn load(g: &Globals) -> Result<Self> {
-        let data = g.data()?;
-        let categories = Categories::load(&data)?;
-        let annotations = Annotations::load(&data, &categories)?;
+    pub fn load(data: &DataDir) -> Result<Self> {
+        let categories = Categories::load(data)?;
+        let annotations = Annotations::load(data, &categories)?;
         let gt = GroundTruth::from_annotations(&annotations, ObsSettings::default());
         Ok(World {
-            data,
+            data: data.clone(),
             annotations,
             gt,
         })
     }
 
     /// The data directory.
-    pub fn data(&self) -> &r2r::DataDir {
+    pub fn data(&self) -> &DataDir {
         &self.data
     }
 
-    /// The sequences of `--split` (its gold paths) or `--paths` (any R2R-format file), and
+    /// The sequences of `split` (its gold paths) or of `paths` (any R2R-format file), and
     /// a label for them.
     pub fn sequences(
         &self,
-        split: Option<&str>,
+        split: Option<Split>,
         paths: Option<&Path>,
-    ) -> Result<(Vec<worldmodel::eval::Sequence>, String)> {
+    ) -> Result<(Vec<Sequence>, String)> {
         if let Some(file) = paths {
             return Ok((
                 worldmodel::eval::read_paths(file, self.graphs())?,
@@ -160,7 +144,6 @@ impl World {
         let Some(split) = split else {
             anyhow::bail!("give --split or --paths");
         };
-        let split: r2r::Split = split.parse()?;
         if !split.has_gold() {
             anyhow::bail!(
                 "the test split has no gold paths to roll out along; use --paths with a file of paths (e.g. from `vln-bench worldmodel walks --split test`)"
@@ -178,6 +161,12 @@ impl World {
         self.annotations.graphs()
     }
 
+    /// The graphs of the scans of `split`.
+    pub fn split_graphs(&self, split: Split) -> Result<Vec<&NavGraph>> {
+        let scans = r2r::Dataset::load(&self.data, split)?.scans();
+        Ok(scans.iter().filter_map(|s| self.graphs().get(s)).collect())
+    }
+
     /// The ground truth.
     pub fn gt(&self) -> &GroundTruth {
         &self.gt
@@ -192,12 +181,38 @@ impl World {
     }
 }
 
-/// A progress bar over `len` items (hidden when stderr is not a terminal).
-pub fn bar(len: usize, what: &str) -> ProgressBar {
-    ProgressBar::new(len as u64).with_style(
-        ProgressStyle::with_template(&format!("{what} {{bar:40}} {{pos}}/{{len}}, eta {{eta}}"))
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    )
+/// The JSON of `worldmodel eval --json` (and of the reproduction files).
+#[derive(Serialize)]
+pub struct Rows<'a> {
+    /// One row per model and context.
+    pub rows: &'a [Row],
+}
+
+/// Evaluates one model at each context length, with a progress bar.
+pub fn evaluate_rows(
+    world: &World,
+    model: &dyn WorldModel,
+    choice: ModelChoice,
+    seqs: &[Sequence],
+    contexts: &[usize],
+) -> Result<Vec<Row>> {
+    let ew = world.eval_world();
+    let mut rows = Vec::new();
+    for &k in contexts {
+        let n = seqs.iter().filter(|s| s.nodes.len() > k).count();
+        let pb = bar(n, &format!("{} context {k}", choice.display()));
+        let e = evaluate(model, &ew, seqs, k, &|d| pb.inc(d as u64))?;
+        pb.finish_and_clear();
+        rows.push(e.row(choice.display()));
+    }
+    Ok(rows)
+}
+
+/// The mIOU (void excluded) of a predicted panorama against the ground truth.
+pub fn miou_against(gt: &SemanticPano, pred: &SemanticPano) -> Option<f64> {
+    let mut c = Confusion::new();
+    c.add_all(&gt.class, &pred.class);
+    c.miou(false)
 }
 
 /// A checkpoint path that exists, or a one-line error naming it.
@@ -211,80 +226,7 @@ pub fn checkpoint_path(path: &Path) -> Result<PathBuf> {
     Ok(path.to_path_buf())
 }
 
-/// Formats an optional percentage.
-pub fn pct(v: Option<f64>) -> String {
-    v.map_or("—".to_string(), |x| format!("{x:.1}"))
-}
-
-/// The Markdown table of rows, with the paper's numbers beside when `split` is given.
-pub fn markdown_table(rows: &[Row], split: Option<&str>) -> String {
-    let mut s = String::new();
-    let paper = split.is_some();
-    s.push_str(
-        "| Model | Context | 1 step | 1–6 steps | 1 step (void incl.) | 1–6 steps (void incl.) |",
-    );
-    if paper {
-        s.push_str(" Paper 1 step | Paper 1–6 steps |");
-    }
-    s.push_str(" Sequences |\n|---|---:|---:|---:|---:|---:|");
-    if paper {
-        s.push_str("---:|---:|");
-    }
-    s.push_str("---:|\n");
-    for r in rows {
-        s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} |",
-            r.model,
-            r.context,
-            pct(r.step1),
-            pct(r.steps1to6),
-            pct(r.step1_void),
-            pct(r.steps1to6_void)
-        ));
-        if let Some(split) = split {
-            let p = ModelChoice::ALL
-                .iter()
-                .find(|m| m.display() == r.model)
-                .and_then(|m| m.paper(split))
-                .and_then(|p| p.get(r.context.wrapping_sub(1)).copied());
-            match p {
-                Some((a, b)) => s.push_str(&format!(" {a:.1} | {b:.1} |")),
-                None => s.push_str(" — | — |"),
-            }
-        }
-        s.push_str(&format!(" {} |\n", r.sequences));
-    }
-    s
-}
-
-/// The per-step mIOU (void excluded) of each row as a Markdown table.
-pub fn per_step_table(rows: &[Row]) -> String {
-    let steps = rows.iter().map(|r| r.per_step.len()).max().unwrap_or(0);
-    let mut s = String::from("| Model | Context |");
-    for k in 1..=steps {
-        s.push_str(&format!(" step {k} |"));
-    }
-    s.push_str("\n|---|---:|");
-    for _ in 0..steps {
-        s.push_str("---:|");
-    }
-    s.push('\n');
-    for r in rows {
-        s.push_str(&format!("| {} | {} |", r.model, r.context));
-        for k in 0..steps {
-            let cell = r
-                .per_step
-                .get(k)
-                .map(|p| format!("{} ({})", pct(p.miou), p.sequences))
-                .unwrap_or_else(|| "".into());
-            s.push_str(&format!(" {cell} |"));
-        }
-        s.push('\n');
-    }
-    s
-}
-
-/// Parses `--context 1,2,3`.
+/// Checks `--context 1,2,3`.
 pub fn parse_contexts(list: &[usize]) -> Result<Vec<usize>> {
     if list.is_empty() || list.contains(&0) {
         anyhow::bail!("--context needs positive numbers of ground-truth viewpoints, e.g. 1,2,3");
@@ -292,10 +234,64 @@ pub fn parse_contexts(list: &[usize]) -> Result<Vec<usize>> {
     Ok(list.to_vec())
 }
 
-/// Writes `text` to `path`, creating its folder.
-pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+/// The Markdown table of rows, with the paper's numbers beside when `split` is given.
+pub fn markdown_table(rows: &[Row], split: Option<&str>) -> String {
+    let mut header = vec![
+        "Model",
+        "Context",
+        "1 step",
+        "1–6 steps",
+        "1 step (void incl.)",
+        "1–6 steps (void incl.)",
+    ];
+    if split.is_some() {
+        header.extend(["Paper 1 step", "Paper 1–6 steps"]);
     }
-    std::fs::write(path, bytes).with_context(|| format!("cannot write {}", path.display()))
+    header.push("Sequences");
+    let mut t = Table::labelled(&header);
+    for r in rows {
+        let mut cells = vec![
+            r.model.clone(),
+            r.context.to_string(),
+            pct_or_dash(r.step1),
+            pct_or_dash(r.steps1to6),
+            pct_or_dash(r.step1_void),
+            pct_or_dash(r.steps1to6_void),
+        ];
+        if let Some(split) = split {
+            match ModelChoice::paper_for_row(r, split) {
+                Some((a, b)) => cells.extend([format!("{a:.1}"), format!("{b:.1}")]),
+                None => cells.extend(["—".to_string(), "—".to_string()]),
+            }
+        }
+        cells.push(r.sequences.to_string());
+        t.row(&cells);
+    }
+    t.finish()
+}
+
+/// A header of `label` columns then `step 1` … `step n`.
+pub fn step_header(label: &[&str], steps: usize) -> Vec<String> {
+    label
+        .iter()
+        .map(|s| s.to_string())
+        .chain((1..=steps).map(|k| format!("step {k}")))
+        .collect()
+}
+
+/// The per-step mIOU (void excluded) of each row as a Markdown table.
+pub fn per_step_table(rows: &[Row]) -> String {
+    let steps = rows.iter().map(|r| r.per_step.len()).max().unwrap_or(0);
+    let mut t = Table::labelled(&step_header(&["Model", "Context"], steps));
+    for r in rows {
+        let mut cells = vec![r.model.clone(), r.context.to_string()];
+        cells.extend((0..steps).map(|k| {
+            r.per_step
+                .get(k)
+                .map(|p| format!("{} ({})", pct_or_dash(p.miou), p.sequences))
+                .unwrap_or_default()
+        }));
+        t.row(&cells);
+    }
+    t.finish()
 }

@@ -5,8 +5,8 @@ use std::collections::BTreeMap;
 
 use rayon::prelude::*;
 
-use super::pano::{Frusta, SemanticPano};
 use super::painting::{ObsSettings, ScanPainter};
+use super::pano::{Frusta, SemanticPano};
 use crate::boxes::{load_scan_boxes, ObjectBoxes};
 use crate::categories::Categories;
 use crate::connectivity::{load_graphs, read_scans};

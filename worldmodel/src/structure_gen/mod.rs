@@ -1,5 +1,6 @@
 //! The Structure Generator as a [`WorldModel`]: input encoding, inference with the prior
-//! mean or prior samples, and checkpoints.
+//! mean or prior samples, and checkpoints. The network itself is [`net`] (its convolutions
+//! [`conv`]); its training is [`crate::train`].
 //!
 //! A checkpoint is one safetensors file holding the weights of both training stages
 //! (`teacher_forcing/…` after the teacher-forcing phase, `recurrent/…` after recurrent
@@ -13,14 +14,19 @@ use candle_core::{Device, Tensor};
 use candle_nn::VarBuilder;
 use r2r::categories::NUM_CLASSES;
 use r2r::observation::pano::{PanoSize, SemanticPano, SoftPano};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
 
+pub mod conv;
+pub mod net;
+
+use agents::nn::Init;
+
+use self::net::{tensor, Net, NetConfig, DTYPE, IN_CHANNELS, TARGET_CHANNELS};
 use crate::cloud::Guidance;
-use crate::net::{tensor, Net, NetConfig, DTYPE, IN_CHANNELS, TARGET_CHANNELS};
 use crate::{WorldModel, WorldModelError};
 
 /// Key of the network configuration in a checkpoint's metadata.
@@ -141,15 +147,9 @@ pub fn target_tensor(ps: &[&SemanticPano], cfg: &NetConfig) -> candle_core::Resu
     tensor(data, (ps.len(), TARGET_CHANNELS, cfg.height, cfg.width))
 }
 
-/// Standard normal noise from a seeded stream (Box–Muller).
+/// `n` standard normal draws from a seeded stream (the noise of `z`).
 pub fn normal_noise(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
-    (0..n)
-        .map(|_| {
-            let u1: f64 = rng.random_range(f64::EPSILON..1.0);
-            let u2: f64 = rng.random();
-            ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
-        })
-        .collect()
+    Init::Normal { std: 1.0 }.draw(n, rng)
 }
 
 /// Lowers the void logit by `void_offset` (see [`StructureGenerator`]).
@@ -240,7 +240,7 @@ pub fn forward(
     chunk: &[Guidance],
     latent: Latent,
     first: usize,
-) -> Result<crate::net::Output, WorldModelError> {
+) -> Result<net::Output, WorldModelError> {
     let refs: Vec<&Guidance> = chunk.iter().collect();
     let x = guidance_tensor(&refs, net.config())?;
     let enc = net.encode(&x)?;
@@ -261,7 +261,7 @@ pub fn forward(
         }
     };
     let o = net.decode(&enc, &z)?;
-    Ok(crate::net::Output {
+    Ok(net::Output {
         logits: o.logits.detach(),
         depth: o.depth.detach(),
     })

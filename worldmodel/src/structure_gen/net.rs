@@ -22,14 +22,14 @@
 //! sees the guidance again through a 1×1 convolution so that guided pixels stay sharp.
 //!
 //! Convolutions go through [`ValidConv`] (im2col + gemm forward and backward; see
-//! [`crate::conv`]), several times faster on two cores than candle's conv2d in training.
+//! [`super::conv`]), several times faster on two cores than candle's conv2d in training.
 
 use candle_core::{DType, Device, Module, Shape, Tensor};
 use candle_nn::VarBuilder;
 use r2r::categories::NUM_CLASSES;
 use serde::{Deserialize, Serialize};
 
-pub use crate::conv::ValidConv;
+pub use super::conv::ValidConv;
 
 /// Input channels: one-hot of classes 1..=40 where guided, the guided depth, the mask, how
 /// far the guidance was carried, its depth in its own panorama, whether it was observed.

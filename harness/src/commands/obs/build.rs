@@ -14,7 +14,7 @@ use r2r::observation::store::{default_cache_dir, GroundTruth, ObsSettings, Origi
 use rayon::prelude::*;
 
 use crate::commands::Globals;
-use crate::render::{render, Row};
+use harness::draw::{strip, Row};
 
 /// Arguments of `vln-bench obs build`.
 #[derive(Debug, clap::Args)]
@@ -95,7 +95,7 @@ fn render_all(
             .par_iter()
             .zip(&panos)
             .map(|(vp, pano)| -> Result<()> {
-                let img = render(
+                let img = strip(
                     &[Row {
                         caption: format!("{scan} {vp}"),
                         pano,

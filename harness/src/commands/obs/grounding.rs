@@ -11,7 +11,7 @@ use r2r::{Dataset, Split};
 use serde::Serialize;
 
 use crate::commands::Globals;
-use crate::timing::Timer;
+use harness::timing::Timer;
 
 /// Seed of the random walks.
 const SEED: u64 = 2021;
@@ -25,9 +25,8 @@ struct Row {
     default: bool,
 }
 
-pub fn run(g: &Globals, split: &str, json: bool) -> Result<()> {
+pub fn run(g: &Globals, split: Split, json: bool) -> Result<()> {
     let mut timer = Timer::new(g.timing);
-    let split: Split = split.parse()?;
     if !split.has_gold() {
         anyhow::bail!("the test split has no gold paths to measure grounding on");
     }

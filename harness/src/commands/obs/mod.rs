@@ -8,7 +8,7 @@ mod stats;
 
 use anyhow::Result;
 
-use super::Globals;
+use super::args::{Globals, Json, SplitOrUnseen};
 
 /// Subcommands of `vln-bench obs`.
 #[derive(Debug, clap::Subcommand)]
@@ -16,9 +16,8 @@ pub enum ObsCommand {
     /// Triangulate every annotated object of every scan and report how well the centroids
     /// fit the boxes
     Stats {
-        /// Print one JSON object instead of a summary
-        #[arg(long)]
-        json: bool,
+        #[command(flatten)]
+        json: Json,
         /// How the box-centre rays of an object become its centroid
         #[arg(long, value_enum, default_value_t = stats::Method::Robust)]
         triangulation: stats::Method,
@@ -27,13 +26,12 @@ pub enum ObsCommand {
     Build(build::BuildArgs),
     /// Measure, for each layer setting, how many of the object classes an instruction
     /// mentions appear along the gold path versus along a random walk
+    #[command(mut_arg("split", |a| a.help("The split whose instructions and gold paths are used")))]
     Grounding {
-        /// The split whose instructions and gold paths are used
-        #[arg(long, default_value = "val_unseen")]
-        split: String,
-        /// Print JSON instead of a table
-        #[arg(long)]
-        json: bool,
+        #[command(flatten)]
+        split: SplitOrUnseen,
+        #[command(flatten)]
+        json: Json,
     },
 }
 
@@ -42,8 +40,8 @@ pub fn run(g: &Globals, cmd: ObsCommand) -> Result<()> {
         ObsCommand::Stats {
             json,
             triangulation,
-        } => stats::run(g, json, triangulation),
+        } => stats::run(g, json.json, triangulation),
         ObsCommand::Build(args) => build::run(g, args),
-        ObsCommand::Grounding { split, json } => grounding::run(g, &split, json),
+        ObsCommand::Grounding { split, json } => grounding::run(g, split.split, json.json),
     }
 }

@@ -8,7 +8,7 @@ use r2r::objects::{build_object_maps, summarize, MapOptions, MapStats, Triangula
 use serde::Serialize;
 
 use crate::commands::Globals;
-use crate::timing::Timer;
+use harness::timing::Timer;
 
 /// The command-line names of [`Triangulation`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

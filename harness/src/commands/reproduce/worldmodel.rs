@@ -3,34 +3,35 @@
 //! best-of-k diversity, and rollouts along random walks over the 18 test scans (never
 //! trained on, no gold paths) through the `--paths` machinery.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Result;
-use image::RgbImage;
-use r2r::{Dataset, Split};
-use worldmodel::eval::{random_walk_paths, Row};
-use worldmodel::{Stage, StructureGenerator};
-
-use crate::commands::worldmodel::{
-    bounds, checkpoint_path, diversity, evaluate_rows, markdown_table, pct, per_step_table,
-    write_file, ModelChoice, World, DEFAULT_CHECKPOINT,
+use harness::draw::plot::{color, line_plot, Series};
+use harness::report::{pct_or_dash as pct, write_file};
+use harness::world_eval::{
+    bounds, checkpoint_path, diversity, evaluate_rows, load_stage, markdown_table, per_step_table,
+    ModelChoice, World,
 };
-use crate::commands::Globals;
-use crate::plot::{color, line_plot, Series};
+use image::RgbImage;
+use r2r::Split;
+use worldmodel::eval::{random_walk_paths, Row, Sequence};
+use worldmodel::{Stage, WorldModel};
+
+use crate::commands::args::{Globals, SgCheckpoint};
 
 /// Arguments of `vln-bench reproduce worldmodel`.
 #[derive(Debug, clap::Args)]
+#[command(mut_arg("checkpoint", |a| a.help("The Structure Generator checkpoint (both stages)")))]
 pub struct WorldmodelArgs {
-    /// The Structure Generator checkpoint (both stages)
-    #[arg(long, default_value = DEFAULT_CHECKPOINT)]
-    checkpoint: PathBuf,
+    #[command(flatten)]
+    checkpoint: SgCheckpoint,
     /// Folder for the tables and plots
     #[arg(long, default_value = "results")]
     out_dir: PathBuf,
     /// Splits to evaluate
     #[arg(long, value_delimiter = ',', default_value = "val_seen,val_unseen")]
-    splits: Vec<String>,
+    splits: Vec<Split>,
     /// Random walks over the test scans to roll out along (0: skip)
     #[arg(long, default_value_t = 500)]
     test_walks: usize,
@@ -41,14 +42,17 @@ pub struct WorldmodelArgs {
 
 const CONTEXTS: [usize; 3] = [1, 2, 3];
 
+/// The models of Table 1, loaded once.
+type Models = Vec<(ModelChoice, Box<dyn WorldModel + Send>)>;
+
 pub fn run(g: &Globals, args: WorldmodelArgs) -> Result<()> {
     let start = Instant::now();
-    let checkpoint = checkpoint_path(&args.checkpoint)?;
+    let checkpoint = checkpoint_path(&args.checkpoint.checkpoint)?;
     let models = ModelChoice::ALL
         .iter()
         .map(|&m| Ok((m, m.load(&checkpoint)?)))
-        .collect::<Result<Vec<_>>>()?;
-    let world = World::load(g)?;
+        .collect::<Result<Models>>()?;
+    let world = World::load(&g.data()?)?;
     let sha = r2r::manifest::sha256_file(&checkpoint).unwrap_or_default();
     let provenance = format!(
         "Produced by `vln-bench reproduce worldmodel` with `{}` (sha256 {}…).",
@@ -56,85 +60,24 @@ pub fn run(g: &Globals, args: WorldmodelArgs) -> Result<()> {
         sha.get(..16).unwrap_or("")
     );
     let mut summary = Vec::new();
-    for split in &args.splits {
+    for &split in &args.splits {
         let t = Instant::now();
-        let (seqs, label) = world.sequences(Some(split), None)?;
-        let mut rows = Vec::new();
-        for (m, model) in &models {
-            rows.extend(evaluate_rows(&world, &**model, *m, &seqs, &CONTEXTS)?);
-        }
-        let title = format!("World model on R2R {label}: mIOU of predicted semantic panoramas (the paper's Table 1)");
-        write_tables(
-            &args.out_dir,
-            &format!("worldmodel_{label}"),
-            &title,
-            &rows,
-            Some(&label),
-            &provenance,
-            seqs.len(),
-        )?;
-        let report = bounds::measure(&world, &seqs, &CONTEXTS)?;
-        let md = format!(
-            "# World model on R2R {label}: how much of each target the context determines\n\n{} paths.\n\n{}\nProduced by `vln-bench reproduce worldmodel` (also `vln-bench worldmodel bounds --split {label} --context 1,2,3`); no model is involved.\n",
-            seqs.len(),
-            bounds::markdown(&report)
-        );
-        let stem = format!("worldmodel_bounds_{label}");
-        write_file(&args.out_dir.join(format!("{stem}.md")), md.as_bytes())?;
-        write_file(
-            &args.out_dir.join(format!("{stem}.json")),
-            (serde_json::to_string_pretty(&report)? + "\n").as_bytes(),
-        )?;
+        let rows = split_tables(&world, &models, split, &args.out_dir, &provenance)?;
         let secs = t.elapsed().as_secs_f64();
-        summary.push(format!("{label}: {} rows in {secs:.0} s", rows.len()));
-        eprintln!("reproduce worldmodel: {label} done in {secs:.0} s");
+        summary.push(format!("{split}: {rows} rows in {secs:.0} s"));
+        eprintln!("reproduce worldmodel: {split} done in {secs:.0} s");
     }
     if args.test_walks > 0 {
         let t = Instant::now();
-        let scans = Dataset::load(world.data(), Split::Test)?.scans();
-        let graphs: Vec<_> = scans.iter().filter_map(|s| world.graphs().get(s)).collect();
-        let walks = random_walk_paths(&graphs, args.test_walks, 5, 7, 0);
-        let paths_file = args.out_dir.join("worldmodel_test_walks_paths.json");
-        write_file(&paths_file, serde_json::to_string(&walks)?.as_bytes())?;
-        let (seqs, _) = world.sequences(None, Some(&paths_file))?;
-        let mut rows = Vec::new();
-        for (m, model) in &models {
-            rows.extend(evaluate_rows(&world, &**model, *m, &seqs, &[1])?);
-        }
-        let title = format!(
-            "World model along {} random walks (5–7 viewpoints, seed 0) over the {} test scans, which training never saw; paths in `worldmodel_test_walks_paths.json`, evaluated through `worldmodel eval --paths`",
-            seqs.len(),
-            graphs.len()
-        );
-        write_tables(
-            &args.out_dir,
-            "worldmodel_test_walks",
-            &title,
-            &rows,
-            None,
-            &provenance,
-            seqs.len(),
-        )?;
+        let rows = test_walks(&world, &models, args.test_walks, &args.out_dir, &provenance)?;
         summary.push(format!(
-            "test walks: {} rows in {:.0} s",
-            rows.len(),
+            "test walks: {rows} rows in {:.0} s",
             t.elapsed().as_secs_f64()
         ));
     }
     if !args.skip_diversity {
         let t = Instant::now();
-        let sg = StructureGenerator::load_stage(&checkpoint, Stage::Recurrent)?;
-        let (seqs, label) = world.sequences(Some("val_unseen"), None)?;
-        let d = diversity::measure(&world, &sg, &seqs, &label, 1, &[1, 4, 8], 0)?;
-        let md = format!(
-            "# World model: diversity of prior samples\n\n{}\n{provenance}\n",
-            diversity::markdown(&d)
-        );
-        write_file(&args.out_dir.join("worldmodel_diversity.md"), md.as_bytes())?;
-        write_file(
-            &args.out_dir.join("worldmodel_diversity.json"),
-            (serde_json::to_string_pretty(&d)? + "\n").as_bytes(),
-        )?;
+        let d = diversity_tables(&world, &checkpoint, &args.out_dir, &provenance)?;
         let best: Vec<String> = d
             .best_of
             .iter()
@@ -157,9 +100,114 @@ pub fn run(g: &Globals, args: WorldmodelArgs) -> Result<()> {
     Ok(())
 }
 
+/// Every model at contexts 1–3 on `seqs`.
+fn rows_of(
+    world: &World,
+    models: &Models,
+    seqs: &[Sequence],
+    contexts: &[usize],
+) -> Result<Vec<Row>> {
+    let mut rows = Vec::new();
+    for (m, model) in models {
+        rows.extend(evaluate_rows(world, &**model, *m, seqs, contexts)?);
+    }
+    Ok(rows)
+}
+
+/// Table 1 and the bounds of one split; returns the number of Table 1 rows.
+fn split_tables(
+    world: &World,
+    models: &Models,
+    split: Split,
+    out_dir: &Path,
+    provenance: &str,
+) -> Result<usize> {
+    let (seqs, label) = world.sequences(Some(split), None)?;
+    let rows = rows_of(world, models, &seqs, &CONTEXTS)?;
+    let title = format!(
+        "World model on R2R {label}: mIOU of predicted semantic panoramas (the paper's Table 1)"
+    );
+    write_tables(
+        out_dir,
+        &format!("worldmodel_{label}"),
+        &title,
+        &rows,
+        Some(&label),
+        provenance,
+        seqs.len(),
+    )?;
+    let report = bounds::measure(world, &seqs, &CONTEXTS)?;
+    let md = format!(
+        "# World model on R2R {label}: how much of each target the context determines\n\n{} paths.\n\n{}\nProduced by `vln-bench reproduce worldmodel` (also `vln-bench worldmodel bounds --split {label} --context 1,2,3`); no model is involved.\n",
+        seqs.len(),
+        bounds::markdown(&report)
+    );
+    let stem = format!("worldmodel_bounds_{label}");
+    write_file(&out_dir.join(format!("{stem}.md")), md.as_bytes())?;
+    write_file(
+        &out_dir.join(format!("{stem}.json")),
+        (serde_json::to_string_pretty(&report)? + "\n").as_bytes(),
+    )?;
+    Ok(rows.len())
+}
+
+/// Rollouts along random walks over the test scans (through the `--paths` machinery);
+/// returns the number of rows.
+fn test_walks(
+    world: &World,
+    models: &Models,
+    count: usize,
+    out_dir: &Path,
+    provenance: &str,
+) -> Result<usize> {
+    let graphs = world.split_graphs(Split::Test)?;
+    let walks = random_walk_paths(&graphs, count, 5, 7, 0);
+    let paths_file = out_dir.join("worldmodel_test_walks_paths.json");
+    write_file(&paths_file, serde_json::to_string(&walks)?.as_bytes())?;
+    let (seqs, _) = world.sequences(None, Some(&paths_file))?;
+    let rows = rows_of(world, models, &seqs, &[1])?;
+    let title = format!(
+        "World model along {} random walks (5–7 viewpoints, seed 0) over the {} test scans, which training never saw; paths in `worldmodel_test_walks_paths.json`, evaluated through `worldmodel eval --paths`",
+        seqs.len(),
+        graphs.len()
+    );
+    write_tables(
+        out_dir,
+        "worldmodel_test_walks",
+        &title,
+        &rows,
+        None,
+        provenance,
+        seqs.len(),
+    )?;
+    Ok(rows.len())
+}
+
+/// Best-of-k diversity on val_unseen.
+fn diversity_tables(
+    world: &World,
+    checkpoint: &Path,
+    out_dir: &Path,
+    provenance: &str,
+) -> Result<diversity::Diversity> {
+    let sg = load_stage(checkpoint, Stage::Recurrent)?;
+    let (seqs, label) = world.sequences(Some(Split::ValUnseen), None)?;
+    let d = diversity::measure(world, &sg, &seqs, &label, 1, &[1, 4, 8], 0)?;
+    let md = format!(
+        "# World model: diversity of prior samples\n\n{}\n{provenance}\n",
+        diversity::markdown(&d)
+    );
+    write_file(&out_dir.join("worldmodel_diversity.md"), md.as_bytes())?;
+    write_file(
+        &out_dir.join("worldmodel_diversity.json"),
+        (serde_json::to_string_pretty(&d)? + "\n").as_bytes(),
+    )?;
+    Ok(d)
+}
+
 /// Writes `<stem>.md`, `.csv`, `.json` and `.png`.
 fn write_tables(
-    dir: &std::path::Path,
+    dir: &Path,
     stem: &str,
     title: &str,
     rows: &[Row],
@@ -193,13 +241,7 @@ fn write_tables(
     ])?;
     let f = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:.3}"));
     for r in rows {
-        let paper = split.and_then(|s| {
-            ModelChoice::ALL
-                .iter()
-                .find(|m| m.display() == r.model)
-                .and_then(|m| m.paper(s))
-                .and_then(|p| p.get(r.context.wrapping_sub(1)).copied())
-        });
+        let paper = split.and_then(|s| ModelChoice::paper_for_row(r, s));
         w.write_record([
             r.model.clone(),
             r.context.to_string(),

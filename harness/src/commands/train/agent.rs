@@ -6,24 +6,29 @@
 //! After every epoch the trainer's full state (weights, optimiser moments, history) is
 //! written beside the checkpoint, so `--resume` continues an interrupted run exactly.
 
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use agents::follower::net::{NetConfig, Params};
 use agents::follower::CheckpointConfig;
+use agents::nn::Progress;
+use agents::observations::ObservationKind;
 use agents::tokenizer::InstructionTokenizer;
 use agents::train::{evaluate, Forcing, LabeledEpisode, TrainSettings, Trainer};
 use anyhow::{bail, Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
+use harness::agent_eval::{fixed_observations, keep_candle_elementwise_serial, with_gold};
+use harness::progress::TrainingBar;
+use harness::report::{create_parent, pct, write_json};
+use harness::training::{sha256_of, with_facts, TrainingRun};
 use r2r::connectivity::load_graphs;
 use r2r::manifest::sha256_file;
 use r2r::metrics::Summary;
 use r2r::{Dataset, NavGraph, Split};
 use serde::{Deserialize, Serialize};
 
-use crate::commands::agent::{gold_path, keep_candle_elementwise_serial, ObsKind, Observations};
-use crate::commands::Globals;
+use crate::commands::args::{observation_kind, Globals, Tokenizer};
 
 /// How the agent moves after the teacher-forcing epochs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -41,9 +46,8 @@ pub struct AgentArgs {
     /// too (.log) unless --log says otherwise
     #[arg(long, default_value = "models/follower.safetensors")]
     out: PathBuf,
-    /// The instruction tokenizer
-    #[arg(long, default_value = "models/tokenizer.json")]
-    tokenizer: PathBuf,
+    #[command(flatten)]
+    tokenizer: Tokenizer,
     /// The per-epoch log
     #[arg(long, value_name = "FILE")]
     log: Option<PathBuf>,
@@ -82,8 +86,8 @@ pub struct AgentArgs {
     #[arg(long, default_value_t = 0.3)]
     dropout: f32,
     /// What the agent observes in training and validation (blank: the ablation)
-    #[arg(long, value_enum, default_value = "gt")]
-    obs: ObsKind,
+    #[arg(long, default_value = "gt", value_parser = observation_kind())]
+    obs: ObservationKind,
     /// Train on the first N training instructions only (for quick runs)
     #[arg(long, value_name = "N")]
     train_limit: Option<usize>,
@@ -124,18 +128,50 @@ struct ResumeInfo {
     history: Vec<EpochLog>,
 }
 
+/// The files of a run: the checkpoint (`--out`), its configuration, the log and the resume
+/// state beside it.
+struct Files {
+    out: PathBuf,
+    json: PathBuf,
+    log: PathBuf,
+    state: PathBuf,
+    info: PathBuf,
+}
+
+impl Files {
+    fn new(args: &AgentArgs) -> Self {
+        let out = args.out.clone();
+        Files {
+            json: out.with_extension("json"),
+            log: args
+                .log
+                .clone()
+                .unwrap_or_else(|| out.with_extension("log")),
+            state: out.with_extension("resume.safetensors"),
+            info: out.with_extension("resume.json"),
+            out,
+        }
+    }
+}
+
+/// The training and validation episodes.
+struct Episodes<'a> {
+    train: Vec<LabeledEpisode<'a>>,
+    seen: Vec<LabeledEpisode<'a>>,
+    unseen: Vec<LabeledEpisode<'a>>,
+}
+
+/// The first `limit` episodes of a split with their gold paths and tokens.
 fn labeled<'a>(
     dataset: &'a Dataset,
-    graphs: &'a std::collections::BTreeMap<String, NavGraph>,
+    graphs: &'a BTreeMap<String, NavGraph>,
     tok: &InstructionTokenizer,
     max_tokens: usize,
     limit: Option<usize>,
 ) -> Result<Vec<LabeledEpisode<'a>>> {
-    dataset
-        .episodes()
-        .take(limit.unwrap_or(usize::MAX))
-        .map(|e| {
-            let (graph, gold) = gold_path(graphs, &e)?;
+    with_gold(dataset, graphs, limit)?
+        .into_iter()
+        .map(|(e, graph, gold)| {
             Ok(LabeledEpisode {
                 instr_id: e.instr_id(),
                 graph,
@@ -145,10 +181,6 @@ fn labeled<'a>(
             })
         })
         .collect()
-}
-
-fn pct(x: f64) -> String {
-    format!("{:.1}", 100.0 * x)
 }
 
 fn epoch_line(l: &EpochLog) -> String {
@@ -170,6 +202,111 @@ fn epoch_line(l: &EpochLog) -> String {
     )
 }
 
+impl AgentArgs {
+    fn net_config(&self, vocab_size: usize) -> NetConfig {
+        NetConfig {
+            embed_dim: self.embed_dim,
+            hidden_dim: self.hidden_dim,
+            dropout: self.dropout,
+            ..NetConfig::new(vocab_size)
+        }
+    }
+
+    fn settings(&self) -> TrainSettings {
+        TrainSettings {
+            epochs: self.epochs,
+            teacher_epochs: self.teacher_epochs,
+            student: match self.student {
+                Student::Sample => Forcing::Sample,
+                Student::Argmax => Forcing::Argmax,
+            },
+            student_prob: self.student_prob,
+            batch_size: self.batch_size,
+            lr: self.lr,
+            weight_decay: self.weight_decay,
+            seed: self.seed,
+            ..TrainSettings::default()
+        }
+    }
+}
+
+/// The record of a run, written as the checkpoint's configuration.
+struct Record<'a> {
+    args: &'a AgentArgs,
+    settings: TrainSettings,
+    net: NetConfig,
+    run: TrainingRun,
+    tokenizer_sha: Option<String>,
+}
+
+impl Record<'_> {
+    /// Writes the configuration: the architecture and the training record so far.
+    fn write(&self, path: &Path, history: &[EpochLog], elapsed: f64, finished: bool) -> Result<()> {
+        let best = history.iter().rev().find(|h| h.best);
+        let args = self.args;
+        let training = serde_json::json!({
+            "seed": self.settings.seed,
+            "settings": self.settings,
+            "obs": args.obs.name(),
+            "init": args.init.as_ref().map(|p| p.display().to_string()),
+            "train_limit": args.train_limit,
+            "val_limit": args.val_limit,
+            "tokenizer_sha256": self.tokenizer_sha,
+            "wall_time_s": (elapsed * 10.0).round() / 10.0,
+            "finished": finished,
+            "best_epoch": best.map(|b| b.epoch),
+            "headline": best.map(|b| serde_json::json!({
+                "val_unseen": b.val_unseen,
+                "val_seen": b.val_seen,
+            })),
+            "history": history,
+        });
+        let cfg = CheckpointConfig {
+            net: self.net,
+            training: with_facts(training, self.run.facts()),
+        };
+        write_json(path, &cfg)
+    }
+}
+
+/// Reads the state of an interrupted run into `trainer`: the epochs done, the wall time
+/// so far and the history.
+fn resume(
+    trainer: &mut Trainer,
+    files: &Files,
+    record: &Record<'_>,
+) -> Result<(usize, f64, Vec<EpochLog>)> {
+    let info_path = &files.info;
+    let text = std::fs::read_to_string(info_path)
+        .with_context(|| format!("cannot resume: cannot read {}", info_path.display()))?;
+    let info: ResumeInfo = serde_json::from_str(&text).with_context(|| {
+        format!(
+            "cannot resume: {} is not a resume file",
+            info_path.display()
+        )
+    })?;
+    // More epochs than the interrupted run planned are fine: the schedule of an epoch does
+    // not depend on how many follow it.
+    let settings = record.settings;
+    let same = TrainSettings {
+        epochs: settings.epochs,
+        ..info.settings
+    } == settings;
+    if !same
+        || info.epochs_done > settings.epochs
+        || info.net != record.net
+        || info.obs != record.args.obs.name()
+    {
+        bail!(
+            "cannot resume: {} was written by a run with other settings",
+            info_path.display()
+        );
+    }
+    trainer.load_state(&files.state)?;
+    eprintln!("resuming after epoch {}", info.epochs_done);
+    Ok((info.epochs_done, info.elapsed_s, info.history))
+}
+
 pub fn run(g: &Globals, args: AgentArgs) -> Result<()> {
     keep_candle_elementwise_serial();
     let start = Instant::now();
@@ -177,55 +314,29 @@ pub fn run(g: &Globals, args: AgentArgs) -> Result<()> {
         bail!("--epochs and --batch-size must be at least 1");
     }
     let data = g.data()?;
-    let tok = InstructionTokenizer::load(&args.tokenizer)?;
-    let net_cfg = NetConfig {
-        embed_dim: args.embed_dim,
-        hidden_dim: args.hidden_dim,
-        dropout: args.dropout,
-        ..NetConfig::new(tok.vocab_size())
-    };
-    let settings = TrainSettings {
-        epochs: args.epochs,
-        teacher_epochs: args.teacher_epochs,
-        student: match args.student {
-            Student::Sample => Forcing::Sample,
-            Student::Argmax => Forcing::Argmax,
-        },
-        student_prob: args.student_prob,
-        batch_size: args.batch_size,
-        lr: args.lr,
-        weight_decay: args.weight_decay,
-        seed: args.seed,
-        ..TrainSettings::default()
-    };
-    let train = Dataset::load(&data, Split::Train)?;
-    let seen = Dataset::load(&data, Split::ValSeen)?;
-    let unseen = Dataset::load(&data, Split::ValUnseen)?;
-    let mut scans = train.scans();
-    scans.extend(seen.scans());
-    scans.extend(unseen.scans());
+    let tokenizer = &args.tokenizer.tokenizer;
+    let tok = InstructionTokenizer::load(tokenizer)?;
+    let net_cfg = args.net_config(tok.vocab_size());
+    let settings = args.settings();
+    let splits = [Split::Train, Split::ValSeen, Split::ValUnseen]
+        .map(|s| Dataset::load(&data, s))
+        .into_iter()
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut scans: Vec<String> = splits.iter().flat_map(Dataset::scans).collect();
     scans.sort();
     scans.dedup();
     let graphs = load_graphs(&data, &scans)?;
     let mt = net_cfg.max_tokens;
-    let train_eps = labeled(&train, &graphs, &tok, mt, args.train_limit)?;
-    let seen_eps = labeled(&seen, &graphs, &tok, mt, args.val_limit)?;
-    let unseen_eps = labeled(&unseen, &graphs, &tok, mt, args.val_limit)?;
-    let obs = Observations::load(&data, args.obs)?;
-    let features = |g: &NavGraph, n| obs.features(g, n);
+    let eps = Episodes {
+        train: labeled(&splits[0], &graphs, &tok, mt, args.train_limit)?,
+        seen: labeled(&splits[1], &graphs, &tok, mt, args.val_limit)?,
+        unseen: labeled(&splits[2], &graphs, &tok, mt, args.val_limit)?,
+    };
+    let obs = fixed_observations(&data, args.obs, &graphs)?;
+    let features = |g: &NavGraph, n| obs.get(g.scan(), n);
 
-    let out = &args.out;
-    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    }
-    let json_path = out.with_extension("json");
-    let log_path = args
-        .log
-        .clone()
-        .unwrap_or_else(|| out.with_extension("log"));
-    let state_path = out.with_extension("resume.safetensors");
-    let info_path = out.with_extension("resume.json");
-
+    let files = Files::new(&args);
+    create_parent(&files.out)?;
     let params = match &args.init {
         Some(path) => Params::load(net_cfg, path)?,
         None => Params::init(net_cfg, args.seed)?,
@@ -233,9 +344,9 @@ pub fn run(g: &Globals, args: AgentArgs) -> Result<()> {
     eprintln!(
         "follower: {} parameters; {} train / {} val_seen / {} val_unseen instructions; obs {}; {} epochs ({} teacher forcing, then {} on {:.0}% of the steps), batch {}, lr {}, seed {}",
         params.num_parameters(),
-        train_eps.len(),
-        seen_eps.len(),
-        unseen_eps.len(),
+        eps.train.len(),
+        eps.seen.len(),
+        eps.unseen.len(),
         args.obs.name(),
         settings.epochs,
         settings.teacher_epochs.min(settings.epochs),
@@ -246,202 +357,131 @@ pub fn run(g: &Globals, args: AgentArgs) -> Result<()> {
         settings.seed
     );
     let mut trainer = Trainer::new(params, settings)?;
-    let mut history: Vec<EpochLog> = Vec::new();
-    let mut elapsed_before = 0.0;
-    let mut first_epoch = 0;
-    if args.resume {
-        let text = std::fs::read_to_string(&info_path)
-            .with_context(|| format!("cannot resume: cannot read {}", info_path.display()))?;
-        let info: ResumeInfo = serde_json::from_str(&text).with_context(|| {
-            format!(
-                "cannot resume: {} is not a resume file",
-                info_path.display()
-            )
-        })?;
-        // More epochs than the interrupted run planned are fine: the schedule of an epoch
-        // does not depend on how many follow it.
-        let same = TrainSettings {
-            epochs: settings.epochs,
-            ..info.settings
-        } == settings;
-        if !same
-            || info.epochs_done > settings.epochs
-            || info.net != net_cfg
-            || info.obs != args.obs.name()
-        {
-            bail!(
-                "cannot resume: {} was written by a run with other settings",
-                info_path.display()
-            );
-        }
-        trainer.load_state(&state_path)?;
-        first_epoch = info.epochs_done;
-        elapsed_before = info.elapsed_s;
-        history = info.history;
-        eprintln!("resuming after epoch {first_epoch}");
-    }
+    let record = Record {
+        args: &args,
+        settings,
+        net: net_cfg,
+        run: TrainingRun::start(&data),
+        tokenizer_sha: sha256_of(tokenizer),
+    };
+    train(&mut trainer, &record, &files, &eps, &features, start)
+}
+
+/// Trains (or resumes) and writes the checkpoint, its record, the log and the resume state.
+fn train(
+    trainer: &mut Trainer,
+    record: &Record<'_>,
+    files: &Files,
+    eps: &Episodes<'_>,
+    features: &(dyn Fn(&NavGraph, r2r::Node) -> agents::Features + Sync),
+    start: Instant,
+) -> Result<()> {
+    let (args, settings) = (record.args, record.settings);
+    let (first_epoch, elapsed_before, mut history) = if args.resume {
+        resume(trainer, files, record)?
+    } else {
+        (0, 0.0, Vec::new())
+    };
     let mut log = std::fs::OpenOptions::new()
         .create(true)
         .append(args.resume)
         .write(true)
         .truncate(!args.resume)
-        .open(&log_path)
-        .with_context(|| format!("cannot write {}", log_path.display()))?;
-    // The program as users call it, whatever copy of the binary ran.
-    let command: Vec<String> = std::iter::once("vln-bench".to_string())
-        .chain(std::env::args().skip(1))
-        .collect();
-    let manifest = data.manifest_file();
-    let data_sha = if manifest.is_file() {
-        sha256_file(&manifest).ok()
-    } else {
-        None
-    };
-    let tokenizer_sha = sha256_file(&args.tokenizer).ok();
-
+        .open(&files.log)
+        .with_context(|| format!("cannot write {}", files.log.display()))?;
     let mut best = history
         .iter()
         .filter(|h| h.best)
         .map(|h| h.val_unseen.spl)
         .fold(f64::NEG_INFINITY, f64::max);
     for epoch in first_epoch..settings.epochs {
-        let bar = ProgressBar::new(0).with_style(
-            ProgressStyle::with_template(&format!(
-                "epoch {}/{} {{bar:40}} {{pos}}/{{len}} batches, eta {{eta}}",
-                epoch + 1,
-                settings.epochs
-            ))
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-        );
-        let t0 = Instant::now();
-        let stats = trainer.train_epoch(epoch, &train_eps, &features, &mut |done, total| {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-        })?;
-        bar.finish_and_clear();
-        let train_s = t0.elapsed().as_secs_f64();
-        let t1 = Instant::now();
-        let (_, _, vs) = evaluate(trainer.follower(), &seen_eps, &features, 64)?;
-        let (_, _, vu) = evaluate(trainer.follower(), &unseen_eps, &features, 64)?;
-        let val_s = t1.elapsed().as_secs_f64();
-        let is_best = vu.spl > best;
-        let entry = EpochLog {
-            epoch: epoch + 1,
-            forcing: settings.forcing(epoch).name().to_string(),
-            loss: stats.loss,
-            train_s,
-            val_s,
-            val_seen: vs,
-            val_unseen: vu,
-            best: is_best,
-        };
+        let entry = train_epoch(trainer, epoch, eps, features, best)?;
         let line = epoch_line(&entry);
         eprintln!("{line}");
-        writeln!(log, "{line}").with_context(|| format!("cannot write {}", log_path.display()))?;
+        writeln!(log, "{line}").with_context(|| format!("cannot write {}", files.log.display()))?;
+        let is_best = entry.best;
+        if is_best {
+            best = entry.val_unseen.spl;
+        }
         history.push(entry);
         let elapsed = elapsed_before + start.elapsed().as_secs_f64();
         if is_best {
-            best = vu.spl;
-            trainer.params().save(out)?;
-            write_config(
-                &json_path,
-                net_cfg,
-                &settings,
-                &args,
-                &command,
-                &data_sha,
-                &tokenizer_sha,
-                elapsed,
-                &history,
-                false,
-            )?;
+            trainer.params().save(&files.out)?;
+            record.write(&files.json, &history, elapsed, false)?;
         }
-        trainer.save_state(&state_path)?;
+        trainer.save_state(&files.state)?;
         let info = ResumeInfo {
             settings,
-            net: net_cfg,
+            net: record.net,
             obs: args.obs.name().to_string(),
             epochs_done: epoch + 1,
             elapsed_s: elapsed,
             history: history.clone(),
         };
-        std::fs::write(&info_path, serde_json::to_string_pretty(&info)?)
-            .with_context(|| format!("cannot write {}", info_path.display()))?;
+        write_json(&files.info, &info)?;
     }
     let elapsed = elapsed_before + start.elapsed().as_secs_f64();
-    write_config(
-        &json_path,
-        net_cfg,
-        &settings,
-        &args,
-        &command,
-        &data_sha,
-        &tokenizer_sha,
-        elapsed,
-        &history,
-        true,
-    )?;
+    record.write(&files.json, &history, elapsed, true)?;
     // The run is complete: its resume state is no longer needed.
-    let _ = std::fs::remove_file(&state_path);
-    let _ = std::fs::remove_file(&info_path);
-    let sha = sha256_file(out).unwrap_or_default();
+    let _ = std::fs::remove_file(&files.state);
+    let _ = std::fs::remove_file(&files.info);
     if let Some(b) = history.iter().rev().find(|h| h.best) {
-        println!(
-            "follower: best epoch {} of {}: val_unseen SR {} SPL {} nDTW {} sDTW {} NE {:.2}; val_seen SR {} SPL {}; wrote {} (sha256 {sha}) and {} in {:.0} s",
-            b.epoch,
-            settings.epochs,
-            pct(b.val_unseen.success_rate),
-            pct(b.val_unseen.spl),
-            pct(b.val_unseen.ndtw),
-            pct(b.val_unseen.sdtw),
-            b.val_unseen.nav_error,
-            pct(b.val_seen.success_rate),
-            pct(b.val_seen.spl),
-            out.display(),
-            json_path.display(),
-            elapsed
-        );
+        print_best(b, settings.epochs, files, elapsed);
     }
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-fn write_config(
-    path: &Path,
-    net: NetConfig,
-    settings: &TrainSettings,
-    args: &AgentArgs,
-    command: &[String],
-    data_sha: &Option<String>,
-    tokenizer_sha: &Option<String>,
-    elapsed: f64,
-    history: &[EpochLog],
-    finished: bool,
-) -> Result<()> {
-    let best = history.iter().rev().find(|h| h.best);
-    let cfg = CheckpointConfig {
-        net,
-        training: serde_json::json!({
-            "command": command.join(" "),
-            "seed": settings.seed,
-            "settings": settings,
-            "obs": args.obs.name(),
-            "init": args.init.as_ref().map(|p| p.display().to_string()),
-            "train_limit": args.train_limit,
-            "val_limit": args.val_limit,
-            "data_manifest_sha256": data_sha,
-            "tokenizer_sha256": tokenizer_sha,
-            "wall_time_s": (elapsed * 10.0).round() / 10.0,
-            "finished": finished,
-            "threads": rayon::current_num_threads(),
-            "best_epoch": best.map(|b| b.epoch),
-            "headline": best.map(|b| serde_json::json!({
-                "val_unseen": b.val_unseen,
-                "val_seen": b.val_seen,
-            })),
-            "history": history,
-        }),
-    };
-    std::fs::write(path, serde_json::to_string_pretty(&cfg)? + "\n")
-        .with_context(|| format!("cannot write {}", path.display()))
+/// The closing line: the best epoch and what was written.
+fn print_best(b: &EpochLog, epochs: usize, files: &Files, elapsed: f64) {
+    println!(
+        "follower: best epoch {} of {}: val_unseen SR {} SPL {} nDTW {} sDTW {} NE {:.2}; val_seen SR {} SPL {}; wrote {} (sha256 {}) and {} in {:.0} s",
+        b.epoch,
+        epochs,
+        pct(b.val_unseen.success_rate),
+        pct(b.val_unseen.spl),
+        pct(b.val_unseen.ndtw),
+        pct(b.val_unseen.sdtw),
+        b.val_unseen.nav_error,
+        pct(b.val_seen.success_rate),
+        pct(b.val_seen.spl),
+        files.out.display(),
+        sha256_file(&files.out).unwrap_or_default(),
+        files.json.display(),
+        elapsed
+    );
+}
+
+/// One epoch of training and its validation; `best` is the best val_unseen SPL so far.
+fn train_epoch(
+    trainer: &mut Trainer,
+    epoch: usize,
+    eps: &Episodes<'_>,
+    features: &(dyn Fn(&NavGraph, r2r::Node) -> agents::Features + Sync),
+    best: f64,
+) -> Result<EpochLog> {
+    let epochs = trainer.settings().epochs;
+    let bar = TrainingBar::new(&format!(
+        "epoch {}/{epochs} {{bar:40}} {{pos}}/{{len}} batches, eta {{eta}}",
+        epoch + 1
+    ));
+    let t0 = Instant::now();
+    let stats =
+        trainer.train_epoch(epoch, &eps.train, features, &mut |p: Progress<'_, _, _>| {
+            bar.on(&p)
+        })?;
+    bar.finish();
+    let train_s = t0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    let (_, _, vs) = evaluate(trainer.follower(), &eps.seen, features, 64)?;
+    let (_, _, vu) = evaluate(trainer.follower(), &eps.unseen, features, 64)?;
+    Ok(EpochLog {
+        epoch: epoch + 1,
+        forcing: trainer.settings().forcing(epoch).name().to_string(),
+        loss: stats.loss,
+        train_s,
+        val_s: t1.elapsed().as_secs_f64(),
+        best: vu.spl > best,
+        val_seen: vs,
+        val_unseen: vu,
+    })
 }

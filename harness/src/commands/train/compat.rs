@@ -4,20 +4,24 @@
 //! takes no part in training or in the choice of the epoch.
 
 use std::io::Write;
-use std::path::PathBuf;
-use std::time::Instant;
+use std::path::{Path, PathBuf};
 
+use agents::nn::Progress;
+use agents::observations::ObservationKind;
 use agents::tokenizer::InstructionTokenizer;
 use anyhow::{Context, Result};
 use compat_model::distractors::{DistractorSet, DEFAULT_COUNT, DEFAULT_SEED};
 use compat_model::model::{save_checkpoint, CheckpointMeta, FORMAT};
 use compat_model::train::{train, EpochReport, Event, TrainConfig, TrainData};
-use compat_model::{ModelConfig, ObsKind};
+use compat_model::ModelConfig;
+use harness::agent_eval::fixed_observations;
+use harness::progress::TrainingBar;
+use harness::report::{create_parent, write_json};
+use harness::training::{sha256_of, with_facts, TrainingRun};
 use r2r::connectivity::load_graphs;
 use r2r::{Dataset, Split};
 
-use crate::commands::compat::{observations, sha256_or_note, DEFAULT_TOKENIZER};
-use crate::commands::Globals;
+use crate::commands::args::{Globals, Tokenizer};
 
 /// Arguments of `vln-bench train compat`.
 #[derive(Debug, clap::Args)]
@@ -27,12 +31,11 @@ pub struct CompatArgs {
     /// into the shipped models/compat.safetensors
     #[arg(long, value_name = "FILE.safetensors")]
     out: Option<PathBuf>,
-    /// The tokenizer
-    #[arg(long, default_value = DEFAULT_TOKENIZER, value_name = "FILE")]
-    tokenizer: PathBuf,
+    #[command(flatten)]
+    tokenizer: Tokenizer,
     /// Observations to train with: gt, or blank for a geometry-only model
     #[arg(long, default_value = "gt")]
-    obs: String,
+    obs: ObservationKind,
     /// Seed of the initialisation, batches and negatives
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -56,14 +59,80 @@ pub struct CompatArgs {
     log: Option<PathBuf>,
 }
 
+impl CompatArgs {
+    fn config(&self) -> TrainConfig {
+        TrainConfig {
+            epochs: self.epochs,
+            batch_size: self.batch_size,
+            lr: self.lr,
+            rank_weight: self.rank_weight,
+            seed: self.seed,
+            limit: self.limit,
+            ..TrainConfig::default()
+        }
+    }
+}
+
+/// What the checkpoint's record says of the run, besides the best epoch.
+struct Record {
+    run: TrainingRun,
+    cfg: TrainConfig,
+    obs: ObservationKind,
+    tokenizer_sha: Option<String>,
+}
+
+impl Record {
+    /// The training record of a checkpoint saved at the end of epoch `best`.
+    fn json(&self, best: &EpochReport) -> serde_json::Value {
+        let record = serde_json::json!({
+            "data": "R2R train instructions with their gold paths; val_seen for the choice of epoch",
+            "obs": self.obs.name(),
+            "seed": self.cfg.seed,
+            "train_config": self.cfg,
+            "tokenizer_sha256": self.tokenizer_sha,
+            "best_epoch": best.epoch,
+            "selection": format!("auc + r_at_1 + progress_consistency on val_seen (every train_config.val_every-th path; distractor seed {DEFAULT_SEED})"),
+            "val_seen": best.val,
+            "wall_time_s": self.run.elapsed_s(),
+        });
+        with_facts(record, self.run.facts())
+    }
+}
+
+/// The line of the log for an epoch; `prep_s` is the time before training started.
+fn epoch_line(report: &EpochReport, prep_s: f64) -> String {
+    let v = &report.val;
+    format!(
+        "epoch {:>2}: train loss {:.4} | val_seen auc {:.3} r_at_1 {:.3} r_at_5 {:.3} mean_rank {:.2} progress_consistency {:.3} (gold>-1 {:.3}, -1>-2 {:.3}, gold>over {:.3}){} | train {:.0} s, eval {:.0} s, total {:.0} s",
+        report.epoch,
+        report.train_loss,
+        v.auc,
+        v.r_at_1,
+        v.r_at_5,
+        v.mean_rank,
+        v.progress_consistency,
+        v.gold_over_minus_one,
+        v.minus_one_over_minus_two,
+        v.gold_over_overshoot,
+        if report.best { " best" } else { "" },
+        report.train_s,
+        report.eval_s,
+        report.elapsed_s + prep_s
+    )
+}
+
 pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
-    let start = Instant::now();
-    let kind: ObsKind = args.obs.parse()?;
     if args.epochs == 0 || args.batch_size < 2 {
         anyhow::bail!("--epochs must be at least 1 and --batch-size at least 2");
     }
-    let tokenizer = InstructionTokenizer::load(&args.tokenizer)?;
+    let tokenizer = InstructionTokenizer::load(&args.tokenizer.tokenizer)?;
     let data = g.data()?;
+    let record = Record {
+        run: TrainingRun::start(&data),
+        cfg: args.config(),
+        obs: args.obs,
+        tokenizer_sha: sha256_of(&args.tokenizer.tokenizer),
+    };
     let train_set = Dataset::load(&data, Split::Train)?;
     let val = Dataset::load(&data, Split::ValSeen)?;
     let mut scans = train_set.scans();
@@ -71,17 +140,8 @@ pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
     scans.sort();
     scans.dedup();
     let graphs = load_graphs(&data, &scans)?;
-    let obs = observations(&data, kind, &graphs)?;
+    let obs = fixed_observations(&data, args.obs, &graphs)?;
     let val_set = DistractorSet::generate(&val, &graphs, DEFAULT_SEED, DEFAULT_COUNT)?;
-    let cfg = TrainConfig {
-        epochs: args.epochs,
-        batch_size: args.batch_size,
-        lr: args.lr,
-        rank_weight: args.rank_weight,
-        seed: args.seed,
-        limit: args.limit,
-        ..TrainConfig::default()
-    };
     let model_config = ModelConfig::new(tokenizer.vocab_size());
     let out = args
         .out
@@ -91,85 +151,42 @@ pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
         .log
         .clone()
         .unwrap_or_else(|| out.with_extension("log"));
-    if let Some(dir) = log_file.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    }
+    create_parent(&log_file)?;
     let mut log = std::fs::File::create(&log_file)
         .with_context(|| format!("cannot create {}", log_file.display()))?;
-    let command: Vec<String> = std::env::args().collect();
-    let command = command.join(" ");
-    writeln!(log, "# {command}").with_context(|| format!("cannot write {}", log_file.display()))?;
-    let manifest = sha256_or_note(&data.manifest_file());
-    let tokenizer_sha = sha256_or_note(&args.tokenizer);
-    let prep_s = start.elapsed().as_secs_f64();
-    let mut pb = None;
+    writeln!(log, "# {}", record.run.command())
+        .with_context(|| format!("cannot write {}", log_file.display()))?;
+    let prep_s = record.run.elapsed_s();
+    let bar = TrainingBar::new("{prefix} {bar:40} {pos}/{len} batches, loss {msg}, eta {eta}");
     let mut epoch_losses = (0.0f64, 0usize);
+    let mut epoch = 0;
     let mut best: Option<EpochReport> = None;
-    let mut on_event = |e: Event<'_>| -> Result<(), compat_model::CompatError> {
+    let mut on_event = |e: Event<'_, '_>| -> Result<(), compat_model::CompatError> {
+        bar.on(&e);
         match e {
-            Event::Start { batches } => {
-                let p = indicatif::ProgressBar::new(batches as u64).with_style(
-                    indicatif::ProgressStyle::with_template(
-                        "{prefix} {bar:40} {pos}/{len} batches, loss {msg}, eta {eta}",
-                    )
-                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-                );
-                p.set_prefix("epoch 1");
-                pb = Some((batches, p));
+            Progress::Begin { .. } => {
+                epoch += 1;
+                bar.bar().set_prefix(format!("epoch {epoch}"));
+                epoch_losses = (0.0, 0);
             }
-            Event::Batch { loss } => {
+            Progress::Step(loss) => {
                 epoch_losses.0 += loss;
                 epoch_losses.1 += 1;
-                if let Some((_, p)) = &pb {
-                    p.inc(1);
-                    p.set_message(format!("{:.3}", epoch_losses.0 / epoch_losses.1 as f64));
-                }
+                bar.bar()
+                    .set_message(format!("{:.3}", epoch_losses.0 / epoch_losses.1 as f64));
             }
-            Event::Epoch { report, map } => {
-                let v = &report.val;
-                let line = format!(
-                    "epoch {:>2}: train loss {:.4} | val_seen auc {:.3} r_at_1 {:.3} r_at_5 {:.3} mean_rank {:.2} progress_consistency {:.3} (gold>-1 {:.3}, -1>-2 {:.3}, gold>over {:.3}){} | train {:.0} s, eval {:.0} s, total {:.0} s",
-                    report.epoch,
-                    report.train_loss,
-                    v.auc,
-                    v.r_at_1,
-                    v.r_at_5,
-                    v.mean_rank,
-                    v.progress_consistency,
-                    v.gold_over_minus_one,
-                    v.minus_one_over_minus_two,
-                    v.gold_over_overshoot,
-                    if report.best { " best" } else { "" },
-                    report.train_s,
-                    report.eval_s,
-                    report.elapsed_s + prep_s
-                );
-                if let Some((batches, p)) = &pb {
-                    p.suspend(|| eprintln!("{line}"));
-                    p.reset();
-                    p.set_length(*batches as u64);
-                    p.set_prefix(format!("epoch {}", report.epoch + 1));
-                } else {
-                    eprintln!("{line}");
-                }
+            Progress::End(end) => {
+                let line = epoch_line(end.report, prep_s);
+                bar.println(&line);
                 let _ = writeln!(log, "{line}");
-                epoch_losses = (0.0, 0);
-                if report.best {
+                if end.report.best {
                     let meta = CheckpointMeta {
                         format: FORMAT.to_string(),
                         config: model_config.clone(),
-                        training: training_record(
-                            &command,
-                            &cfg,
-                            kind,
-                            report,
-                            start.elapsed().as_secs_f64(),
-                            &manifest,
-                            &tokenizer_sha,
-                        ),
+                        training: record.json(end.report),
                     };
-                    save_checkpoint(map, &meta, &out)?;
-                    best = Some(report.clone());
+                    save_checkpoint(end.map, &meta, &out)?;
+                    best = Some(end.report.clone());
                 }
             }
         }
@@ -183,59 +200,43 @@ pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
         obs: &obs,
         tokenizer: &tokenizer,
     };
-    train(&cfg, &model_config, &data_in, &mut on_event)?;
-    if let Some((_, p)) = &pb {
-        p.finish_and_clear();
-    }
-    let wall = start.elapsed().as_secs_f64();
-    // The record of the best epoch gets the whole run's wall time.
+    train(&record.cfg, &model_config, &data_in, &mut on_event)?;
+    bar.finish();
     if let Some(b) = &best {
-        let json = out.with_extension("json");
-        let text = std::fs::read_to_string(&json)
-            .with_context(|| format!("cannot read {}", json.display()))?;
-        let mut meta: CheckpointMeta = serde_json::from_str(&text)
-            .with_context(|| format!("cannot parse {}", json.display()))?;
-        if let Some(obj) = meta.training.as_object_mut() {
-            obj.insert("wall_time_s".into(), serde_json::json!(wall));
-            obj.insert("epochs_run".into(), serde_json::json!(cfg.epochs));
-        }
-        std::fs::write(&json, serde_json::to_string_pretty(&meta)? + "\n")
-            .with_context(|| format!("cannot write {}", json.display()))?;
-        let line = format!(
-            "best epoch {}: val_seen auc {:.3} r_at_1 {:.3} progress_consistency {:.3}; wrote {} in {:.0} s",
-            b.epoch,
-            b.val.auc,
-            b.val.r_at_1,
-            b.val.progress_consistency,
-            out.display(),
-            wall
-        );
-        writeln!(log, "{line}").with_context(|| format!("cannot write {}", log_file.display()))?;
-        println!("{line}");
+        finish(&out, b, &record, &log_file, &mut log)?;
     }
     Ok(())
 }
 
-fn training_record(
-    command: &str,
-    cfg: &TrainConfig,
-    kind: ObsKind,
-    best: &EpochReport,
-    elapsed_s: f64,
-    manifest: &str,
-    tokenizer_sha: &str,
-) -> serde_json::Value {
-    serde_json::json!({
-        "command": command,
-        "data": "R2R train instructions with their gold paths; val_seen for the choice of epoch",
-        "obs": kind.name(),
-        "seed": cfg.seed,
-        "train_config": cfg,
-        "data_manifest_sha256": manifest,
-        "tokenizer_sha256": tokenizer_sha,
-        "best_epoch": best.epoch,
-        "selection": format!("auc + r_at_1 + progress_consistency on val_seen (every train_config.val_every-th path; distractor seed {DEFAULT_SEED})"),
-        "val_seen": best.val,
-        "wall_time_s": elapsed_s,
-    })
+/// Gives the best epoch's record the whole run's wall time and says what was written.
+fn finish(
+    out: &Path,
+    b: &EpochReport,
+    record: &Record,
+    log_file: &Path,
+    log: &mut std::fs::File,
+) -> Result<()> {
+    let wall = record.run.elapsed_s();
+    let json = out.with_extension("json");
+    let text = std::fs::read_to_string(&json)
+        .with_context(|| format!("cannot read {}", json.display()))?;
+    let mut meta: CheckpointMeta =
+        serde_json::from_str(&text).with_context(|| format!("cannot parse {}", json.display()))?;
+    if let Some(obj) = meta.training.as_object_mut() {
+        obj.insert("wall_time_s".into(), serde_json::json!(wall));
+        obj.insert("epochs_run".into(), serde_json::json!(record.cfg.epochs));
+    }
+    write_json(&json, &meta)?;
+    let line = format!(
+        "best epoch {}: val_seen auc {:.3} r_at_1 {:.3} progress_consistency {:.3}; wrote {} in {:.0} s",
+        b.epoch,
+        b.val.auc,
+        b.val.r_at_1,
+        b.val.progress_consistency,
+        out.display(),
+        wall
+    );
+    writeln!(log, "{line}").with_context(|| format!("cannot write {}", log_file.display()))?;
+    println!("{line}");
+    Ok(())
 }

@@ -4,19 +4,22 @@
 
 use std::io::Write;
 use std::path::PathBuf;
-use std::time::Instant;
 
+use agents::nn::Progress;
 use anyhow::{Context, Result};
-use r2r::{Dataset, Split};
+use harness::progress::TrainingBar;
+use harness::report::write_json;
+use harness::training::{with_facts, TrainingRun};
+use harness::world_eval::World;
+use r2r::Split;
 use serde_json::json;
 use worldmodel::eval::evaluate;
-use worldmodel::net::NetConfig;
-use worldmodel::sg::write_checkpoint;
-use worldmodel::train::{train, Phase, StepLog, TrainConfig, TrainWorld};
+use worldmodel::structure_gen::net::NetConfig;
+use worldmodel::structure_gen::write_checkpoint;
+use worldmodel::train::{train, Event, Phase, StepLog, TrainConfig, TrainWorld, Trained};
 use worldmodel::{Stage, StructureGenerator};
 
-use crate::commands::worldmodel::{bar, World};
-use crate::commands::Globals;
+use crate::commands::args::Globals;
 
 /// Arguments of `vln-bench train structure-gen`.
 #[derive(Debug, clap::Args)]
@@ -56,54 +59,73 @@ pub struct StructureGenArgs {
     no_eval: bool,
 }
 
-pub fn run(g: &Globals, args: StructureGenArgs) -> Result<()> {
-    let start = Instant::now();
-    if args.tf_steps + args.rec_steps == 0 {
-        anyhow::bail!("--tf-steps and --rec-steps are both 0: nothing to train");
+impl StructureGenArgs {
+    fn config(&self) -> Result<TrainConfig> {
+        let widths: [usize; 3] = self
+            .widths
+            .as_slice()
+            .try_into()
+            .map_err(|_| anyhow::anyhow!("--widths needs three numbers, e.g. 32,64,128"))?;
+        let cfg = TrainConfig {
+            seed: self.seed,
+            batch: self.batch,
+            tf_steps: self.tf_steps,
+            rec_steps: self.rec_steps,
+            lr: self.lr,
+            rec_lr: self.rec_lr,
+            net: NetConfig {
+                widths,
+                ..NetConfig::default()
+            },
+            ..TrainConfig::default()
+        };
+        cfg.net.validate().map_err(anyhow::Error::msg)?;
+        Ok(cfg)
     }
-    let widths: [usize; 3] = args
-        .widths
-        .as_slice()
-        .try_into()
-        .map_err(|_| anyhow::anyhow!("--widths needs three numbers, e.g. 32,64,128"))?;
-    let cfg = TrainConfig {
-        seed: args.seed,
-        batch: args.batch,
-        tf_steps: args.tf_steps,
-        rec_steps: args.rec_steps,
-        lr: args.lr,
-        rec_lr: args.rec_lr,
-        net: NetConfig {
-            widths,
-            ..NetConfig::default()
-        },
-        ..TrainConfig::default()
+}
+
+/// The line printed for a step.
+fn step_line(s: &StepLog) -> String {
+    let phase = match s.phase {
+        Phase::TeacherForcing => "teacher forcing",
+        Phase::Recurrent => "recurrent",
     };
-    cfg.net.validate().map_err(anyhow::Error::msg)?;
-    let world = World::load(g)?;
-    let data = world.data().clone();
-    // Only the train scans' graphs are walked: val_unseen (and test) stay unseen.
-    let train_scans = Dataset::load(&data, Split::Train)?.scans();
-    let graphs: Vec<_> = train_scans
-        .iter()
-        .filter_map(|s| world.graphs().get(s))
-        .collect();
-    let tw = TrainWorld {
-        graphs,
-        gt: world.gt(),
-    };
+    format!(
+        "{phase} step {}/{}: loss {:.4} (ce {:.4}, l1 {:.4}, kl {:.4}), {} samples, lr {:.2e}, {:.0} s",
+        s.step + 1,
+        s.steps,
+        s.loss,
+        s.ce,
+        s.l1,
+        s.kl,
+        s.samples,
+        s.lr,
+        s.secs
+    )
+}
+
+/// Trains, writing every step's losses to `--log` and a line every `--log-every` steps;
+/// returns the result and the last step's losses.
+fn run_training(
+    args: &StructureGenArgs,
+    tw: &TrainWorld,
+    cfg: &TrainConfig,
+) -> Result<(Trained, Option<StepLog>)> {
     let mut log_file = match &args.log {
         Some(p) => Some(std::io::BufWriter::new(
             std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
         )),
         None => None,
     };
-    let pb = bar(cfg.tf_steps + cfg.rec_steps, "training");
+    let bar = TrainingBar::new("training {bar:40} {pos}/{len}, eta {eta}");
     let every = args.log_every.max(1);
     let mut log_err = None;
     let mut last: Option<StepLog> = None;
-    let mut on_step = |s: &StepLog| {
-        pb.inc(1);
+    let mut on_event = |e: Event<'_>| {
+        bar.on(&e);
+        let Progress::Step(s) = e else {
+            return;
+        };
         if let Some(f) = log_file.as_mut() {
             if let Err(e) = serde_json::to_writer(&mut *f, s)
                 .map_err(std::io::Error::from)
@@ -113,39 +135,58 @@ pub fn run(g: &Globals, args: StructureGenArgs) -> Result<()> {
             }
         }
         if s.step.is_multiple_of(every) || s.step + 1 == s.steps {
-            let phase = match s.phase {
-                Phase::TeacherForcing => "teacher forcing",
-                Phase::Recurrent => "recurrent",
-            };
-            let line = format!(
-                "{phase} step {}/{}: loss {:.4} (ce {:.4}, l1 {:.4}, kl {:.4}), {} samples, lr {:.2e}, {:.0} s",
-                s.step + 1,
-                s.steps,
-                s.loss,
-                s.ce,
-                s.l1,
-                s.kl,
-                s.samples,
-                s.lr,
-                s.secs
-            );
-            if pb.is_hidden() {
-                eprintln!("{line}");
-            } else {
-                pb.println(line);
-            }
+            bar.println(&step_line(s));
         }
         last = Some(s.clone());
     };
-    let trained = train(&tw, &cfg, &mut on_step)?;
-    pb.finish_and_clear();
+    let trained = train(tw, cfg, &mut on_event)?;
+    bar.finish();
     if let Some(e) = log_err {
         anyhow::bail!("cannot write the log: {e}");
     }
     if let Some(mut f) = log_file {
         f.flush().context("cannot write the log")?;
     }
-    let train_secs = start.elapsed().as_secs_f64();
+    Ok((trained, last))
+}
+
+/// The headline evaluation of both stages: val_unseen, context 1.
+fn headline(
+    world: &World,
+    args: &StructureGenArgs,
+) -> Result<serde_json::Map<String, serde_json::Value>> {
+    let mut headline = serde_json::Map::new();
+    let (seqs, _) = world.sequences(Some(Split::ValUnseen), None)?;
+    for stage in Stage::ALL {
+        let sg = StructureGenerator::load_stage(&args.out, stage)?;
+        let e = evaluate(&sg, &world.eval_world(), &seqs, 1, &|_| {})?;
+        let row = e.row(stage.prefix());
+        headline.insert(
+            stage.prefix().to_string(),
+            json!({"split": "val_unseen", "context": 1, "step1": row.step1, "steps1to6": row.steps1to6,
+                   "step1_void": row.step1_void, "steps1to6_void": row.steps1to6_void}),
+        );
+    }
+    Ok(headline)
+}
+
+pub fn run(g: &Globals, args: StructureGenArgs) -> Result<()> {
+    if args.tf_steps + args.rec_steps == 0 {
+        anyhow::bail!("--tf-steps and --rec-steps are both 0: nothing to train");
+    }
+    let cfg = args.config()?;
+    let data = g.data()?;
+    let run = TrainingRun::start(&data);
+    let world = World::load(&data)?;
+    // Only the train scans' graphs are walked: val_unseen (and test) stay unseen.
+    let graphs = world.split_graphs(Split::Train)?;
+    let train_scans = graphs.len();
+    let tw = TrainWorld {
+        graphs,
+        gt: world.gt(),
+    };
+    let (trained, last) = run_training(&args, &tw, &cfg)?;
+    let train_secs = run.elapsed_s();
     write_checkpoint(
         &args.out,
         &trained.net,
@@ -162,35 +203,21 @@ pub fn run(g: &Globals, args: StructureGenArgs) -> Result<()> {
             ),
         ],
     )?;
-    let mut headline = serde_json::Map::new();
-    if !args.no_eval {
-        let (seqs, _) = world.sequences(Some("val_unseen"), None)?;
-        for stage in Stage::ALL {
-            let sg = StructureGenerator::load_stage(&args.out, stage)?;
-            let e = evaluate(&sg, &world.eval_world(), &seqs, 1, &|_| {})?;
-            let row = e.row(stage.prefix());
-            headline.insert(
-                stage.prefix().to_string(),
-                json!({"split": "val_unseen", "context": 1, "step1": row.step1, "steps1to6": row.steps1to6,
-                       "step1_void": row.step1_void, "steps1to6_void": row.steps1to6_void}),
-            );
-        }
-    }
+    let headline = if args.no_eval {
+        serde_json::Map::new()
+    } else {
+        headline(&world, &args)?
+    };
     let bytes =
         std::fs::read(&args.out).with_context(|| format!("cannot read {}", args.out.display()))?;
     let sha = r2r::manifest::sha256_bytes(&bytes);
-    let manifest = r2r::manifest::sha256_file(&data.manifest_file()).ok();
-    let command: Vec<String> = std::env::args().skip(1).collect();
     let record = json!({
         "model": "structure_gen",
-        "command": format!("vln-bench {}", command.join(" ")),
         "seed": cfg.seed,
         "train": cfg,
-        "train_scans": train_scans.len(),
-        "data_manifest_sha256": manifest,
-        "wall_time_s": start.elapsed().as_secs_f64(),
+        "train_scans": train_scans,
+        "wall_time_s": run.elapsed_s(),
         "train_time_s": train_secs,
-        "threads": rayon::current_num_threads(),
         "final_step": last,
         "void_offset_calibration": {
             "teacher_forcing": trained.tf_calibration,
@@ -202,15 +229,7 @@ pub fn run(g: &Globals, args: StructureGenArgs) -> Result<()> {
         "checkpoint_sha256": sha,
     });
     let json_path = args.out.with_extension("json");
-    std::fs::write(&json_path, serde_json::to_string_pretty(&record)? + "\n")
-        .with_context(|| format!("cannot write {}", json_path.display()))?;
-    let fmt = |stage: &str, key: &str| {
-        headline
-            .get(stage)
-            .and_then(|h| h.get(key))
-            .and_then(|v| v.as_f64())
-            .map_or("—".to_string(), |v| format!("{v:.1}"))
-    };
+    write_json(&json_path, &with_facts(record, run.facts()))?;
     println!(
         "structure-gen: {} + {} steps in {:.0} s; wrote {} ({} bytes, sha256 {sha}) and {}",
         cfg.tf_steps,
@@ -221,6 +240,13 @@ pub fn run(g: &Globals, args: StructureGenArgs) -> Result<()> {
         json_path.display()
     );
     if !args.no_eval {
+        let fmt = |stage: &str, key: &str| {
+            headline
+                .get(stage)
+                .and_then(|h| h.get(key))
+                .and_then(|v| v.as_f64())
+                .map_or("—".to_string(), |v| format!("{v:.1}"))
+        };
         println!(
             "val_unseen context 1 mIOU (void excluded): recurrent {} at 1 step, {} over 1-6 steps; teacher forcing {} / {}",
             fmt("recurrent", "step1"),

@@ -5,18 +5,18 @@
 use std::path::PathBuf;
 
 use anyhow::Result;
-use r2r::{Dataset, Split};
+use harness::report::write_file;
+use harness::world_eval::World;
 use worldmodel::eval::random_walk_paths;
 
-use super::{write_file, World};
-use crate::commands::Globals;
+use crate::commands::args::{AnySplit, Globals};
 
 /// Arguments of `vln-bench worldmodel walks`.
 #[derive(Debug, clap::Args)]
+#[command(mut_arg("split", |a| a.help("Walk over the scans of this split (train, val_seen, val_unseen, test)")))]
 pub struct WalksArgs {
-    /// Walk over the scans of this split (train, val_seen, val_unseen, test)
-    #[arg(long)]
-    split: String,
+    #[command(flatten)]
+    split: AnySplit,
     /// Number of walks (spread round robin over the scans)
     #[arg(long, default_value_t = 500)]
     count: usize,
@@ -42,10 +42,9 @@ pub fn run(g: &Globals, args: WalksArgs) -> Result<()> {
             args.max_len
         );
     }
-    let split: Split = args.split.parse()?;
-    let world = World::load(g)?;
-    let scans = Dataset::load(world.data(), split)?.scans();
-    let graphs: Vec<_> = scans.iter().filter_map(|s| world.graphs().get(s)).collect();
+    let split = args.split.split;
+    let world = World::load(&g.data()?)?;
+    let graphs = world.split_graphs(split)?;
     let walks = random_walk_paths(&graphs, args.count, args.min_len, args.max_len, args.seed);
     write_file(&args.out, serde_json::to_string_pretty(&walks)?.as_bytes())?;
     println!(

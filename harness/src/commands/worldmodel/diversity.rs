@@ -1,0 +1,57 @@
+//! `vln-bench worldmodel diversity`: best-of-k mIOU of prior samples at step 1.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use harness::world_eval::diversity::{markdown, measure};
+use harness::world_eval::{load_stage, World};
+use r2r::Split;
+use worldmodel::Stage;
+
+use crate::commands::args::{Globals, Json, SgCheckpoint};
+
+/// Arguments of `vln-bench worldmodel diversity`.
+#[derive(Debug, clap::Args)]
+#[command(mut_arg("checkpoint", |a| a.help("The Structure Generator checkpoint (recurrent-stage weights)")))]
+pub struct DiversityArgs {
+    /// The split whose gold paths give the step-1 targets
+    #[arg(long, default_value = "val_unseen", conflicts_with = "paths")]
+    split: Split,
+    /// Any R2R-format JSON file instead of a split
+    #[arg(long, value_name = "FILE")]
+    paths: Option<PathBuf>,
+    /// The values of k
+    #[arg(long, value_delimiter = ',', default_value = "1,4,8")]
+    samples: Vec<usize>,
+    /// Ground-truth context viewpoints
+    #[arg(long, default_value_t = 1)]
+    context: usize,
+    /// Seed of the prior samples
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    checkpoint: SgCheckpoint,
+    #[command(flatten)]
+    json: Json,
+}
+
+pub fn run(g: &Globals, args: DiversityArgs) -> Result<()> {
+    let sg = load_stage(&args.checkpoint.checkpoint, Stage::Recurrent)?;
+    let world = World::load(&g.data()?)?;
+    let (seqs, label) = world.sequences(Some(args.split), args.paths.as_deref())?;
+    let d = measure(
+        &world,
+        &sg,
+        &seqs,
+        &label,
+        args.context,
+        &args.samples,
+        args.seed,
+    )?;
+    if args.json.json {
+        println!("{}", serde_json::to_string_pretty(&d)?);
+    } else {
+        print!("{}", markdown(&d));
+    }
+    Ok(())
+}

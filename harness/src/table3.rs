@@ -1,0 +1,241 @@
+//! The paper's Table 3 (look-ahead planning on R2R val_unseen) beside ours: the cells'
+//! metrics with paired-bootstrap intervals over R2R paths, the share of the Repeated →
+//! Ground-truth success-rate gap that Pathdreamer closes, and Ground truth minus Repeated
+//! (`reproduce vln`; DESIGN.md's "Results").
+
+use std::collections::BTreeMap;
+
+use r2r::Episode;
+use serde::Serialize;
+
+use crate::bootstrap::{interval95, PathSums};
+use crate::experiment::summarize;
+use crate::planner::SourceKind;
+use crate::runs::record::EpisodeRecord;
+
+/// Paired-bootstrap resamples.
+pub const RESAMPLES: usize = 2000;
+/// Their seed.
+pub const SEED: u64 = 2021;
+
+/// The paper's Table 3 (R2R val_unseen): source, plan steps, NE, SR, SPL, nDTW, sDTW.
+const PAPER: [(SourceKind, usize, [f64; 5]); 12] = [
+    (SourceKind::Repeated, 1, [6.75, 35.7, 33.8, 52.0, 31.2]),
+    (SourceKind::Blank, 1, [7.29, 35.9, 33.7, 50.9, 31.5]),
+    (SourceKind::Pathdreamer, 1, [6.55, 39.9, 38.3, 54.6, 35.2]),
+    (SourceKind::Gt, 1, [5.80, 44.6, 42.7, 58.9, 39.4]),
+    (SourceKind::Repeated, 2, [6.76, 36.8, 34.0, 51.8, 31.7]),
+    (SourceKind::Blank, 2, [6.65, 40.0, 37.2, 53.3, 34.8]),
+    (SourceKind::Pathdreamer, 2, [5.8, 46.5, 43.9, 59.1, 41.2]),
+    (SourceKind::Gt, 2, [4.95, 54.3, 51.3, 64.9, 48.3]),
+    (SourceKind::Repeated, 3, [6.25, 40.6, 37.7, 55.6, 35.2]),
+    (SourceKind::Blank, 3, [6.48, 41.9, 38.8, 54.2, 36.1]),
+    (SourceKind::Pathdreamer, 3, [5.32, 50.4, 47.3, 61.8, 44.4]),
+    (SourceKind::Gt, 3, [4.44, 59.3, 55.8, 67.9, 52.7]),
+];
+
+/// The paper's NE, SR, SPL, nDTW and sDTW of a source (by name) at a horizon.
+pub fn paper(obs: &str, h: usize) -> Option<[f64; 5]> {
+    PAPER
+        .iter()
+        .find(|(o, hh, _)| o.name() == obs && *hh == h)
+        .map(|p| p.2)
+}
+
+/// One run of the table: its name (a source's, or a baseline's), plan steps (0 for the
+/// baselines) and records in split order.
+#[derive(Debug, Clone)]
+pub struct Run {
+    /// The source's name (`SourceKind::name`) or the baseline's.
+    pub name: String,
+    /// Plan steps (0: no look-ahead).
+    pub plan_steps: usize,
+    /// The episodes' records, in split order (the same episodes in every run).
+    pub records: Vec<EpisodeRecord>,
+}
+
+/// One cell of the table.
+#[derive(Debug, Serialize)]
+pub struct Cell {
+    /// The source or baseline.
+    pub obs: String,
+    /// Plan steps.
+    pub plan_steps: usize,
+    /// Episodes scored.
+    pub episodes: usize,
+    /// NE (m).
+    pub nav_error: f64,
+    /// SR.
+    pub success_rate: f64,
+    /// SPL.
+    pub spl: f64,
+    /// nDTW.
+    pub ndtw: f64,
+    /// sDTW.
+    pub sdtw: f64,
+    /// SR's 95% paired-bootstrap interval.
+    pub sr_ci: [f64; 2],
+}
+
+/// The share of the Repeated → Ground-truth SR gap that Pathdreamer closes at a horizon.
+#[derive(Debug, Serialize)]
+pub struct Gap {
+    /// Plan steps.
+    pub plan_steps: usize,
+    /// The share.
+    pub value: f64,
+    /// Its 95% interval.
+    pub ci: [f64; 2],
+    /// Resamples where Ground truth did not beat Repeated, so the share is undefined.
+    pub undefined_resamples: usize,
+}
+
+/// A difference of SR between two sources at a horizon.
+#[derive(Debug, Serialize)]
+pub struct Difference {
+    /// Plan steps.
+    pub plan_steps: usize,
+    /// The source subtracted from Ground truth.
+    pub minus: String,
+    /// The difference.
+    pub value: f64,
+    /// Its 95% paired interval.
+    pub ci: [f64; 2],
+}
+
+/// The table (its JSON is `results/vln_<split>.json`).
+#[derive(Debug, Serialize)]
+pub struct Table3 {
+    /// The look-ahead cells.
+    pub cells: Vec<Cell>,
+    /// The gap Pathdreamer closes, per horizon.
+    pub gap_closed: Vec<Gap>,
+    /// Wall time of the whole reproduction.
+    pub wall_seconds: f64,
+    /// The follower without look-ahead.
+    pub baselines: Vec<Cell>,
+    /// Ground truth minus Repeated, per horizon.
+    pub gt_minus_repeated: Vec<Difference>,
+    /// The split.
+    pub split: String,
+    /// Bootstrap resamples.
+    pub resamples: usize,
+    /// The follower's beam width (candidates per decision).
+    pub beam: usize,
+    /// The move limit.
+    pub max_moves: usize,
+    /// The weight of the follower's log-probability in the ranking.
+    pub follower_weight: f64,
+    /// sha256 of every checkpoint used.
+    pub models: BTreeMap<String, String>,
+}
+
+/// How the runs were made, for the table's record.
+#[derive(Debug, Clone)]
+pub struct Setting {
+    /// The split.
+    pub split: String,
+    /// The follower's beam width.
+    pub beam: usize,
+    /// The move limit.
+    pub max_moves: usize,
+    /// The follower weight.
+    pub follower_weight: f64,
+    /// sha256 of every checkpoint.
+    pub models: BTreeMap<String, String>,
+    /// Wall time so far.
+    pub wall_seconds: f64,
+}
+
+/// Per-path index of each episode, so that the three instructions of a path are resampled
+/// together.
+fn path_indices(episodes: &[Episode<'_>]) -> (Vec<usize>, usize) {
+    let mut path_index = BTreeMap::new();
+    let path_of: Vec<usize> = episodes
+        .iter()
+        .map(|e| {
+            let n = path_index.len();
+            *path_index.entry(e.path.path_id).or_insert(n)
+        })
+        .collect();
+    (path_of, path_index.len())
+}
+
+/// The share of the gap between `r` and `t` that `p` closes (undefined unless `t > r`).
+fn share(r: f64, p: f64, t: f64) -> Option<f64> {
+    (t - r > 0.0).then(|| (p - r) / (t - r))
+}
+
+/// The table of `runs` (the first `baselines` of them without look-ahead) over `episodes`.
+pub fn table(runs: &[Run], baselines: usize, episodes: &[Episode<'_>], setting: Setting) -> Table3 {
+    let (path_of, paths) = path_indices(episodes);
+    let success: Vec<Vec<f64>> = runs
+        .iter()
+        .map(|r| {
+            r.records
+                .iter()
+                .map(|x| x.metrics.as_ref().map_or(0.0, |m| m.success))
+                .collect()
+        })
+        .collect();
+    let draws = PathSums::new(&success, &path_of, paths).resample(RESAMPLES, SEED);
+    let col = |i: usize| -> Vec<f64> { draws.iter().map(|d| d[i]).collect() };
+    let cell = |i: usize| -> Cell {
+        let r = &runs[i];
+        let s = summarize(&r.records);
+        Cell {
+            obs: r.name.clone(),
+            plan_steps: r.plan_steps,
+            episodes: s.episodes,
+            nav_error: s.nav_error,
+            success_rate: s.success_rate,
+            spl: s.spl,
+            ndtw: s.ndtw,
+            sdtw: s.sdtw,
+            sr_ci: interval95(&col(i)).unwrap_or([s.success_rate; 2]),
+        }
+    };
+    let index = |obs: SourceKind, h: usize| {
+        runs.iter()
+            .position(|r| r.name == obs.name() && r.plan_steps == h)
+            .unwrap_or(0)
+    };
+    let sr = |i: usize| summarize(&runs[i].records).success_rate;
+    let mut gaps = Vec::new();
+    let mut diffs = Vec::new();
+    for h in 1..=3 {
+        let (rep, pd, gt) = (
+            index(SourceKind::Repeated, h),
+            index(SourceKind::Pathdreamer, h),
+            index(SourceKind::Gt, h),
+        );
+        let shares: Vec<Option<f64>> = draws.iter().map(|d| share(d[rep], d[pd], d[gt])).collect();
+        let defined: Vec<f64> = shares.iter().flatten().copied().collect();
+        gaps.push(Gap {
+            plan_steps: h,
+            value: share(sr(rep), sr(pd), sr(gt)).unwrap_or(f64::NAN),
+            ci: interval95(&defined).unwrap_or([f64::NAN; 2]),
+            undefined_resamples: shares.len() - defined.len(),
+        });
+        let d: Vec<f64> = draws.iter().map(|x| x[gt] - x[rep]).collect();
+        diffs.push(Difference {
+            plan_steps: h,
+            minus: "repeated".into(),
+            value: sr(gt) - sr(rep),
+            ci: interval95(&d).unwrap_or([f64::NAN; 2]),
+        });
+    }
+    Table3 {
+        baselines: (0..baselines).map(cell).collect(),
+        cells: (baselines..runs.len()).map(cell).collect(),
+        gap_closed: gaps,
+        gt_minus_repeated: diffs,
+        wall_seconds: setting.wall_seconds,
+        split: setting.split,
+        resamples: RESAMPLES,
+        beam: setting.beam,
+        max_moves: setting.max_moves,
+        follower_weight: setting.follower_weight,
+        models: setting.models,
+    }
+}

@@ -1,0 +1,87 @@
+//! What every `vln-bench train …` command records beside the checkpoint it writes: the
+//! command line as users call it, the checksum of the data manifest (and of other inputs
+//! such as the tokenizer), the thread count and the wall time. The records' layouts are
+//! each model's own; the facts come from here.
+
+use std::path::Path;
+use std::time::Instant;
+
+use r2r::manifest::sha256_file;
+use r2r::DataDir;
+use serde_json::{Map, Value};
+
+/// A training run, from its start.
+#[derive(Debug, Clone)]
+pub struct TrainingRun {
+    start: Instant,
+    command: String,
+    data_manifest_sha256: Option<String>,
+}
+
+impl TrainingRun {
+    /// Starts the clock and reads what the record needs of the data directory.
+    pub fn start(data: &DataDir) -> Self {
+        TrainingRun {
+            start: Instant::now(),
+            command: command_line(),
+            data_manifest_sha256: sha256_of(&data.manifest_file()),
+        }
+    }
+
+    /// The command line, `vln-bench …` whatever copy of the binary ran.
+    pub fn command(&self) -> &str {
+        &self.command
+    }
+
+    /// The sha256 of the data directory's `MANIFEST.sha256`, if it has a readable one.
+    pub fn data_manifest_sha256(&self) -> Option<&str> {
+        self.data_manifest_sha256.as_deref()
+    }
+
+    /// Seconds since the start.
+    pub fn elapsed_s(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    /// The facts every record holds: `command`, `data_manifest_sha256` and `threads`, to
+    /// merge into a record's JSON object.
+    pub fn facts(&self) -> Map<String, Value> {
+        let mut m = Map::new();
+        m.insert("command".into(), Value::from(self.command.clone()));
+        m.insert(
+            "data_manifest_sha256".into(),
+            self.data_manifest_sha256
+                .clone()
+                .map_or(Value::Null, Value::from),
+        );
+        m.insert("threads".into(), Value::from(rayon::current_num_threads()));
+        m
+    }
+}
+
+/// The program's command line as users call it: `vln-bench` and the arguments.
+pub fn command_line() -> String {
+    std::iter::once("vln-bench".to_string())
+        .chain(std::env::args().skip(1))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// The sha256 of a file, if it can be read.
+pub fn sha256_of(path: &Path) -> Option<String> {
+    if path.is_file() {
+        sha256_file(path).ok()
+    } else {
+        None
+    }
+}
+
+/// Merges `facts` into the JSON object `record` (a record's own keys win).
+pub fn with_facts(mut record: Value, facts: Map<String, Value>) -> Value {
+    if let Value::Object(obj) = &mut record {
+        for (k, v) in facts {
+            obj.entry(k).or_insert(v);
+        }
+    }
+    record
+}
