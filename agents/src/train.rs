@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{AgentError, Result};
 use crate::follower::inputs::check_features;
 use crate::follower::net::{Dropout, Net, Params, StepInputs};
-use crate::follower::{carry, push_row, EpisodeStart, Follower, Walk};
+use crate::follower::{advance, push_row, EpisodeStart, Follower, HasWalk, Walk};
 use crate::nn::Progress;
 use crate::Features;
 
@@ -416,6 +416,12 @@ struct Walker<'a> {
     walk: Walk<'a>,
 }
 
+impl<'a> HasWalk<'a> for Walker<'a> {
+    fn walk_mut(&mut self) -> &mut Walk<'a> {
+        &mut self.walk
+    }
+}
+
 /// The action the teacher takes at `node`, step `t` of an episode rolled out under
 /// `forcing`: 0 for STOP, else 1 + the index of the move among the node's neighbours.
 /// Teacher forcing follows the gold path (back to it by a shortest path where the walk
@@ -504,28 +510,20 @@ fn rollout_loss(
             Forcing::Teacher => Vec::new(),
             _ => logp.detach().to_vec2::<f32>()?,
         };
-        let mut keep = Vec::with_capacity(active.len());
-        let mut still = Vec::with_capacity(active.len());
+        let mut actions = Vec::with_capacity(active.len());
         for (r, &i) in active.iter().enumerate() {
-            let w = &mut walkers[i].walk;
-            let nbs = w.graph.neighbors(w.node());
+            let w = &walkers[i].walk;
+            let moves = w.graph.neighbors(w.node()).len();
             // The coin is tossed for every step of a student epoch, so that the draws do not
             // depend on which steps end up following whom.
             let own = forcing != Forcing::Teacher && rng.random::<f64>() < student_prob;
-            let a = match forcing {
+            actions.push(match forcing {
                 _ if !own => targets[r] as usize,
-                Forcing::Argmax => crate::follower::argmax(&rows[r], nbs.len()),
-                _ => sample(&rows[r], nbs.len(), rng),
-            };
-            if a == 0 || a > nbs.len() {
-                continue;
-            }
-            w.step_to(nbs[a - 1], &feats[r]);
-            keep.push(r);
-            still.push(i);
+                Forcing::Argmax => crate::follower::argmax(&rows[r], moves),
+                _ => sample(&rows[r], moves, rng),
+            });
         }
-        state = carry(state, h, c, &keep, active.len())?;
-        active = still;
+        (state, active) = advance(&mut walkers, &active, &actions, &feats, (state, h, c))?;
     }
     let total = if terms.is_empty() {
         Tensor::zeros((), DType::F32, &Device::Cpu)?

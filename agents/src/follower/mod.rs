@@ -1,5 +1,6 @@
-//! The follower of DESIGN.md: a seq2seq agent in the panoramic action space (a navigable
-//! neighbour or STOP), with attention over the words and over the 36 view features.
+//! The follower (ARCHITECTURE.md, "Plug points"): a seq2seq agent in the panoramic action
+//! space (a navigable neighbour or STOP), with attention over the words and over the 36
+//! view features.
 //!
 //! - [`net`]: the candle network and its parameters.
 //! - [`inputs`]: what the network reads at a step.
@@ -102,20 +103,45 @@ impl<'a> Walk<'a> {
     }
 }
 
-/// The decoder state after a step of `rows` walks, of which the rows `keep` walk on: the
-/// new `h` and `c`, narrowed to those rows.
-pub(crate) fn carry(
-    state: Encoded,
-    h: Tensor,
-    c: Tensor,
-    keep: &[usize],
-    rows: usize,
-) -> Result<Encoded> {
-    let state = Encoded { h, c, ..state };
-    if keep.len() < rows && !keep.is_empty() {
-        return state.select(&row_index(keep)?);
+/// What holds a [`Walk`] (the walk itself, or a training rollout's walker).
+pub(crate) trait HasWalk<'a> {
+    /// The walk.
+    fn walk_mut(&mut self) -> &mut Walk<'a>;
+}
+
+impl<'a> HasWalk<'a> for Walk<'a> {
+    fn walk_mut(&mut self) -> &mut Walk<'a> {
+        self
     }
-    Ok(state)
+}
+
+/// After a decoder step over the walks `active` (row `r` observed as `feats[r]`), moves
+/// each by its action `actions[r]` (0, or none of its moves: it stops there) and returns
+/// the walks that go on, with the new decoder state `h`, `c` narrowed to their rows.
+pub(crate) fn advance<'a, W: HasWalk<'a>>(
+    walks: &mut [W],
+    active: &[usize],
+    actions: &[usize],
+    feats: &[Features],
+    (state, h, c): (Encoded, Tensor, Tensor),
+) -> Result<(Encoded, Vec<usize>)> {
+    let mut keep = Vec::with_capacity(active.len());
+    let mut still = Vec::with_capacity(active.len());
+    for (r, (&i, &a)) in active.iter().zip(actions).enumerate() {
+        let w = walks[i].walk_mut();
+        let nbs = w.graph.neighbors(w.node());
+        if a == 0 || a > nbs.len() {
+            continue;
+        }
+        w.step_to(nbs[a - 1], &feats[r]);
+        keep.push(r);
+        still.push(i);
+    }
+    let state = Encoded { h, c, ..state };
+    if keep.len() < active.len() && !keep.is_empty() {
+        return Ok((state.select(&row_index(&keep)?)?, still));
+    }
+    Ok((state, still))
 }
 
 /// Appends one row of step inputs: the views and candidates of `node` seen with `features`.
@@ -341,21 +367,12 @@ impl Follower {
             }
             let (logp, h, c) = self.net.step(&state, &state.h, &state.c, &inputs, None)?;
             let rows = logp.to_vec2::<f32>()?;
-            let mut keep = Vec::with_capacity(active.len());
-            let mut still = Vec::with_capacity(active.len());
-            for (r, &i) in active.iter().enumerate() {
-                let w = &mut walks[i];
-                let nbs = w.graph.neighbors(w.node());
-                let a = argmax(&rows[r], nbs.len());
-                if a == 0 {
-                    continue;
-                }
-                w.step_to(nbs[a - 1], &feats[r]);
-                keep.push(r);
-                still.push(i);
-            }
-            state = carry(state, h, c, &keep, active.len())?;
-            active = still;
+            let actions: Vec<usize> = active
+                .iter()
+                .zip(&rows)
+                .map(|(&i, row)| argmax(row, walks[i].graph.neighbors(walks[i].node()).len()))
+                .collect();
+            (state, active) = advance(&mut walks, &active, &actions, &feats, (state, h, c))?;
         }
         Ok(walks.into_iter().map(|w| w.path).collect())
     }
