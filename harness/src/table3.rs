@@ -1,7 +1,7 @@
 //! The paper's Table 3 (look-ahead planning on R2R val_unseen) beside ours: the cells'
 //! metrics with paired-bootstrap intervals over R2R paths, the share of the Repeated →
 //! Ground-truth success-rate gap that Pathdreamer closes, and Ground truth minus Repeated
-//! (`reproduce vln`; DESIGN.md's "Results").
+//! (`reproduce vln`; the paper's numbers are in `PAPER` below).
 
 use std::collections::BTreeMap;
 
