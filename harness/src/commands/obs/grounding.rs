@@ -11,6 +11,7 @@ use r2r::{Dataset, Split};
 use serde::Serialize;
 
 use crate::commands::Globals;
+use harness::markdown::Table;
 use harness::timing::Timer;
 
 /// Seed of the random walks.
@@ -73,19 +74,17 @@ pub fn run(g: &Globals, split: Split, json: bool) -> Result<()> {
         println!(
             "along the gold path vs along a random walk of the same length from the same start"
         );
-        println!("| layers | instructions | gold | random | gap |");
-        println!("|---|---:|---:|---:|---:|");
+        let mut t = Table::labelled(&["layers", "instructions", "gold", "random", "gap"]);
         for r in &rows {
-            println!(
-                "| {}{} | {} | {:.3} | {:.3} | {:.3} |",
-                r.layers,
-                if r.default { " (default)" } else { "" },
-                r.grounding.instructions,
-                r.grounding.gold,
-                r.grounding.random,
-                r.gap
-            );
+            t.row(&[
+                format!("{}{}", r.layers, if r.default { " (default)" } else { "" }),
+                r.grounding.instructions.to_string(),
+                format!("{:.3}", r.grounding.gold),
+                format!("{:.3}", r.grounding.random),
+                format!("{:.3}", r.gap),
+            ]);
         }
+        print!("{t}");
         if let Some(best) = rows.iter().max_by(|a, b| a.gap.total_cmp(&b.gap)) {
             println!(
                 "largest gap: {}{}",
