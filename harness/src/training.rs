@@ -33,11 +33,6 @@ impl TrainingRun {
         &self.command
     }
 
-    /// The sha256 of the data directory's `MANIFEST.sha256`, if it has a readable one.
-    pub fn data_manifest_sha256(&self) -> Option<&str> {
-        self.data_manifest_sha256.as_deref()
-    }
-
     /// Seconds since the start.
     pub fn elapsed_s(&self) -> f64 {
         self.start.elapsed().as_secs_f64()

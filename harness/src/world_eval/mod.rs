@@ -7,6 +7,7 @@
 pub mod bench;
 pub mod bounds;
 pub mod diversity;
+pub mod dream;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
