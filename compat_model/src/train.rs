@@ -158,19 +158,7 @@ fn golds(
     dataset
         .paths
         .iter()
-        .map(|p| {
-            let g = graphs
-                .get(&p.scan)
-                .ok_or_else(|| CompatError::Input(format!("no graph for scan {}", p.scan)))?;
-            p.path
-                .iter()
-                .map(|v| {
-                    g.node(v).ok_or_else(|| {
-                        CompatError::Input(format!("viewpoint {v} is not in scan {}", p.scan))
-                    })
-                })
-                .collect()
-        })
+        .map(|p| Ok(r2r::navgraph::resolve(graphs, &p.scan, &p.path)?.1))
         .collect()
 }
 

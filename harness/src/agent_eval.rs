@@ -59,24 +59,8 @@ pub fn gold_path<'a>(
     graphs: &'a BTreeMap<String, NavGraph>,
     e: &Episode<'_>,
 ) -> Result<(&'a NavGraph, Vec<Node>)> {
-    let scan = &e.path.scan;
-    let graph = graphs
-        .get(scan)
-        .with_context(|| format!("no graph for scan {scan}"))?;
-    let gold = e
-        .path
-        .path
-        .iter()
-        .map(|v| {
-            graph.node(v).with_context(|| {
-                format!(
-                    "path {} names viewpoint {v}, which is not in scan {scan}",
-                    e.path.path_id
-                )
-            })
-        })
-        .collect::<Result<Vec<_>>>()?;
-    Ok((graph, gold))
+    r2r::navgraph::resolve(graphs, &e.path.scan, &e.path.path)
+        .with_context(|| format!("path {}", e.path.path_id))
 }
 
 /// The first `limit` episodes of a split (file order), each with its graph and gold path.

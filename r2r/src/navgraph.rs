@@ -11,6 +11,8 @@ use rand_chacha::ChaCha8Rng;
 
 use serde::{Deserialize, Serialize};
 
+use crate::error::Error;
+
 /// One entry of a connectivity file, in its upstream format.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RawViewpoint {
@@ -339,4 +341,26 @@ pub fn random_walk(g: &NavGraph, start: Node, len: usize, rng: &mut ChaCha8Rng) 
         walk.push(options[rng.random_range(0..options.len())]);
     }
     walk
+}
+
+/// The graph of `scan` among `graphs` and `viewpoints` as its nodes (a path of an R2R
+/// file); an unknown scan or viewpoint is an error naming it.
+pub fn resolve<'g>(
+    graphs: &'g std::collections::BTreeMap<String, NavGraph>,
+    scan: &str,
+    viewpoints: &[String],
+) -> Result<(&'g NavGraph, Vec<Node>), Error> {
+    let graph = graphs
+        .get(scan)
+        .ok_or_else(|| Error::UnknownScan(scan.to_string()))?;
+    let nodes = viewpoints
+        .iter()
+        .map(|v| {
+            graph.node(v).ok_or_else(|| Error::UnknownViewpoint {
+                scan: scan.to_string(),
+                viewpoint: v.clone(),
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok((graph, nodes))
 }

@@ -113,21 +113,7 @@ pub fn split_sequences(
         .paths
         .iter()
         .map(|p| {
-            let g = graphs
-                .get(&p.scan)
-                .ok_or_else(|| WorldModelError::Data(r2r::Error::UnknownScan(p.scan.clone())))?;
-            let nodes = p
-                .path
-                .iter()
-                .map(|v| {
-                    g.node(v).ok_or_else(|| {
-                        WorldModelError::Data(r2r::Error::UnknownViewpoint {
-                            scan: p.scan.clone(),
-                            viewpoint: v.clone(),
-                        })
-                    })
-                })
-                .collect::<Result<Vec<_>, _>>()?;
+            let (_, nodes) = r2r::navgraph::resolve(graphs, &p.scan, &p.path)?;
             Ok(Sequence {
                 scan: p.scan.clone(),
                 nodes,

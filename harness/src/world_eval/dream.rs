@@ -32,20 +32,7 @@ pub fn path_nodes<'w>(
     scan: &str,
     path: &[String],
 ) -> Result<(&'w NavGraph, Vec<Node>)> {
-    let graph = world
-        .graphs()
-        .get(scan)
-        .ok_or_else(|| r2r::Error::UnknownScan(scan.to_string()))?;
-    let nodes = path
-        .iter()
-        .map(|v| {
-            graph.node(v).ok_or_else(|| r2r::Error::UnknownViewpoint {
-                scan: scan.to_string(),
-                viewpoint: v.clone(),
-            })
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    Ok((graph, nodes))
+    Ok(r2r::navgraph::resolve(world.graphs(), scan, path)?)
 }
 
 /// Rolls `sg` out along `nodes` of `graph` after the ground truth of the first `context`,
