@@ -487,20 +487,9 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, WorldModelError> {
 
 #[cfg(test)]
 mod tests {
+    use super::net::tests::tiny;
     use super::*;
     use crate::train::new_net;
-
-    fn tiny() -> NetConfig {
-        NetConfig {
-            height: 16,
-            width: 32,
-            widths: [8, 8, 8],
-            prior_width: 8,
-            z_channels: 4,
-            head_width: 8,
-            max_depth_m: 8.0,
-        }
-    }
 
     #[test]
     fn checkpoints_round_trip_and_bad_files_name_themselves() {

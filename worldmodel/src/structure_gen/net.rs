@@ -365,9 +365,23 @@ pub fn matmul_peak_gflops(n: usize, reps: usize) -> candle_core::Result<f64> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
+
     use candle_nn::VarMap;
+
+    /// A network small enough for tests.
+    pub(crate) fn tiny() -> NetConfig {
+        NetConfig {
+            height: 16,
+            width: 32,
+            widths: [8, 8, 8],
+            prior_width: 8,
+            z_channels: 4,
+            head_width: 8,
+            max_depth_m: 8.0,
+        }
+    }
 
     #[test]
     fn valid_conv_gradients_match_candle() {
@@ -450,15 +464,7 @@ mod tests {
     fn the_network_runs_and_counts_its_flops() {
         let vm = VarMap::new();
         let vb = VarBuilder::from_varmap(&vm, DTYPE, &Device::Cpu);
-        let cfg = NetConfig {
-            height: 16,
-            width: 32,
-            widths: [8, 8, 8],
-            prior_width: 8,
-            z_channels: 4,
-            head_width: 8,
-            max_depth_m: 8.0,
-        };
+        let cfg = tiny();
         let net = Net::new(vb, &cfg).unwrap();
         let x = Tensor::zeros((2, IN_CHANNELS, 16, 32), DTYPE, &Device::Cpu).unwrap();
         let t = Tensor::zeros((2, TARGET_CHANNELS, 16, 32), DTYPE, &Device::Cpu).unwrap();
