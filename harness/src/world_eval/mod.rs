@@ -251,14 +251,7 @@ pub fn markdown_table(rows: &[Row], split: Option<&str>) -> String {
     header.push("Sequences");
     let mut t = Table::labelled(&header);
     for r in rows {
-        let mut cells = vec![
-            r.model.clone(),
-            r.context.to_string(),
-            pct_or_dash(r.step1),
-            pct_or_dash(r.steps1to6),
-            pct_or_dash(r.step1_void),
-            pct_or_dash(r.steps1to6_void),
-        ];
+        let mut cells = row_cells(r, pct_or_dash);
         if let Some(split) = split {
             match ModelChoice::paper_for_row(r, split) {
                 Some((a, b)) => cells.extend([format!("{a:.1}"), format!("{b:.1}")]),
@@ -269,6 +262,19 @@ pub fn markdown_table(rows: &[Row], split: Option<&str>) -> String {
         t.row(&cells);
     }
     t.finish()
+}
+
+/// A row's model, context and its four mIOUs (1 step, 1–6 steps, each void excluded and
+/// included) written by `number`: the first cells of Table 1 as Markdown and as CSV.
+pub fn row_cells(r: &Row, number: impl Fn(Option<f64>) -> String) -> Vec<String> {
+    vec![
+        r.model.clone(),
+        r.context.to_string(),
+        number(r.step1),
+        number(r.steps1to6),
+        number(r.step1_void),
+        number(r.steps1to6_void),
+    ]
 }
 
 /// A header of `label` columns then `step 1` … `step n`.

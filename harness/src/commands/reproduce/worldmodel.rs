@@ -11,7 +11,7 @@ use harness::draw::plot::{color, line_plot, Series};
 use harness::report::{pct_or_dash as pct, write_file};
 use harness::world_eval::{
     bounds, checkpoint_path, diversity, evaluate_rows, load_stage, markdown_table, per_step_table,
-    ModelChoice, World,
+    row_cells, ModelChoice, World,
 };
 use image::RgbImage;
 use r2r::Split;
@@ -242,17 +242,13 @@ fn write_tables(
     let f = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:.3}"));
     for r in rows {
         let paper = split.and_then(|s| ModelChoice::paper_for_row(r, s));
-        w.write_record([
-            r.model.clone(),
-            r.context.to_string(),
-            f(r.step1),
-            f(r.steps1to6),
-            f(r.step1_void),
-            f(r.steps1to6_void),
+        let mut record = row_cells(r, f);
+        record.extend([
             f(paper.map(|p| p.0)),
             f(paper.map(|p| p.1)),
             r.sequences.to_string(),
-        ])?;
+        ]);
+        w.write_record(&record)?;
     }
     let csv = w
         .into_inner()
