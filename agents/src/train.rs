@@ -25,9 +25,10 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{AgentError, Result};
-use crate::follower::inputs::{candidate_input, check_features, CAND_DIM};
+use crate::follower::inputs::check_features;
 use crate::follower::net::{Dropout, Net, Params, StepInputs};
-use crate::follower::{push_row, row_index, EpisodeStart, Follower};
+use crate::follower::{advance, push_row, EpisodeStart, Follower, HasWalk, Walk};
+use crate::nn::Progress;
 use crate::Features;
 
 /// The features of a viewpoint of a graph (the training and validation observations).
@@ -247,19 +248,22 @@ impl Trainer {
         batches
     }
 
-    /// One epoch over `episodes` (0-based `epoch`); `progress` is told the number of
-    /// batches done after each one.
+    /// One epoch over `episodes` (0-based `epoch`). `progress` sees the epoch begin, each
+    /// batch's mean loss per decision, and the epoch's stats.
     pub fn train_epoch(
         &mut self,
         epoch: usize,
         episodes: &[LabeledEpisode<'_>],
         features: &FeatureFn<'_>,
-        progress: &mut dyn FnMut(usize, usize),
+        progress: &mut dyn FnMut(Progress<'_, f64, EpochStats>),
     ) -> Result<EpochStats> {
         let lengths: Vec<usize> = episodes.iter().map(|e| e.tokens.len()).collect();
         let batches = self.batches(episodes.len(), &lengths, epoch);
         let forcing = self.settings.forcing(epoch);
         let (mut loss_sum, mut decisions) = (0.0f64, 0usize);
+        progress(Progress::Begin {
+            steps: batches.len(),
+        });
         for (bi, batch) in batches.iter().enumerate() {
             let eps: Vec<&LabeledEpisode<'_>> = batch.iter().map(|&i| &episodes[i]).collect();
             let mut rng =
@@ -272,16 +276,18 @@ impl Trainer {
                 features,
                 &mut rng,
             )?;
+            let mut batch_loss = 0.0;
             if n > 0 {
                 let mean = (loss / n as f64)?;
-                loss_sum += f64::from(mean.to_scalar::<f32>()?) * n as f64;
+                batch_loss = f64::from(mean.to_scalar::<f32>()?);
+                loss_sum += batch_loss * n as f64;
                 decisions += n;
                 let grads = mean.backward()?;
                 self.update(&grads)?;
             }
-            progress(bi + 1, batches.len());
+            progress(Progress::Step(&batch_loss));
         }
-        Ok(EpochStats {
+        let stats = EpochStats {
             loss: if decisions > 0 {
                 loss_sum / decisions as f64
             } else {
@@ -289,7 +295,9 @@ impl Trainer {
             },
             decisions,
             batches: batches.len(),
-        })
+        };
+        progress(Progress::End(&stats));
+        Ok(stats)
     }
 
     /// One Adam step with clipping.
@@ -402,12 +410,42 @@ impl Trainer {
     }
 }
 
-/// One walker of a training rollout.
+/// One walker of a training rollout: its episode and its walk.
 struct Walker<'a> {
     ep: &'a LabeledEpisode<'a>,
-    path: Vec<Node>,
-    heading: f64,
-    prev: Vec<f32>,
+    walk: Walk<'a>,
+}
+
+impl<'a> HasWalk<'a> for Walker<'a> {
+    fn walk_mut(&mut self) -> &mut Walk<'a> {
+        &mut self.walk
+    }
+}
+
+/// The action the teacher takes at `node`, step `t` of an episode rolled out under
+/// `forcing`: 0 for STOP, else 1 + the index of the move among the node's neighbours.
+/// Teacher forcing follows the gold path (back to it by a shortest path where the walk
+/// left it); student forcing is told the first move of a shortest path to the goal.
+fn teacher_action(ep: &LabeledEpisode<'_>, node: Node, t: usize, forcing: Forcing) -> u32 {
+    let g = ep.graph;
+    let goal = ep.gold.last().copied().unwrap_or(node);
+    let next = match forcing {
+        Forcing::Teacher => match ep.gold.get(t + 1) {
+            Some(&n) if g.is_adjacent(node, n) => Some(n),
+            Some(_) => teacher_move(g, node, goal),
+            None => None,
+        },
+        _ => teacher_move(g, node, goal),
+    };
+    let target = match next {
+        None => 0,
+        Some(n) => g
+            .neighbors(node)
+            .iter()
+            .position(|&m| m == n)
+            .map_or(0, |p| p + 1),
+    };
+    target as u32
 }
 
 /// Rolls a batch out under `forcing` and returns the summed cross-entropy of its decisions
@@ -434,9 +472,7 @@ fn rollout_loss(
         .iter()
         .map(|e| Walker {
             ep: e,
-            path: vec![e.gold.first().copied().unwrap_or(0)],
-            heading: e.heading,
-            prev: vec![0.0; CAND_DIM],
+            walk: Walk::new(e.graph, e.gold.first().copied().unwrap_or(0), e.heading),
         })
         .collect();
     let mut active: Vec<usize> = (0..eps.len()).collect();
@@ -449,8 +485,8 @@ fn rollout_loss(
         let max_cands = active
             .iter()
             .map(|&i| {
-                let w = &walkers[i];
-                w.ep.graph.neighbors(w.path[w.path.len() - 1]).len()
+                let w = &walkers[i].walk;
+                w.graph.neighbors(w.node()).len()
             })
             .max()
             .unwrap_or(0);
@@ -458,31 +494,13 @@ fn rollout_loss(
         let mut feats: Vec<Features> = Vec::with_capacity(active.len());
         let mut targets: Vec<u32> = Vec::with_capacity(active.len());
         for &i in &active {
-            let w = &walkers[i];
-            let g = w.ep.graph;
-            let node = w.path[w.path.len() - 1];
+            let Walker { ep, walk: w } = &walkers[i];
+            let (g, node) = (w.graph, w.node());
             let f = features(g, node);
             check_features(g, node, &f)?;
             push_row(&mut inputs, g, node, w.heading, &f, &w.prev);
             feats.push(f);
-            let goal = w.ep.gold.last().copied().unwrap_or(node);
-            let next = match forcing {
-                Forcing::Teacher => match w.ep.gold.get(t + 1) {
-                    Some(&n) if g.is_adjacent(node, n) => Some(n),
-                    Some(_) => teacher_move(g, node, goal),
-                    None => None,
-                },
-                _ => teacher_move(g, node, goal),
-            };
-            let target = match next {
-                None => 0,
-                Some(n) => g
-                    .neighbors(node)
-                    .iter()
-                    .position(|&m| m == n)
-                    .map_or(0, |p| p + 1),
-            };
-            targets.push(target as u32);
+            targets.push(teacher_action(ep, node, t, forcing));
         }
         let (logp, h, c) = net.step(&state, &state.h, &state.c, &inputs, Some(&mut drop))?;
         let idx = Tensor::from_vec(targets.clone(), (active.len(), 1), &Device::Cpu)?;
@@ -492,37 +510,20 @@ fn rollout_loss(
             Forcing::Teacher => Vec::new(),
             _ => logp.detach().to_vec2::<f32>()?,
         };
-        let mut keep = Vec::with_capacity(active.len());
-        let mut still = Vec::with_capacity(active.len());
+        let mut actions = Vec::with_capacity(active.len());
         for (r, &i) in active.iter().enumerate() {
-            let w = &mut walkers[i];
-            let g = w.ep.graph;
-            let node = w.path[w.path.len() - 1];
-            let nbs = g.neighbors(node);
+            let w = &walkers[i].walk;
+            let moves = w.graph.neighbors(w.node()).len();
             // The coin is tossed for every step of a student epoch, so that the draws do not
             // depend on which steps end up following whom.
             let own = forcing != Forcing::Teacher && rng.random::<f64>() < student_prob;
-            let a = match forcing {
+            actions.push(match forcing {
                 _ if !own => targets[r] as usize,
-                Forcing::Argmax => crate::follower::argmax(&rows[r], nbs.len()),
-                _ => sample(&rows[r], nbs.len(), rng),
-            };
-            if a == 0 || a > nbs.len() {
-                continue;
-            }
-            let next = nbs[a - 1];
-            w.prev = candidate_input(g, node, next, &feats[r], w.heading);
-            w.heading = g.heading(node, next);
-            w.path.push(next);
-            keep.push(r);
-            still.push(i);
+                Forcing::Argmax => crate::follower::argmax(&rows[r], moves),
+                _ => sample(&rows[r], moves, rng),
+            });
         }
-        state.h = h;
-        state.c = c;
-        if keep.len() < active.len() && !keep.is_empty() {
-            state = state.select(&row_index(&keep)?)?;
-        }
-        active = still;
+        (state, active) = advance(&mut walkers, &active, &actions, &feats, (state, h, c))?;
     }
     let total = if terms.is_empty() {
         Tensor::zeros((), DType::F32, &Device::Cpu)?
@@ -602,7 +603,7 @@ mod tests {
         )
         .unwrap();
         for epoch in 0..epochs {
-            t.train_epoch(epoch, &eps, &|g, n| w.features(g, n), &mut |_, _| {})
+            t.train_epoch(epoch, &eps, &|g, n| w.features(g, n), &mut |_| {})
                 .unwrap();
         }
         t
@@ -655,7 +656,7 @@ mod tests {
             Trainer::new(Params::init(w.config(), 99).unwrap(), settings(3, 2)).unwrap();
         resumed.load_state(&state).unwrap();
         resumed
-            .train_epoch(1, &eps, &|g, n| w.features(g, n), &mut |_, _| {})
+            .train_epoch(1, &eps, &|g, n| w.features(g, n), &mut |_| {})
             .unwrap();
         assert_eq!(values(&a), values(&resumed));
         std::fs::write(&state, b"not a state").unwrap();
@@ -683,7 +684,7 @@ mod tests {
         let mut losses = Vec::new();
         for epoch in 0..40 {
             losses.push(
-                t.train_epoch(epoch, &eps, &features, &mut |_, _| {})
+                t.train_epoch(epoch, &eps, &features, &mut |_| {})
                     .unwrap()
                     .loss,
             );

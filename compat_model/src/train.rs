@@ -31,6 +31,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::time::Instant;
 
+use agents::nn::{CosineSchedule, Progress};
 use agents::tokenizer::InstructionTokenizer;
 use candle_core::{Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarMap};
@@ -45,9 +46,9 @@ use crate::ensemble::Ensemble;
 use crate::eval::evaluate;
 use crate::metrics::Summary;
 use crate::model::{CompatModel, ModelConfig, PaddedSteps};
-use crate::obs::Observations;
 use crate::walks::{overshoot, walk_unlike, wrong_ending};
 use crate::{CompatError, Features, TrajectoryInput};
+use agents::observations::Observations;
 
 /// Trajectories per instruction in a batch.
 pub const SLOTS: usize = 8;
@@ -130,26 +131,18 @@ pub struct EpochReport {
     pub eval_s: f64,
 }
 
-/// Progress reported during training.
-pub enum Event<'a> {
-    /// The number of batches per epoch, once at the start.
-    Start {
-        /// Batches per epoch.
-        batches: usize,
-    },
-    /// A batch is done.
-    Batch {
-        /// Its loss.
-        loss: f64,
-    },
-    /// An epoch is done; `map` holds its weights.
-    Epoch {
-        /// The report.
-        report: &'a EpochReport,
-        /// The model's variables now.
-        map: &'a VarMap,
-    },
+/// The end of an epoch as training reports it (`Progress::End`): its report and the
+/// model's variables now, to save when the epoch is the best.
+pub struct EpochEnd<'a> {
+    /// The report.
+    pub report: &'a EpochReport,
+    /// The model's variables after the epoch.
+    pub map: &'a VarMap,
 }
+
+/// What training reports: each epoch's begin (its batches), every batch's loss, and each
+/// epoch's end.
+pub type Event<'a, 'b> = Progress<'a, f64, EpochEnd<'b>>;
 
 /// One training example: an instruction and its gold path.
 struct Example {
@@ -165,19 +158,7 @@ fn golds(
     dataset
         .paths
         .iter()
-        .map(|p| {
-            let g = graphs
-                .get(&p.scan)
-                .ok_or_else(|| CompatError::Input(format!("no graph for scan {}", p.scan)))?;
-            p.path
-                .iter()
-                .map(|v| {
-                    g.node(v).ok_or_else(|| {
-                        CompatError::Input(format!("viewpoint {v} is not in scan {}", p.scan))
-                    })
-                })
-                .collect()
-        })
+        .map(|p| Ok(r2r::navgraph::resolve(graphs, &p.scan, &p.path)?.1))
         .collect()
 }
 
@@ -232,16 +213,6 @@ fn slots(
     (trajs, pairs)
 }
 
-/// Cosine schedule with linear warm-up.
-fn learning_rate(cfg: &TrainConfig, step: usize, total: usize) -> f64 {
-    if step < cfg.warmup {
-        return cfg.lr * (step + 1) as f64 / cfg.warmup as f64;
-    }
-    let t = (step - cfg.warmup) as f64 / (total.saturating_sub(cfg.warmup)).max(1) as f64;
-    let floor = 0.05;
-    cfg.lr * (floor + (1.0 - floor) * 0.5 * (1.0 + (std::f64::consts::PI * t.min(1.0)).cos()))
-}
-
 /// `softplus(x) = relu(x) + log(1 + exp(−|x|))`, stable for large |x|.
 fn softplus(x: &Tensor) -> candle_core::Result<Tensor> {
     x.relu()? + ((x.abs()?.neg()?.exp()? + 1.0)?.log()?)
@@ -253,7 +224,7 @@ pub fn train(
     cfg: &TrainConfig,
     model_config: &ModelConfig,
     data: &TrainData<'_>,
-    on_event: &mut dyn FnMut(Event<'_>) -> Result<(), CompatError>,
+    on_event: &mut dyn FnMut(Event<'_, '_>) -> Result<(), CompatError>,
 ) -> Result<(VarMap, Vec<EpochReport>), CompatError> {
     let start = Instant::now();
     let map = VarMap::new();
@@ -263,19 +234,7 @@ pub fn train(
     for (i, (p, g)) in data.train.paths.iter().zip(&gold).enumerate() {
         by_start.entry((p.scan.as_str(), g[0])).or_default().push(i);
     }
-    let mut examples = Vec::new();
-    for (i, p) in data.train.paths.iter().enumerate() {
-        for text in &p.instructions {
-            let tokens = data
-                .tokenizer
-                .encode(text, model_config.max_tokens)
-                .map_err(|e| CompatError::Input(e.to_string()))?;
-            examples.push(Example { tokens, path: i });
-        }
-    }
-    if let Some(limit) = cfg.limit {
-        examples.truncate(limit);
-    }
+    let examples = examples(data, model_config.max_tokens, cfg.limit)?;
     let bs = cfg.batch_size.max(2);
     let batches = examples.len() / bs;
     if batches == 0 {
@@ -284,44 +243,30 @@ pub fn train(
             examples.len()
         )));
     }
-    on_event(Event::Start { batches })?;
     let params = ParamsAdamW {
         lr: cfg.lr,
         weight_decay: cfg.weight_decay,
         ..ParamsAdamW::default()
     };
-    // A fixed order of the variables, so that nothing depends on the hash map's.
-    let vars: Vec<candle_core::Var> = {
-        let data = map
-            .data()
-            .lock()
-            .map_err(|_| CompatError::Input("the parameter store is poisoned".into()))?;
-        let mut named: Vec<(&String, &candle_core::Var)> = data.iter().collect();
-        named.sort_by(|a, b| a.0.cmp(b.0));
-        named.into_iter().map(|(_, v)| v.clone()).collect()
-    };
+    let vars = sorted_vars(&map)?;
     let mut opt = AdamW::new(vars.clone(), params)?;
-    let total_steps = batches * cfg.epochs;
+    // Cosine decay to 5% of the peak over the whole run.
+    let schedule = CosineSchedule {
+        peak: cfg.lr,
+        floor: 0.05 * cfg.lr,
+        warmup: cfg.warmup,
+        steps: batches * cfg.epochs,
+    };
     let mut step = 0usize;
     let mut reports: Vec<EpochReport> = Vec::new();
     let mut best = f64::NEG_INFINITY;
     let mut order: Vec<usize> = (0..examples.len()).collect();
     let (val_set, val) = data.val_set.every_nth(data.val, cfg.val_every)?;
     for epoch in 1..=cfg.epochs {
-        let mut shuffle =
-            ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64));
-        order.shuffle(&mut shuffle);
-        // Batches of similar instruction lengths (within groups of 16 batches), in a shuffled
-        // order, so that little of the text encoder's work is padding.
-        let mut batch_list: Vec<Vec<usize>> = Vec::with_capacity(batches);
-        for group in order[..batches * bs].chunks(16 * bs) {
-            let mut g = group.to_vec();
-            g.sort_by_key(|&i| (examples[i].tokens.len(), i));
-            batch_list.extend(g.chunks(bs).map(<[usize]>::to_vec));
-        }
-        batch_list.shuffle(&mut shuffle);
+        let batch_list = epoch_batches(&mut order, &examples, bs, cfg.seed, epoch);
         let mut loss_sum = 0.0;
         let epoch_start = Instant::now();
+        on_event(Progress::Begin { steps: batches })?;
         for (b, members) in batch_list.iter().enumerate() {
             let mut rng = ChaCha8Rng::seed_from_u64(
                 cfg.seed
@@ -331,14 +276,14 @@ pub fn train(
             );
             let batch: Vec<&Example> = members.iter().map(|&i| &examples[i]).collect();
             let loss = batch_loss(&model, cfg, data, &gold, &by_start, &batch, &mut rng)?;
-            opt.set_learning_rate(learning_rate(cfg, step, total_steps));
+            opt.set_learning_rate(schedule.at(step));
             let mut grads = loss.backward()?;
             clip_gradients(&mut grads, &vars, cfg.clip)?;
             opt.step(&grads)?;
             step += 1;
             let l = f64::from(loss.to_scalar::<f32>()?);
             loss_sum += l;
-            on_event(Event::Batch { loss: l })?;
+            on_event(Progress::Step(&l))?;
         }
         let train_s = epoch_start.elapsed().as_secs_f64();
         let eval = evaluate(
@@ -364,13 +309,71 @@ pub fn train(
             train_s,
             eval_s: epoch_start.elapsed().as_secs_f64() - train_s,
         };
-        on_event(Event::Epoch {
+        on_event(Progress::End(&EpochEnd {
             report: &report,
             map: &map,
-        })?;
+        }))?;
         reports.push(report);
     }
     Ok((map, reports))
+}
+
+/// One example per train instruction (the first `limit`), cut to `max_tokens` tokens.
+fn examples(
+    data: &TrainData<'_>,
+    max_tokens: usize,
+    limit: Option<usize>,
+) -> Result<Vec<Example>, CompatError> {
+    let mut examples = Vec::new();
+    for (i, p) in data.train.paths.iter().enumerate() {
+        for text in &p.instructions {
+            let tokens = data
+                .tokenizer
+                .encode(text, max_tokens)
+                .map_err(|e| CompatError::Input(e.to_string()))?;
+            examples.push(Example { tokens, path: i });
+        }
+    }
+    if let Some(limit) = limit {
+        examples.truncate(limit);
+    }
+    Ok(examples)
+}
+
+/// The variables of `map` in name order, so that nothing depends on the hash map's.
+fn sorted_vars(map: &VarMap) -> Result<Vec<candle_core::Var>, CompatError> {
+    let data = map
+        .data()
+        .lock()
+        .map_err(|_| CompatError::Input("the parameter store is poisoned".into()))?;
+    let mut named: Vec<(&String, &candle_core::Var)> = data.iter().collect();
+    named.sort_by(|a, b| a.0.cmp(b.0));
+    Ok(named.into_iter().map(|(_, v)| v.clone()).collect())
+}
+
+/// The batches of an epoch (1-based): `order` shuffled further (it carries over from epoch
+/// to epoch), cut into batches of similar instruction lengths within groups of 16 batches,
+/// in a shuffled order, so that little of the text encoder's work is padding. Whatever
+/// does not fill a batch is left out.
+fn epoch_batches(
+    order: &mut [usize],
+    examples: &[Example],
+    bs: usize,
+    seed: u64,
+    epoch: usize,
+) -> Vec<Vec<usize>> {
+    let mut shuffle =
+        ChaCha8Rng::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(epoch as u64));
+    order.shuffle(&mut shuffle);
+    let batches = examples.len() / bs;
+    let mut batch_list: Vec<Vec<usize>> = Vec::with_capacity(batches);
+    for group in order[..batches * bs].chunks(16 * bs) {
+        let mut g = group.to_vec();
+        g.sort_by_key(|&i| (examples[i].tokens.len(), i));
+        batch_list.extend(g.chunks(bs).map(<[usize]>::to_vec));
+    }
+    batch_list.shuffle(&mut shuffle);
+    batch_list
 }
 
 /// Scales the gradients down so that their global norm is at most `clip`.

@@ -9,7 +9,27 @@ use std::sync::OnceLock;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::connectivity::RawViewpoint;
+use serde::{Deserialize, Serialize};
+
+use crate::error::Error;
+
+/// One entry of a connectivity file, in its upstream format.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RawViewpoint {
+    /// The viewpoint id (the skybox prefix).
+    pub image_id: String,
+    /// Row-major 4x4 camera-to-world matrix; the translation column is the position.
+    pub pose: Vec<f64>,
+    /// Whether the simulator includes this viewpoint.
+    pub included: bool,
+    /// `visible[j]`: viewpoint j can be seen from this one.
+    pub visible: Vec<bool>,
+    /// `unobstructed[j]`: an agent can move from this viewpoint to j.
+    pub unobstructed: Vec<bool>,
+    /// Estimated camera height above the floor.
+    #[serde(default)]
+    pub height: Option<f64>,
+}
 
 /// Index of a viewpoint inside its [`NavGraph`].
 pub type Node = u32;
@@ -321,4 +341,26 @@ pub fn random_walk(g: &NavGraph, start: Node, len: usize, rng: &mut ChaCha8Rng) 
         walk.push(options[rng.random_range(0..options.len())]);
     }
     walk
+}
+
+/// The graph of `scan` among `graphs` and `viewpoints` as its nodes (a path of an R2R
+/// file); an unknown scan or viewpoint is an error naming it.
+pub fn resolve<'g>(
+    graphs: &'g std::collections::BTreeMap<String, NavGraph>,
+    scan: &str,
+    viewpoints: &[String],
+) -> Result<(&'g NavGraph, Vec<Node>), Error> {
+    let graph = graphs
+        .get(scan)
+        .ok_or_else(|| Error::UnknownScan(scan.to_string()))?;
+    let nodes = viewpoints
+        .iter()
+        .map(|v| {
+            graph.node(v).ok_or_else(|| Error::UnknownViewpoint {
+                scan: scan.to_string(),
+                viewpoint: v.clone(),
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok((graph, nodes))
 }

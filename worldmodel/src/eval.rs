@@ -17,8 +17,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::cloud::{Guidance, PointCloud};
 use crate::miou::Confusion;
-use crate::sg::{Latent, StructureGenerator};
-use crate::walks::random_walk;
+use crate::structure_gen::{Latent, StructureGenerator};
+use crate::walks::self_avoiding_walk;
 use crate::{WorldModel, WorldModelError};
 
 /// Sequences evaluated together (one batch through the model per step).
@@ -113,21 +113,7 @@ pub fn split_sequences(
         .paths
         .iter()
         .map(|p| {
-            let g = graphs
-                .get(&p.scan)
-                .ok_or_else(|| WorldModelError::Data(r2r::Error::UnknownScan(p.scan.clone())))?;
-            let nodes = p
-                .path
-                .iter()
-                .map(|v| {
-                    g.node(v).ok_or_else(|| {
-                        WorldModelError::Data(r2r::Error::UnknownViewpoint {
-                            scan: p.scan.clone(),
-                            viewpoint: v.clone(),
-                        })
-                    })
-                })
-                .collect::<Result<Vec<_>, _>>()?;
+            let (_, nodes) = r2r::navgraph::resolve(graphs, &p.scan, &p.path)?;
             Ok(Sequence {
                 scan: p.scan.clone(),
                 nodes,
@@ -151,7 +137,7 @@ pub fn random_walk_paths(
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             rng.set_stream(i as u64);
             let len = rand::Rng::random_range(&mut rng, min_len..=max_len.max(min_len));
-            let walk = random_walk(g, &mut rng, len)?;
+            let walk = self_avoiding_walk(g, &mut rng, len)?;
             Some(serde_json::json!({
                 "scan": g.scan(),
                 "path_id": i,

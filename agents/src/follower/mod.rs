@@ -1,5 +1,6 @@
-//! The follower of DESIGN.md: a seq2seq agent in the panoramic action space (a navigable
-//! neighbour or STOP), with attention over the words and over the 36 view features.
+//! The follower (ARCHITECTURE.md, "Plug points"): a seq2seq agent in the panoramic action
+//! space (a navigable neighbour or STOP), with attention over the words and over the 36
+//! view features.
 //!
 //! - [`net`]: the candle network and its parameters.
 //! - [`inputs`]: what the network reads at a step.
@@ -66,18 +67,81 @@ impl std::fmt::Debug for Follower {
 }
 
 /// One walker of a batch decode.
-struct Walk<'a> {
-    graph: &'a NavGraph,
-    path: Vec<Node>,
-    heading: f64,
-    prev: Vec<f32>,
+/// A walk being decoded (or rolled out in training): where it has been, its heading, and
+/// the candidate input of its last move.
+pub(crate) struct Walk<'a> {
+    pub(crate) graph: &'a NavGraph,
+    pub(crate) path: Vec<Node>,
+    pub(crate) heading: f64,
+    pub(crate) prev: Vec<f32>,
 }
 
-impl Walk<'_> {
-    fn node(&self) -> Node {
+impl<'a> Walk<'a> {
+    /// A walk standing at `start` with `heading`.
+    pub(crate) fn new(graph: &'a NavGraph, start: Node, heading: f64) -> Self {
+        Walk {
+            graph,
+            path: vec![start],
+            heading,
+            prev: vec![0.0; CAND_DIM],
+        }
+    }
+
+    /// The current viewpoint.
+    pub(crate) fn node(&self) -> Node {
         // A walk always holds its start.
         self.path.last().copied().unwrap_or(0)
     }
+
+    /// Moves to `next`, a neighbour of the current viewpoint, which was observed as
+    /// `features`.
+    pub(crate) fn step_to(&mut self, next: Node, features: &[f32]) {
+        let node = self.node();
+        self.prev = candidate_input(self.graph, node, next, features, self.heading);
+        self.heading = self.graph.heading(node, next);
+        self.path.push(next);
+    }
+}
+
+/// What holds a [`Walk`] (the walk itself, or a training rollout's walker).
+pub(crate) trait HasWalk<'a> {
+    /// The walk.
+    fn walk_mut(&mut self) -> &mut Walk<'a>;
+}
+
+impl<'a> HasWalk<'a> for Walk<'a> {
+    fn walk_mut(&mut self) -> &mut Walk<'a> {
+        self
+    }
+}
+
+/// After a decoder step over the walks `active` (row `r` observed as `feats[r]`), moves
+/// each by its action `actions[r]` (0, or none of its moves: it stops there) and returns
+/// the walks that go on, with the new decoder state `h`, `c` narrowed to their rows.
+pub(crate) fn advance<'a, W: HasWalk<'a>>(
+    walks: &mut [W],
+    active: &[usize],
+    actions: &[usize],
+    feats: &[Features],
+    (state, h, c): (Encoded, Tensor, Tensor),
+) -> Result<(Encoded, Vec<usize>)> {
+    let mut keep = Vec::with_capacity(active.len());
+    let mut still = Vec::with_capacity(active.len());
+    for (r, (&i, &a)) in active.iter().zip(actions).enumerate() {
+        let w = walks[i].walk_mut();
+        let nbs = w.graph.neighbors(w.node());
+        if a == 0 || a > nbs.len() {
+            continue;
+        }
+        w.step_to(nbs[a - 1], &feats[r]);
+        keep.push(r);
+        still.push(i);
+    }
+    let state = Encoded { h, c, ..state };
+    if keep.len() < active.len() && !keep.is_empty() {
+        return Ok((state.select(&row_index(&keep)?)?, still));
+    }
+    Ok((state, still))
 }
 
 /// Appends one row of step inputs: the views and candidates of `node` seen with `features`.
@@ -141,6 +205,54 @@ struct Hyp {
     log_prob: f64,
     /// Its row in the state tensors of the last step.
     row: usize,
+}
+
+impl Hyp {
+    /// Appends the hypothesis's extensions to `next`: STOP (finished), then each move in
+    /// neighbour order (finished as cut at `horizon` moves); `row` is its log-probabilities
+    /// over STOP and the moves, `r` its row in the step's tensors, `features` its
+    /// viewpoint's observation. Returns the STOP candidate.
+    fn expand(
+        &self,
+        g: &NavGraph,
+        r: usize,
+        row: &[f32],
+        features: &Features,
+        horizon: usize,
+        next: &mut Vec<Entry>,
+    ) -> Candidate {
+        let stop = Candidate {
+            steps: self.steps.clone(),
+            stops: true,
+            log_prob: self.log_prob + f64::from(row[0]),
+        };
+        next.push(Entry::Done(stop.clone()));
+        if self.steps.len() >= horizon {
+            return stop;
+        }
+        for (a, &n) in g.neighbors(self.node).iter().enumerate() {
+            let log_prob = self.log_prob + f64::from(row[a + 1]);
+            let mut steps = self.steps.clone();
+            steps.push(n);
+            if steps.len() == horizon {
+                next.push(Entry::Done(Candidate {
+                    steps,
+                    stops: false,
+                    log_prob,
+                }));
+            } else {
+                next.push(Entry::Live(Hyp {
+                    steps,
+                    node: n,
+                    heading: g.heading(self.node, n),
+                    prev: candidate_input(g, self.node, n, features, self.heading),
+                    log_prob,
+                    row: r,
+                }));
+            }
+        }
+        stop
+    }
 }
 
 enum Entry {
@@ -232,12 +344,7 @@ impl Follower {
         let mut state = self.net.encode(&tokens, None)?;
         let mut walks: Vec<Walk<'_>> = episodes
             .iter()
-            .map(|e| Walk {
-                graph: e.graph,
-                path: vec![e.start],
-                heading: e.start_heading,
-                prev: vec![0.0; CAND_DIM],
-            })
+            .map(|e| Walk::new(e.graph, e.start, e.start_heading))
             .collect();
         let mut active: Vec<usize> = (0..episodes.len()).collect();
         for _ in 0..self.config().max_steps {
@@ -260,29 +367,12 @@ impl Follower {
             }
             let (logp, h, c) = self.net.step(&state, &state.h, &state.c, &inputs, None)?;
             let rows = logp.to_vec2::<f32>()?;
-            let mut keep = Vec::with_capacity(active.len());
-            let mut still = Vec::with_capacity(active.len());
-            for (r, &i) in active.iter().enumerate() {
-                let w = &mut walks[i];
-                let node = w.node();
-                let nbs = w.graph.neighbors(node);
-                let a = argmax(&rows[r], nbs.len());
-                if a == 0 {
-                    continue;
-                }
-                let next = nbs[a - 1];
-                w.prev = candidate_input(w.graph, node, next, &feats[r], w.heading);
-                w.heading = w.graph.heading(node, next);
-                w.path.push(next);
-                keep.push(r);
-                still.push(i);
-            }
-            state.h = h;
-            state.c = c;
-            if keep.len() < active.len() && !keep.is_empty() {
-                state = state.select(&row_index(&keep)?)?;
-            }
-            active = still;
+            let actions: Vec<usize> = active
+                .iter()
+                .zip(&rows)
+                .map(|(&i, row)| argmax(row, walks[i].graph.neighbors(walks[i].node()).len()))
+                .collect();
+            (state, active) = advance(&mut walks, &active, &actions, &feats, (state, h, c))?;
         }
         Ok(walks.into_iter().map(|w| w.path).collect())
     }
@@ -444,40 +534,9 @@ impl Follower {
             }
             for (r, e) in expansions.into_iter().enumerate() {
                 let Entry::Live(h) = e else { continue };
-                let nbs = g.neighbors(h.node);
-                let row = &lp[r];
-                let stop = Candidate {
-                    steps: h.steps.clone(),
-                    stops: true,
-                    log_prob: h.log_prob + f64::from(row[0]),
-                };
+                let stop = h.expand(g, r, &lp[r], &feats[r], horizon, &mut next);
                 if h.steps.is_empty() && stop_now.is_none() {
-                    stop_now = Some(stop.clone());
-                }
-                next.push(Entry::Done(stop));
-                if h.steps.len() >= horizon {
-                    continue;
-                }
-                for (a, &n) in nbs.iter().enumerate() {
-                    let log_prob = h.log_prob + f64::from(row[a + 1]);
-                    let mut steps = h.steps.clone();
-                    steps.push(n);
-                    if steps.len() == horizon {
-                        next.push(Entry::Done(Candidate {
-                            steps,
-                            stops: false,
-                            log_prob,
-                        }));
-                    } else {
-                        next.push(Entry::Live(Hyp {
-                            steps,
-                            node: n,
-                            heading: g.heading(h.node, n),
-                            prev: candidate_input(g, h.node, n, &feats[r], h.heading),
-                            log_prob,
-                            row: r,
-                        }));
-                    }
+                    stop_now = Some(stop);
                 }
             }
             // Stable: ties keep the order of creation (earlier finished, then by

@@ -1,0 +1,172 @@
+//! How fast the world model runs on this machine (`worldmodel bench`): predictions per
+//! second at batch 1 and 16 beside a matmul peak, and the time of the point cloud's
+//! re-projection.
+
+use std::time::Instant;
+
+use anyhow::{bail, Result};
+use r2r::stats::quantile;
+use r2r::Split;
+use serde::Serialize;
+use worldmodel::structure_gen::net::matmul_peak_gflops;
+use worldmodel::{
+    Guidance, GuidanceOnly, NearestNeighbor, PointCloud, StructureGenerator, WorldModel,
+};
+
+use super::World;
+
+/// The throughput of one model at one batch size.
+#[derive(Debug, Serialize)]
+pub struct Throughput {
+    /// The model.
+    pub model: &'static str,
+    /// Predictions per call.
+    pub batch: usize,
+    /// Predictions per second (median call).
+    pub predictions_per_s: f64,
+    /// Achieved GFLOP/s (the Structure Generator only).
+    pub gflops: Option<f64>,
+}
+
+/// The measurements.
+#[derive(Debug, Serialize)]
+pub struct Report {
+    /// rayon's threads.
+    pub threads: usize,
+    /// The best 1024×1024 f32 matmul rate.
+    pub matmul_peak_gflops: f64,
+    /// The Structure Generator's work per prediction.
+    pub sg_gflop_per_prediction: f64,
+    /// Views in the re-projected history.
+    pub reprojection_history_views: usize,
+    /// Points in the history's cloud, on average.
+    pub reprojection_points: usize,
+    /// Median re-projection time.
+    pub reprojection_ms_median: f64,
+    /// 90th percentile of the re-projection time.
+    pub reprojection_ms_p90: f64,
+    /// Median time to clone a cloud, add a predicted panorama and re-project.
+    pub clone_and_add_predicted_ms_median: f64,
+    /// Every model at batch 1 and 16.
+    pub throughput: Vec<Throughput>,
+}
+
+/// Repeats `f` for about `seconds` (at least `min` times) and returns the per-call times.
+fn repeat(seconds: f64, min: usize, mut f: impl FnMut() -> Result<()>) -> Result<Vec<f64>> {
+    let start = Instant::now();
+    let mut times = Vec::new();
+    while times.len() < min || start.elapsed().as_secs_f64() < seconds {
+        let t = Instant::now();
+        f()?;
+        times.push(t.elapsed().as_secs_f64());
+        if times.len() > 100_000 {
+            break;
+        }
+    }
+    Ok(times)
+}
+
+/// The `q` quantile of `times` (0 for none).
+fn at(times: &mut [f64], q: f64) -> f64 {
+    quantile(times, q).unwrap_or(0.0)
+}
+
+/// Point clouds of histories, each with the position of the viewpoint after it.
+type Histories = Vec<(PointCloud, [f64; 3])>;
+
+/// Point clouds of a 5-view history (shorter only where no path is long enough, e.g. in the
+/// synthetic test world) of up to 50 val_unseen paths, with the position of the next
+/// viewpoint; and the history's length.
+fn histories(world: &World) -> Result<(Histories, usize)> {
+    let (seqs, _) = world.sequences(Some(Split::ValUnseen), None)?;
+    let size = world.gt().settings().size;
+    let longest = seqs.iter().map(|s| s.nodes.len()).max().unwrap_or(0);
+    let history = longest.saturating_sub(1).min(5);
+    if history == 0 {
+        bail!("no val_unseen path of two viewpoints to time the re-projection on");
+    }
+    let mut clouds = Vec::new();
+    for s in seqs.iter().filter(|s| s.nodes.len() > history).take(50) {
+        let graph = world
+            .graphs()
+            .get(&s.scan)
+            .ok_or_else(|| anyhow::anyhow!("no graph for {}", s.scan))?;
+        let mut cloud = PointCloud::new(size);
+        for &node in &s.nodes[..history] {
+            let pano = world
+                .gt()
+                .pano(&s.scan, node)
+                .ok_or_else(|| anyhow::anyhow!("no ground truth for {}", graph.id(node)))?;
+            cloud.add_observed(graph.position(node), pano);
+        }
+        clouds.push((cloud, graph.position(s.nodes[history])));
+    }
+    Ok((clouds, history))
+}
+
+/// Measures for about `seconds` (positive) each.
+pub fn measure(world: &World, sg: &StructureGenerator, seconds: f64) -> Result<Report> {
+    // Matmul peak, same process, same threads.
+    let reps = (seconds * 20.0).ceil() as usize;
+    let peak = matmul_peak_gflops(1024, reps)?;
+    let (clouds, history) = histories(world)?;
+    let points = clouds.iter().map(|c| c.0.len()).sum::<usize>() / clouds.len();
+    let mut i = 0;
+    let mut rp = repeat(seconds, clouds.len(), || {
+        let (c, p) = &clouds[i % clouds.len()];
+        i += 1;
+        std::hint::black_box(c.guidance(*p));
+        Ok(())
+    })?;
+
+    // Guidance batches of real targets.
+    let guidance: Vec<Guidance> = clouds
+        .iter()
+        .cycle()
+        .take(16)
+        .map(|(c, p)| c.guidance(*p))
+        .collect();
+    let pred = sg.predict(&guidance[..1])?;
+    let mut j = 0;
+    let mut ca = repeat(seconds, 10, || {
+        let (c, p) = &clouds[j % clouds.len()];
+        j += 1;
+        let mut c2 = c.clone();
+        c2.add_predicted(*p, &pred[0]);
+        std::hint::black_box(c2.guidance(*p));
+        Ok(())
+    })?;
+    let flops = sg.net().flops_per_prediction();
+    let mut throughput = Vec::new();
+    let models: [(&'static str, &dyn WorldModel, bool); 3] = [
+        ("Structure Generator", sg, true),
+        ("Nearest Neighbor", &NearestNeighbor, false),
+        ("Guidance only", &GuidanceOnly, false),
+    ];
+    for (name, model, is_sg) in models {
+        for batch in [1usize, 16] {
+            let mut t = repeat(seconds, 2, || {
+                model.predict(&guidance[..batch])?;
+                Ok(())
+            })?;
+            let per_s = batch as f64 / at(&mut t, 0.5);
+            throughput.push(Throughput {
+                model: name,
+                batch,
+                predictions_per_s: per_s,
+                gflops: is_sg.then(|| per_s * flops / 1e9),
+            });
+        }
+    }
+    Ok(Report {
+        threads: rayon::current_num_threads(),
+        matmul_peak_gflops: peak,
+        sg_gflop_per_prediction: flops / 1e9,
+        reprojection_history_views: history,
+        reprojection_points: points,
+        reprojection_ms_median: 1e3 * at(&mut rp, 0.5),
+        reprojection_ms_p90: 1e3 * at(&mut rp, 0.9),
+        clone_and_add_predicted_ms_median: 1e3 * at(&mut ca, 0.5),
+        throughput,
+    })
+}

@@ -1,0 +1,75 @@
+//! Best-of-k mIOU of Structure Generator prior samples at step 1: how much real alternatives
+//! the noise carries (`worldmodel diversity`, `reproduce worldmodel`).
+
+use anyhow::Result;
+use serde::Serialize;
+use worldmodel::eval::{best_of_k, Sequence};
+use worldmodel::StructureGenerator;
+
+use super::World;
+use crate::markdown::{Align, Table};
+use crate::progress::bar;
+use crate::report::pct_or_dash;
+
+/// Best-of-k results.
+#[derive(Debug, Clone, Serialize)]
+pub struct Diversity {
+    /// Where the paths came from.
+    pub paths: String,
+    /// Ground-truth context viewpoints.
+    pub context: usize,
+    /// Sequences evaluated.
+    pub sequences: usize,
+    /// Seed of the samples.
+    pub seed: u64,
+    /// mIOU (void excluded) of the prior mean.
+    pub prior_mean: Option<f64>,
+    /// (k, best-of-k mIOU).
+    pub best_of: Vec<(usize, Option<f64>)>,
+}
+
+/// Measures best-of-k on `seqs`.
+pub fn measure(
+    world: &World,
+    sg: &StructureGenerator,
+    seqs: &[Sequence],
+    label: &str,
+    context: usize,
+    ks: &[usize],
+    seed: u64,
+) -> Result<Diversity> {
+    if ks.is_empty() || ks.contains(&0) {
+        anyhow::bail!("--samples needs positive values of k, e.g. 1,4,8");
+    }
+    if context == 0 {
+        anyhow::bail!("--context must be at least 1");
+    }
+    let n = seqs.iter().filter(|s| s.nodes.len() > context).count();
+    let pb = bar(n, "best-of-k");
+    let (best_of, prior_mean) =
+        best_of_k(sg, &world.eval_world(), seqs, context, ks, seed, &|d| {
+            pb.inc(d as u64)
+        })?;
+    pb.finish_and_clear();
+    Ok(Diversity {
+        paths: label.to_string(),
+        context,
+        sequences: n,
+        seed,
+        prior_mean,
+        best_of,
+    })
+}
+
+/// The Markdown table of a measurement.
+pub fn markdown(d: &Diversity) -> String {
+    let mut t = Table::new(&["k", "best-of-k mIOU"], &[Align::Right, Align::Right]);
+    for (k, v) in &d.best_of {
+        t.row(&[k.to_string(), pct_or_dash(*v)]);
+    }
+    t.row(&["prior mean".to_string(), pct_or_dash(d.prior_mean)]);
+    format!(
+        "Best-of-k step-1 mIOU (void excluded) of Structure Generator prior samples on {}, context {}, {} sequences, seed {}:\n\n{t}",
+        d.paths, d.context, d.sequences, d.seed
+    )
+}

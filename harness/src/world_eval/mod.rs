@@ -1,0 +1,304 @@
+//! The world model seen from the harness: the world it is evaluated in (every scan's graph
+//! and ground truth), the models that can be evaluated with the paper's Table 1 numbers
+//! beside them, their evaluation at several context lengths, and the tables of the results
+//! — for `vln-bench worldmodel …`, `dream`, `reproduce worldmodel` and `train
+//! structure-gen`.
+
+pub mod bench;
+pub mod bounds;
+pub mod diversity;
+pub mod dream;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+use r2r::categories::Categories;
+use r2r::observation::annotations::Annotations;
+use r2r::observation::pano::SemanticPano;
+use r2r::observation::store::{GroundTruth, ObsSettings};
+use r2r::{DataDir, NavGraph, Split};
+use serde::Serialize;
+use worldmodel::eval::{evaluate, EvalWorld, Row, Sequence};
+use worldmodel::miou::Confusion;
+use worldmodel::{GuidanceOnly, NearestNeighbor, Stage, StructureGenerator, WorldModel};
+
+use crate::markdown::Table;
+use crate::progress::bar;
+use crate::report::pct_or_dash;
+
+/// Where the shipped Structure Generator lives, relative to the repository root.
+pub const DEFAULT_CHECKPOINT: &str = "models/structure_gen.safetensors";
+
+/// The world models the harness can evaluate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ModelChoice {
+    /// Guidance only: unguided pixels stay void
+    Guidance,
+    /// Nearest-neighbour fill of the guidance holes
+    Nn,
+    /// Structure Generator, recurrent-stage weights (the shipped model)
+    Sg,
+    /// Structure Generator, weights after teacher forcing only
+    SgTf,
+}
+
+impl ModelChoice {
+    /// The four rows of the paper's Table 1, in its order.
+    pub const ALL: [ModelChoice; 4] = [
+        ModelChoice::Guidance,
+        ModelChoice::Nn,
+        ModelChoice::SgTf,
+        ModelChoice::Sg,
+    ];
+
+    /// The name used in tables and JSON.
+    pub fn display(self) -> &'static str {
+        match self {
+            ModelChoice::Guidance => "Guidance only",
+            ModelChoice::Nn => "Nearest Neighbor",
+            ModelChoice::SgTf => "Structure Generator (teacher forcing)",
+            ModelChoice::Sg => "Structure Generator (recurrent)",
+        }
+    }
+
+    /// The paper's Table 1 numbers (1 step, 1–6 steps) for context 1, 2, 3 on a split.
+    pub fn paper(self, split: &str) -> Option<[(f64, f64); 3]> {
+        let unseen = split == "val_unseen";
+        match (self, unseen) {
+            (ModelChoice::Nn, true) => Some([(59.1, 30.6), (56.5, 33.8), (56.1, 37.7)]),
+            (ModelChoice::SgTf, true) => Some([(78.3, 50.8), (77.4, 55.5), (77.3, 60.4)]),
+            (ModelChoice::Sg, true) => Some([(77.5, 50.9), (76.6, 55.7), (76.8, 60.8)]),
+            (ModelChoice::Nn, false) => Some([(59.5, 32.0), (57.4, 35.2), (57.4, 38.7)]),
+            (ModelChoice::SgTf, false) => Some([(84.9, 59.2), (85.4, 64.6), (85.1, 68.5)]),
+            (ModelChoice::Sg, false) => Some([(84.7, 65.9), (85.1, 70.2), (84.6, 72.7)]),
+            (ModelChoice::Guidance, _) => None,
+        }
+    }
+
+    /// The paper's (1 step, 1–6 steps) for a table row: its model's name and context.
+    pub fn paper_for_row(row: &Row, split: &str) -> Option<(f64, f64)> {
+        ModelChoice::ALL
+            .iter()
+            .find(|m| m.display() == row.model)
+            .and_then(|m| m.paper(split))
+            .and_then(|p| p.get(row.context.wrapping_sub(1)).copied())
+    }
+
+    /// Loads the model (the Structure Generator from `checkpoint`, which must exist).
+    pub fn load(self, checkpoint: &Path) -> Result<Box<dyn WorldModel + Send>> {
+        Ok(match self {
+            ModelChoice::Guidance => Box::new(GuidanceOnly),
+            ModelChoice::Nn => Box::new(NearestNeighbor),
+            ModelChoice::Sg => Box::new(load_stage(checkpoint, Stage::Recurrent)?),
+            ModelChoice::SgTf => Box::new(load_stage(checkpoint, Stage::TeacherForcing)?),
+        })
+    }
+}
+
+/// One stage of a Structure Generator checkpoint, which must exist.
+pub fn load_stage(checkpoint: &Path, stage: Stage) -> Result<StructureGenerator> {
+    Ok(StructureGenerator::load_stage(
+        &checkpoint_path(checkpoint)?,
+        stage,
+    )?)
+}
+
+/// Every scan's graph and ground truth.
+pub struct World {
+    data: DataDir,
+    annotations: Annotations,
+    gt: GroundTruth,
+}
+
+impl World {
+    /// Loads the annotations and paints the ground truth (default settings).
+    pub fn load(data: &DataDir) -> Result<Self> {
+        let categories = Categories::load(data)?;
+        let annotations = Annotations::load(data, &categories)?;
+        let gt = GroundTruth::from_annotations(&annotations, ObsSettings::default());
+        Ok(World {
+            data: data.clone(),
+            annotations,
+            gt,
+        })
+    }
+
+    /// The data directory.
+    pub fn data(&self) -> &DataDir {
+        &self.data
+    }
+
+    /// The sequences of `split` (its gold paths) or of `paths` (any R2R-format file), and
+    /// a label for them.
+    pub fn sequences(
+        &self,
+        split: Option<Split>,
+        paths: Option<&Path>,
+    ) -> Result<(Vec<Sequence>, String)> {
+        if let Some(file) = paths {
+            return Ok((
+                worldmodel::eval::read_paths(file, self.graphs())?,
+                file.display().to_string(),
+            ));
+        }
+        let Some(split) = split else {
+            anyhow::bail!("give --split or --paths");
+        };
+        if !split.has_gold() {
+            anyhow::bail!(
+                "the test split has no gold paths to roll out along; use --paths with a file of paths (e.g. from `vln-bench worldmodel walks --split test`)"
+            );
+        }
+        let dataset = r2r::Dataset::load(&self.data, split)?;
+        Ok((
+            worldmodel::eval::split_sequences(&dataset, self.graphs())?,
+            split.name().to_string(),
+        ))
+    }
+
+    /// The navigation graphs.
+    pub fn graphs(&self) -> &BTreeMap<String, NavGraph> {
+        self.annotations.graphs()
+    }
+
+    /// The graphs of the scans of `split`.
+    pub fn split_graphs(&self, split: Split) -> Result<Vec<&NavGraph>> {
+        let scans = r2r::Dataset::load(&self.data, split)?.scans();
+        Ok(scans.iter().filter_map(|s| self.graphs().get(s)).collect())
+    }
+
+    /// The ground truth.
+    pub fn gt(&self) -> &GroundTruth {
+        &self.gt
+    }
+
+    /// The view the evaluation reads.
+    pub fn eval_world(&self) -> EvalWorld<'_> {
+        EvalWorld {
+            graphs: self.graphs(),
+            gt: &self.gt,
+        }
+    }
+}
+
+/// The JSON of `worldmodel eval --json` (and of the reproduction files).
+#[derive(Serialize)]
+pub struct Rows<'a> {
+    /// One row per model and context.
+    pub rows: &'a [Row],
+}
+
+/// Evaluates one model at each context length, with a progress bar.
+pub fn evaluate_rows(
+    world: &World,
+    model: &dyn WorldModel,
+    choice: ModelChoice,
+    seqs: &[Sequence],
+    contexts: &[usize],
+) -> Result<Vec<Row>> {
+    let ew = world.eval_world();
+    let mut rows = Vec::new();
+    for &k in contexts {
+        let n = seqs.iter().filter(|s| s.nodes.len() > k).count();
+        let pb = bar(n, &format!("{} context {k}", choice.display()));
+        let e = evaluate(model, &ew, seqs, k, &|d| pb.inc(d as u64))?;
+        pb.finish_and_clear();
+        rows.push(e.row(choice.display()));
+    }
+    Ok(rows)
+}
+
+/// The mIOU (void excluded) of a predicted panorama against the ground truth.
+pub fn miou_against(gt: &SemanticPano, pred: &SemanticPano) -> Option<f64> {
+    let mut c = Confusion::new();
+    c.add_all(&gt.class, &pred.class);
+    c.miou(false)
+}
+
+/// A checkpoint path that exists, or a one-line error naming it.
+pub fn checkpoint_path(path: &Path) -> Result<PathBuf> {
+    if !path.is_file() {
+        anyhow::bail!(
+            "checkpoint {} not found (train one with `vln-bench train structure-gen`, or pass --checkpoint)",
+            path.display()
+        );
+    }
+    Ok(path.to_path_buf())
+}
+
+/// Checks `--context 1,2,3`.
+pub fn parse_contexts(list: &[usize]) -> Result<Vec<usize>> {
+    if list.is_empty() || list.contains(&0) {
+        anyhow::bail!("--context needs positive numbers of ground-truth viewpoints, e.g. 1,2,3");
+    }
+    Ok(list.to_vec())
+}
+
+/// The Markdown table of rows, with the paper's numbers beside when `split` is given.
+pub fn markdown_table(rows: &[Row], split: Option<&str>) -> String {
+    let mut header = vec![
+        "Model",
+        "Context",
+        "1 step",
+        "1–6 steps",
+        "1 step (void incl.)",
+        "1–6 steps (void incl.)",
+    ];
+    if split.is_some() {
+        header.extend(["Paper 1 step", "Paper 1–6 steps"]);
+    }
+    header.push("Sequences");
+    let mut t = Table::labelled(&header);
+    for r in rows {
+        let mut cells = row_cells(r, pct_or_dash);
+        if let Some(split) = split {
+            match ModelChoice::paper_for_row(r, split) {
+                Some((a, b)) => cells.extend([format!("{a:.1}"), format!("{b:.1}")]),
+                None => cells.extend(["—".to_string(), "—".to_string()]),
+            }
+        }
+        cells.push(r.sequences.to_string());
+        t.row(&cells);
+    }
+    t.finish()
+}
+
+/// A row's model, context and its four mIOUs (1 step, 1–6 steps, each void excluded and
+/// included) written by `number`: the first cells of Table 1 as Markdown and as CSV.
+pub fn row_cells(r: &Row, number: impl Fn(Option<f64>) -> String) -> Vec<String> {
+    vec![
+        r.model.clone(),
+        r.context.to_string(),
+        number(r.step1),
+        number(r.steps1to6),
+        number(r.step1_void),
+        number(r.steps1to6_void),
+    ]
+}
+
+/// A header of `label` columns then `step 1` … `step n`.
+pub fn step_header(label: &[&str], steps: usize) -> Vec<String> {
+    label
+        .iter()
+        .map(|s| s.to_string())
+        .chain((1..=steps).map(|k| format!("step {k}")))
+        .collect()
+}
+
+/// The per-step mIOU (void excluded) of each row as a Markdown table.
+pub fn per_step_table(rows: &[Row]) -> String {
+    let steps = rows.iter().map(|r| r.per_step.len()).max().unwrap_or(0);
+    let mut t = Table::labelled(&step_header(&["Model", "Context"], steps));
+    for r in rows {
+        let mut cells = vec![r.model.clone(), r.context.to_string()];
+        cells.extend((0..steps).map(|k| {
+            r.per_step
+                .get(k)
+                .map(|p| format!("{} ({})", pct_or_dash(p.miou), p.sequences))
+                .unwrap_or_default()
+        }));
+        t.row(&cells);
+    }
+    t.finish()
+}
