@@ -230,7 +230,7 @@ fn environment_split(data: &DataDir, scans: &[String]) -> Result<Split> {
     struct ScanOf {
         scan: String,
     }
-    let train: Vec<ScanOf> = data.read_json(&data.split_file(Split::Train))?;
+    let train: Vec<ScanOf> = data.read_json(&data.split_file(Split::Train.name()))?;
     let seen: HashSet<&str> = train.iter().map(|p| p.scan.as_str()).collect();
     Ok(if scans.iter().all(|s| seen.contains(s.as_str())) {
         Split::ValSeen

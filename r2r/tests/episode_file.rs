@@ -64,7 +64,7 @@ fn a_copy_of_a_split_loads_as_its_episodes() {
         (Split::ValUnseen, Split::ValUnseen),
     ] {
         let builtin = Dataset::load(&w.data, split).unwrap();
-        let bytes = std::fs::read(w.data.split_file(split)).unwrap();
+        let bytes = std::fs::read(w.data.split_file(split.name())).unwrap();
         let copy = w.dir.join(format!("copy_of_{split}.json"));
         std::fs::write(&copy, &bytes).unwrap();
         let (dataset, graphs) = load_episode_file(&w.data, &copy).unwrap();
