@@ -1,5 +1,5 @@
-//! End-to-end tests of `vln-bench obs stats`: the object map of the real data meets the
-//! acceptance thresholds, the output formats, and failures.
+//! End-to-end tests of `vln-bench obs`: the object map and the observation layers of the
+//! real data meet the acceptance thresholds, the output formats, renders, and failures.
 
 mod common;
 
@@ -81,6 +81,38 @@ fn json_keys_come_in_order_and_meet_the_acceptance_thresholds() {
     let hit = number(&v, "bbox_hit_rate");
     assert!(hit >= 0.56, "bbox hit rate {hit}");
     assert_eq!(v["triangulation"], "robust");
+    // The language and detection layers.
+    assert_eq!(v["views_with_caption"], 36 * 10_567);
+    let vocab = number(&v, "caption_vocabulary");
+    assert!((300.0..=512.0).contains(&vocab), "{vocab} caption words");
+    let kept = number(&v, "detections_kept_per_viewpoint");
+    assert!(
+        kept > 5.0 && kept < number(&v, "detections_per_viewpoint"),
+        "{kept}"
+    );
+    let mapped = number(&v, "mapped_class_coverage");
+    assert!(mapped > 0.5 && mapped <= 1.0, "{mapped}");
+    let (before, after) = (
+        number(&v, "non_void_share_before"),
+        number(&v, "non_void_share_after"),
+    );
+    assert!(after > before && before > 0.0, "{before} -> {after}");
+    let table = v["depth_errors"].as_array().expect("a depth error table");
+    let chair = table
+        .iter()
+        .find(|r| r["class"] == "chair")
+        .expect("chairs");
+    assert_eq!(chair["floor"], true);
+    assert!(number(chair, "median_m") <= 0.5, "{chair}");
+    let c = &v["convention"];
+    assert!(
+        number(c, "as_written") >= 5.0 * number(c, "mirrored"),
+        "{c}"
+    );
+    assert!(
+        number(c, "as_written") >= 5.0 * number(c, "heading_shifted"),
+        "{c}"
+    );
 }
 
 #[test]
@@ -116,6 +148,9 @@ fn summary_is_readable_and_timing_goes_to_stderr() {
         "7515 triangulated",
         "median residual",
         "box hits",
+        "language: 380412 of 380412 views have a caption",
+        "| chair | 3 | yes |",
+        "non-void without detections",
     ] {
         assert!(text.contains(needle), "{needle:?} missing from:\n{text}");
     }
@@ -167,6 +202,7 @@ fn the_default_layers_have_the_largest_grounding_gap_on_val_unseen() {
         "grounding",
         "--split",
         "val_unseen",
+        "--settings",
         "--json",
     ]);
     assert!(
@@ -187,6 +223,48 @@ fn the_default_layers_have_the_largest_grounding_gap_on_val_unseen() {
         assert!(number(r, "gold") > number(r, "random") + 0.05, "{r}");
         assert!(number(r, "instructions") > 2000.0);
     }
+}
+
+#[test]
+fn captions_pick_the_gold_next_step_and_all_layers_together_no_worse() {
+    let data = real_data();
+    let out = run(&[
+        "--data-dir",
+        data.to_str().unwrap(),
+        "obs",
+        "grounding",
+        "--split",
+        "val_unseen",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_str(&stdout(&out)).unwrap();
+    let rows = v["layers"].as_array().expect("{\"layers\": [...]}");
+    let names: Vec<&str> = rows.iter().map(|r| r["layer"].as_str().unwrap()).collect();
+    assert_eq!(names, ["structure", "language", "detections", "all"]);
+    for r in rows {
+        let mut keys: Vec<&str> = r.as_object().unwrap().keys().map(String::as_str).collect();
+        keys.sort_unstable();
+        assert_eq!(
+            keys,
+            ["chance", "gold", "layer", "next_step_pick", "random"]
+        );
+        assert!(number(r, "gold") > number(r, "random"), "{r}");
+        // Every row scores the same steps.
+        assert_eq!(r["chance"], rows[0]["chance"]);
+    }
+    let row = |name: &str| rows.iter().find(|r| r["layer"] == name).unwrap();
+    let (language, all) = (row("language"), row("all"));
+    let lift = number(language, "next_step_pick") - number(language, "chance");
+    assert!(lift >= 0.04, "language picks {lift} above chance");
+    assert!(
+        number(all, "next_step_pick") >= number(language, "next_step_pick") - 0.005,
+        "{all} vs {language}"
+    );
 }
 
 #[test]
@@ -268,6 +346,12 @@ fn render_draws_a_viewpoint_and_a_path_and_names_bad_ids() {
     assert!(stdout(&out).contains("3 panoramas"));
     let (a, b) = (std::fs::read(&one).unwrap(), std::fs::read(&strip).unwrap());
     assert!(a.starts_with(b"\x89PNG") && b.starts_with(b"\x89PNG"));
+    // Twelve caption lines, one per horizon heading, under each panorama of the strip.
+    let one_img = image_size(&a);
+    let strip_img = image_size(&b);
+    assert_eq!(one_img.0, 512 + 16);
+    assert!(one_img.1 >= 16 + 512 + 12 * 10, "{one_img:?}");
+    assert!(strip_img.1 >= 3 * (256 + 12 * 10), "{strip_img:?}");
     let bad = run(&[
         "--data-dir",
         d,
@@ -310,4 +394,10 @@ fn render_draws_a_viewpoint_and_a_path_and_names_bad_ids() {
         "far:-1",
     ]);
     assert!(assert_one_line_error(&bad).contains("unknown layer setting"));
+}
+
+/// Width and height of a PNG, from its header.
+fn image_size(png: &[u8]) -> (u32, u32) {
+    let be = |b: &[u8]| u32::from_be_bytes([b[0], b[1], b[2], b[3]]);
+    (be(&png[16..20]), be(&png[20..24]))
 }

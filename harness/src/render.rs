@@ -1,5 +1,6 @@
 //! Pictures of semantic panoramas: the classes in the mpcat40 palette, the depth below, a
-//! legend of the classes present and heading ticks, one panorama or a strip along a path.
+//! legend of the classes present and heading ticks, one panorama or a strip along a path;
+//! optionally each horizon view's caption under the depth, one line per heading.
 
 use font8x8::{UnicodeFonts, BASIC_FONTS};
 use image::{Rgb, RgbImage};
@@ -27,6 +28,19 @@ pub struct Row<'a> {
 /// Draws the rows one under another (classes, then depth), with heading ticks over each
 /// and one legend of all the classes present at the bottom.
 pub fn render(rows: &[Row<'_>], categories: &Categories) -> RgbImage {
+    render_with_captions(rows, &[], categories)
+}
+
+/// Lines of text under each panorama's depth image.
+const CAPTION_LINE_H: u32 = 10;
+
+/// Like [`render`], with lines of text under each row's depth image (`captions[i]` for row
+/// `i`; rows without an entry get none).
+pub fn render_with_captions(
+    rows: &[Row<'_>],
+    captions: &[Vec<String>],
+    categories: &Categories,
+) -> RgbImage {
     let w = rows.iter().map(|r| r.pano.size.width).max().unwrap_or(0) as u32;
     let h = rows.iter().map(|r| r.pano.size.height).max().unwrap_or(0) as u32;
     let mut counts = [0usize; NUM_CLASSES];
@@ -41,17 +55,26 @@ pub fn render(rows: &[Row<'_>], categories: &Categories) -> RgbImage {
     let legend_cols = ((w + MARGIN) / 170).max(1);
     let legend_rows = (present.len() as u32 + 1).div_ceil(legend_cols);
     let row_h = LABEL_H + TICKS_H + 2 * h + 4;
+    let lines = |i: usize| captions.get(i).map_or(0, Vec::len) as u32;
+    let caption_h: u32 = (0..rows.len()).map(|i| lines(i) * CAPTION_LINE_H).sum();
     let width = w + 2 * MARGIN;
-    let height = MARGIN + rows.len() as u32 * (row_h + MARGIN) + legend_rows * 14 + MARGIN;
+    let height =
+        MARGIN + rows.len() as u32 * (row_h + MARGIN) + caption_h + legend_rows * 14 + MARGIN;
     let mut img = RgbImage::from_pixel(width, height.max(1), BG);
     let mut y = MARGIN;
-    for r in rows {
+    for (i, r) in rows.iter().enumerate() {
         text(&mut img, MARGIN, y, &r.caption, INK);
         y += LABEL_H;
         ticks(&mut img, MARGIN, y, w);
         y += TICKS_H;
         draw_pano(&mut img, MARGIN, y, r.pano, categories);
-        y += 2 * h + 4 + MARGIN;
+        y += 2 * h + 4;
+        for line in captions.get(i).map(Vec::as_slice).unwrap_or(&[]) {
+            y += 2;
+            text(&mut img, MARGIN, y, line, INK);
+            y += CAPTION_LINE_H - 2;
+        }
+        y += MARGIN;
     }
     let total: usize = counts[1..].iter().sum::<usize>().max(1);
     let mut entries: Vec<(Rgb<u8>, String)> = present
@@ -76,6 +99,22 @@ pub fn render(rows: &[Row<'_>], categories: &Categories) -> RgbImage {
         text(&mut img, x0 + 14, y0 + 1, label, INK);
     }
     img
+}
+
+/// One line per heading of the horizon views (12..24): the heading in degrees and the view's
+/// caption, cut to `max_chars`.
+pub fn horizon_lines<'c>(caption: impl Fn(usize) -> &'c str, max_chars: usize) -> Vec<String> {
+    (12..24)
+        .map(|ix| {
+            let line = format!("{:>3} deg  {}", (ix % 12) * 30, caption(ix));
+            line.chars().take(max_chars).collect()
+        })
+        .collect()
+}
+
+/// How many 8-pixel characters fit beside the margins of a `width`-pixel panorama.
+pub fn chars_for(width: usize) -> usize {
+    (width / 8).max(8)
 }
 
 fn draw_pano(img: &mut RgbImage, x0: u32, y0: u32, pano: &SemanticPano, cats: &Categories) {

@@ -1,7 +1,7 @@
 //! Where the data lives and how its files are named.
 //!
 //! The layout is that of `../shared/data` (see its README): `connectivity/`, `R2R/`,
-//! `REVERIE/BBox/`, `matterport/`. A data directory is chosen by `--data-dir`, else
+//! `REVERIE/BBox/`, `LangNav/`, `matterport/`. A data directory is chosen by `--data-dir`, else
 //! `$VLN_BENCH_DATA`, else `./data`.
 
 use std::path::{Path, PathBuf};
@@ -83,6 +83,14 @@ impl DataDir {
             .join("REVERIE")
             .join("BBox")
             .join(format!("{scan}_{viewpoint}.json"))
+    }
+
+    /// LangNav's captions and detections of every view of every viewpoint of `scan`.
+    pub fn langnav_file(&self, scan: &str) -> PathBuf {
+        self.root
+            .join("LangNav")
+            .join("r2r_blip_DETR_vis2text")
+            .join(format!("{scan}.json"))
     }
 
     /// Raw Matterport category name -> mpcat40.

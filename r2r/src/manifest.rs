@@ -96,7 +96,7 @@ pub struct Upstream {
 }
 
 /// Where each part of the data comes from (see `../shared/data/README.md`).
-pub const UPSTREAMS: [Upstream; 5] = [
+pub const UPSTREAMS: [Upstream; 7] = [
     Upstream {
         local: "connectivity/",
         repository: "peteanderson80/Matterport3DSimulator",
@@ -114,6 +114,18 @@ pub const UPSTREAMS: [Upstream; 5] = [
         repository: "YuankaiQi/REVERIE",
         commit: "0fe0955705c4c998729c33f59b1a4e965ab86e27",
         remote: "tasks/REVERIE/data/BBox/",
+    },
+    Upstream {
+        local: "LangNav/r2r_blip_DETR_vis2text/",
+        repository: "pbw-Berwin/LangNav",
+        commit: "f2536e620a05cfba33083b16bc6140eed7213731",
+        remote: "img_features/r2r_blip_DETR_vis2text/",
+    },
+    Upstream {
+        local: "LangNav/LICENSE",
+        repository: "pbw-Berwin/LangNav",
+        commit: "f2536e620a05cfba33083b16bc6140eed7213731",
+        remote: "LICENSE",
     },
     Upstream {
         local: "matterport/region_classification/",
@@ -214,7 +226,21 @@ mod tests {
     #[test]
     fn pinned_manifest_parses_and_every_file_has_an_upstream() {
         let entries = parse_manifest(PINNED_MANIFEST).unwrap();
-        assert_eq!(entries.len(), 10668);
+        // 10,668 files before LangNav's 90 caption files and its licence.
+        assert_eq!(entries.len(), 10_759);
+        let langnav = entries
+            .iter()
+            .filter(|e| e.path.starts_with("LangNav/r2r_blip_DETR_vis2text/"))
+            .count();
+        assert_eq!(langnav, 90);
+        assert_eq!(
+            upstream_url("LangNav/r2r_blip_DETR_vis2text/17DRP5sb8fy.json").unwrap(),
+            "https://raw.githubusercontent.com/pbw-Berwin/LangNav/f2536e620a05cfba33083b16bc6140eed7213731/img_features/r2r_blip_DETR_vis2text/17DRP5sb8fy.json"
+        );
+        assert_eq!(
+            upstream_url("LangNav/LICENSE").unwrap(),
+            "https://raw.githubusercontent.com/pbw-Berwin/LangNav/f2536e620a05cfba33083b16bc6140eed7213731/LICENSE"
+        );
         for e in &entries {
             assert!(upstream_url(&e.path).is_some(), "{}", e.path);
         }

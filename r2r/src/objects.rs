@@ -663,7 +663,7 @@ fn half_extent(rays: &[Ray], c: &Vector3<f64>) -> Vector3<f64> {
 }
 
 /// The `q` quantile (linear interpolation between order statistics); sorts `values`.
-fn quantile(values: &mut [f64], q: f64) -> Option<f64> {
+pub(crate) fn quantile(values: &mut [f64], q: f64) -> Option<f64> {
     values.sort_by(f64::total_cmp);
     let last = values.len().checked_sub(1)?;
     let pos = q.clamp(0.0, 1.0) * last as f64;

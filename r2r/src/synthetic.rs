@@ -5,7 +5,11 @@
 //! positions; their REVERIE boxes are the projections of the cubes into the 36 views with
 //! the simulator's camera conventions, for every viewpoint within 3 m. The R2R splits hold
 //! shortest paths with template instructions naming the objects passed (train and val_seen
-//! on `synthA`, val_unseen on `synthB`, test with start viewpoints only).
+//! on `synthA`, val_unseen on `synthB`, test with start viewpoints only). LangNav's file of
+//! each scan captions every view by the names of the cubes whose centres it sees ("a room
+//! with a chair and a bed", "an empty room") and lists the boxes of the cubes with a COCO
+//! class within 4.5 m as confident detections (so some lie beyond the annotation radius),
+//! plus one unconfident false `tv` per viewpoint.
 
 use std::io;
 use std::path::Path;
@@ -100,6 +104,21 @@ const MPCAT40: [&str; 42] = [
     "unlabeled",
 ];
 
+/// Where LangNav's files go.
+const LANGNAV: &str = "LangNav/r2r_blip_DETR_vis2text";
+
+/// The COCO class DETR would give a raw name of the synthetic world, where it has one.
+const COCO_NAMES: [(&str, &str); 5] = [
+    ("chair", "chair"),
+    ("dining table", "dining table"),
+    ("sofa", "couch"),
+    ("bed", "bed"),
+    ("plant", "potted plant"),
+];
+
+/// Captions see this far.
+const CAPTION_RADIUS: f64 = 4.5;
+
 /// The annotation radius of REVERIE's boxes.
 const BOX_RADIUS: f64 = 3.0;
 /// Camera height above the floor.
@@ -108,7 +127,7 @@ const CAMERA_HEIGHT: f64 = 1.5;
 /// Writes the synthetic world into `dir` (created if needed) and returns its description.
 pub fn write(dir: &Path, seed: u64) -> io::Result<SyntheticWorld> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    for sub in ["connectivity", "R2R", "REVERIE/BBox", "matterport"] {
+    for sub in ["connectivity", "R2R", "REVERIE/BBox", LANGNAV, "matterport"] {
         std::fs::create_dir_all(dir.join(sub))?;
     }
     let scans = vec!["synthA".to_string(), "synthB".to_string()];
@@ -124,14 +143,20 @@ pub fn write(dir: &Path, seed: u64) -> io::Result<SyntheticWorld> {
         )?;
         let graph = NavGraph::from_raw(scan, &raw).map_err(io::Error::other)?;
         let objs = place_objects(&mut rng, layout);
+        let mut langnav = serde_json::Map::new();
         for node in 0..graph.len() as u32 {
             let boxes = boxes_seen_from(graph.position(node), &objs);
             let vp = graph.id(node).to_string();
             write_json(
                 &dir.join("REVERIE/BBox").join(format!("{scan}_{vp}.json")),
-                &json!({ vp: boxes }),
+                &json!({ vp.clone(): boxes }),
             )?;
+            langnav.insert(vp, langnav_views(graph.position(node), &objs));
         }
+        write_json(
+            &dir.join(LANGNAV).join(format!("{scan}.json")),
+            &Value::Object(langnav),
+        )?;
         objects.push(objs);
         graphs.push(graph);
     }
@@ -316,6 +341,61 @@ fn boxes_seen_from(eye: [f64; 3], objects: &[SyntheticObject]) -> Value {
     Value::Object(out)
 }
 
+/// LangNav's 36 views of a viewpoint: captions naming the cubes whose centres each view
+/// sees (nearest first), and detections of those with a COCO class.
+fn langnav_views(eye: [f64; 3], objects: &[SyntheticObject]) -> Value {
+    let eye = Vector3::from(eye);
+    let mut views = serde_json::Map::new();
+    for ix in 0..NUM_VIEWS {
+        let cam = Camera::of_view(ix);
+        let mut seen: Vec<(f64, &SyntheticObject)> = objects
+            .iter()
+            .filter_map(|o| {
+                let c = Vector3::from(o.centre) - eye;
+                let (u, v) = cam.project(&c)?;
+                let on_image = (0.0..VIEW_WIDTH).contains(&u) && (0.0..VIEW_HEIGHT).contains(&v);
+                (on_image && c.norm() <= CAPTION_RADIUS).then_some((c.norm(), o))
+            })
+            .collect();
+        seen.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let names: Vec<&str> = seen.iter().map(|(_, o)| o.name).take(2).collect();
+        let caption = match names.as_slice() {
+            [] => "an empty room with a white wall".to_string(),
+            [a] => format!("a room with a {a}"),
+            [a, b, ..] => format!("a room with a {a} and a {b}"),
+        };
+        let mut dets = Vec::new();
+        for (d, o) in &seen {
+            let Some(&(_, coco)) = COCO_NAMES.iter().find(|(n, _)| *n == o.name) else {
+                continue;
+            };
+            if let Some([x, y, w, h]) =
+                cube_box(&cam, &(Vector3::from(o.centre) - eye), o.half_size)
+            {
+                dets.push(json!({
+                    "obj_class": coco,
+                    "coordinates": format!("{x} {y} {} {}", x + w, y + h),
+                    "confidence": format!("{:.2}", 0.95 - 0.1 * d),
+                    "caption": format!("a {}", o.name),
+                }));
+            }
+        }
+        if ix == 13 {
+            dets.push(json!({
+                "obj_class": "tv",
+                "coordinates": "100 100 200 180",
+                "confidence": "0.35",
+                "caption": "a television",
+            }));
+        }
+        views.insert(
+            ix.to_string(),
+            json!({"global_cap": caption, "dense_cap": dets}),
+        );
+    }
+    Value::Object(views)
+}
+
 fn cube_box(cam: &Camera, centre: &Vector3<f64>, half: f64) -> Option<[i64; 4]> {
     let mut lo = [f64::INFINITY; 2];
     let mut hi = [f64::NEG_INFINITY; 2];
@@ -436,7 +516,7 @@ fn write_json(path: &Path, v: &Value) -> io::Result<()> {
 /// Writes `MANIFEST.sha256` over every file written so far.
 fn write_own_manifest(dir: &Path) -> io::Result<()> {
     let mut entries = Vec::new();
-    for sub in ["R2R", "connectivity", "REVERIE/BBox", "matterport"] {
+    for sub in ["R2R", "connectivity", "REVERIE/BBox", LANGNAV, "matterport"] {
         let mut files: Vec<_> = std::fs::read_dir(dir.join(sub))?
             .filter_map(|e| e.ok())
             .filter(|e| e.path().is_file())

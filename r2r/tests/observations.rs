@@ -3,10 +3,12 @@
 use nalgebra::Vector3;
 use r2r::categories::Categories;
 use r2r::connectivity::load_graph;
+use r2r::observation::detections::{DetectionSettings, DETECTED_ID_BASE};
 use r2r::observation::features::{view_features, FEATURE_DIM};
 use r2r::observation::painting::Layers;
 use r2r::observation::pano::PanoSize;
 use r2r::observation::store::{GroundTruth, ObsSettings, Origin};
+use r2r::observation::v2::{self, V2_FEATURE_DIM};
 use r2r::DataDir;
 
 fn world() -> (tempfile::TempDir, r2r::synthetic::SyntheticWorld) {
@@ -15,10 +17,12 @@ fn world() -> (tempfile::TempDir, r2r::synthetic::SyntheticWorld) {
     (tmp, w)
 }
 
+/// The own annotations only, without detections.
 fn own() -> ObsSettings {
     ObsSettings {
         size: PanoSize::DEFAULT,
         layers: Layers::Own,
+        detections: None,
     }
 }
 
@@ -152,4 +156,97 @@ fn the_cache_serves_only_matching_settings_and_data() {
     .unwrap();
     let (again, _) = GroundTruth::load_or_build(&data, &cats, own(), Some(cache.path())).unwrap();
     assert_eq!(again.pano("synthA", 3), built.pano("synthA", 3));
+}
+
+#[test]
+fn detections_densify_the_structure_behind_and_beside_the_annotations() {
+    let (tmp, _) = world();
+    let data = DataDir::open(tmp.path()).unwrap();
+    let cats = Categories::load(&data).unwrap();
+    let before = GroundTruth::build(&data, &cats, own()).unwrap();
+    let with = ObsSettings {
+        detections: Some(DetectionSettings::default()),
+        ..own()
+    };
+    let after = GroundTruth::build(&data, &cats, with).unwrap();
+    let (mut added, mut detected) = (0, 0);
+    for scan in ["synthA", "synthB"] {
+        for n in 0..before.num_viewpoints_of(scan).unwrap() as u32 {
+            let (a, b) = (before.pano(scan, n).unwrap(), after.pano(scan, n).unwrap());
+            for p in 0..a.class.len() {
+                if a.class[p] != 0 {
+                    // Annotations stay where they are, unless a nearer detection covers them.
+                    assert!(b.class[p] != 0 && b.depth[p] <= a.depth[p]);
+                } else if b.class[p] != 0 {
+                    added += 1;
+                }
+                if b.instance[p] >= DETECTED_ID_BASE {
+                    detected += 1;
+                }
+            }
+        }
+    }
+    // Cubes detected beyond the annotation radius are placed by their ground contact.
+    assert!(added > 0 && detected > 0, "{added} {detected}");
+    let r = after.report();
+    assert!(r.placement.contact > 0 && r.placement.matched > 0, "{r:?}");
+    assert!(r.non_void_share > before.report().non_void_share);
+    // The unconfident false tv of every viewpoint is in neither layer.
+    assert_eq!(r.placement.confident, r.placement.detections - 18);
+    assert!(after
+        .detections("synthA", 0)
+        .unwrap()
+        .iter()
+        .all(|d| d.confidence >= 0.5));
+}
+
+#[test]
+fn every_layer_is_in_the_v2_features_and_survives_the_cache() {
+    let (tmp, _) = world();
+    let data = DataDir::open(tmp.path()).unwrap();
+    let cats = Categories::load(&data).unwrap();
+    let cache = tempfile::tempdir().unwrap();
+    let settings = ObsSettings::default();
+    let (built, _) =
+        GroundTruth::load_or_build(&data, &cats, settings, Some(cache.path())).unwrap();
+    let (read, origin) =
+        GroundTruth::load_or_build(&data, &cats, settings, Some(cache.path())).unwrap();
+    assert!(matches!(origin, Origin::Cached(_)), "{origin:?}");
+    assert_eq!(built.vocab().words(), read.vocab().words());
+    assert_eq!(built.vocab().id("chairs"), read.vocab().id("chairs"));
+    assert_eq!(built.report(), read.report());
+    let mut words = 0;
+    for scan in ["synthA", "synthB"] {
+        assert_eq!(built.is_train_scan(scan), read.is_train_scan(scan));
+        for n in 0..built.num_viewpoints_of(scan).unwrap() as u32 {
+            let f = built.features_v2(scan, n).unwrap();
+            assert_eq!(f.len(), V2_FEATURE_DIM);
+            assert_eq!(f, read.features_v2(scan, n).unwrap());
+            assert_eq!(&f[..FEATURE_DIM], built.features(scan, n).unwrap());
+            let obs = built.observation(scan, n).unwrap();
+            assert_eq!(f, v2::features(&obs, built.frusta()));
+            for v in 0..36 {
+                assert_eq!(built.caption(scan, n, v), read.caption(scan, n, v));
+                let bag = built.words(scan, n).unwrap().view(v).to_vec();
+                words += bag.len();
+                let lang = v2::language_view(&f, v);
+                assert_eq!(lang.iter().filter(|&&x| x == 1.0).count(), bag.len());
+            }
+            assert_eq!(built.detections(scan, n), read.detections(scan, n));
+        }
+    }
+    assert!(words > 0);
+    assert!(built.caption("synthA", 0, 36).is_none() && built.caption("nope", 0, 0).is_none());
+    // The train scan's captions decode back to a caption of theirs.
+    let index = built.train_language_index();
+    assert!(!index.is_empty());
+    let words = built.words("synthA", 0).unwrap();
+    let ix = (0..36).find(|&v| !words.view(v).is_empty()).unwrap();
+    let mut probs = vec![0.0; 512];
+    for &w in words.view(ix) {
+        probs[usize::from(w)] = 1.0;
+    }
+    let (caption, similarity) = index.nearest(&probs).unwrap();
+    assert!((similarity - 1.0).abs() < 1e-6, "{caption}");
+    assert_eq!(built.vocab().encode(caption), words.view(ix));
 }

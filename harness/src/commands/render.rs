@@ -1,5 +1,6 @@
-//! `vln-bench render`: a picture of the ground-truth semantic panorama of a viewpoint, or a
-//! strip of them along a path.
+//! `vln-bench render`: a picture of the ground-truth semantic panorama of a viewpoint (the
+//! annotations and the placed detections) with each horizon view's caption under its
+//! heading, or a strip of them along a path.
 
 use std::path::PathBuf;
 
@@ -11,7 +12,7 @@ use r2r::observation::pano::PanoSize;
 use r2r::observation::store::ObsSettings;
 
 use super::Globals;
-use crate::render::{render, Row};
+use crate::render::{chars_for, horizon_lines, render_with_captions, Row};
 
 /// Arguments of `vln-bench render`.
 #[derive(Debug, clap::Args)]
@@ -32,7 +33,8 @@ pub struct RenderArgs {
     #[arg(long, default_value_t = 512)]
     width: usize,
     /// Which annotations to draw: `own`, or `far:<metres>` to add objects seen from visible
-    /// viewpoints within that distance [default: far:4, chosen by `obs grounding`]
+    /// viewpoints within that distance [default: far:4, chosen by `obs grounding
+    /// --settings`]; the placed detections are drawn too
     #[arg(long)]
     layers: Option<String>,
 }
@@ -63,8 +65,18 @@ pub fn run(g: &Globals, args: RenderArgs) -> Result<()> {
             width: args.width,
         },
         layers,
+        ..ObsSettings::default()
     };
-    let panos = Annotations::load(&data, &categories)?.paint(&args.scan, &viewpoints, settings)?;
+    let annotations = Annotations::load(&data, &categories)?;
+    let panos = annotations.paint(&args.scan, &viewpoints, settings)?;
+    let scan = annotations.scan(&args.scan)?;
+    let captions: Vec<Vec<String>> = viewpoints
+        .iter()
+        .map(|v| {
+            let node = scan.graph.node(v).unwrap_or(u32::MAX);
+            horizon_lines(|ix| scan.langnav.caption(node, ix), chars_for(args.width))
+        })
+        .collect();
     let rows: Vec<Row<'_>> = viewpoints
         .iter()
         .zip(&panos)
@@ -73,12 +85,12 @@ pub fn run(g: &Globals, args: RenderArgs) -> Result<()> {
             caption: if viewpoints.len() > 1 {
                 format!("{} step {i}: {v}", args.scan)
             } else {
-                format!("{} {v}  (layers: {layers})", args.scan)
+                format!("{} {v}  (layers: {layers}, detections)", args.scan)
             },
             pano: p,
         })
         .collect();
-    let img = render(&rows, &categories);
+    let img = render_with_captions(&rows, &captions, &categories);
     img.save(&args.out)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     println!(

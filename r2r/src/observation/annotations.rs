@@ -1,10 +1,13 @@
-//! Everything a ground-truth panorama is painted from: every scan's graph, REVERIE boxes and
-//! object map, loaded once.
+//! Everything a ground-truth observation is made from: every scan's graph, REVERIE boxes,
+//! object map and LangNav captions and detections, loaded once, and which scans are the
+//! train scans (the caption vocabulary is built from theirs only).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use rayon::prelude::*;
 
+use super::detections::{place_scan, DetectedObject, DetectionSettings, PlacementCounts};
+use super::langnav::{load_scans, ScanLangNav};
 use super::painting::ScanPainter;
 use super::pano::{Frusta, SemanticPano};
 use super::store::ObsSettings;
@@ -15,6 +18,7 @@ use crate::data_dir::DataDir;
 use crate::error::{Error, Result};
 use crate::navgraph::NavGraph;
 use crate::objects::{build_object_maps_from_boxes, MapOptions, ObjectMap};
+use crate::splits::{Dataset, Split};
 
 /// The annotations of every scan.
 ///
@@ -26,6 +30,8 @@ pub struct Annotations {
     graphs: BTreeMap<String, NavGraph>,
     boxes: Vec<Vec<Vec<ObjectBoxes>>>,
     maps: Vec<ObjectMap>,
+    langnav: Vec<ScanLangNav>,
+    train_scans: BTreeSet<String>,
 }
 
 /// One scan's annotations.
@@ -37,12 +43,38 @@ pub struct ScanAnnotations<'a> {
     pub boxes: &'a [Vec<ObjectBoxes>],
     /// The object map.
     pub map: &'a ObjectMap,
+    /// The captions and detections of each viewpoint.
+    pub langnav: &'a ScanLangNav,
+    /// Whether this is one of the R2R train scans.
+    pub train: bool,
+}
+
+impl ScanAnnotations<'_> {
+    /// The scan's detections placed in 3D and merged, per node.
+    pub fn place_detections(
+        &self,
+        settings: &DetectionSettings,
+    ) -> (Vec<Vec<DetectedObject>>, PlacementCounts) {
+        place_scan(
+            self.graph,
+            self.boxes,
+            self.map,
+            |n| self.langnav.detections(n),
+            settings,
+        )
+    }
 }
 
 impl Annotations {
-    /// Loads the graphs and boxes of every scan and builds their object maps.
+    /// Loads the graphs, boxes, captions and detections of every scan and builds the
+    /// object maps.
     pub fn load(data: &DataDir, categories: &Categories) -> Result<Self> {
         let graphs = load_graphs(data, &read_scans(data)?)?;
+        let langnav = load_scans(data, graphs.values().collect::<Vec<_>>())?;
+        let train_scans = Dataset::load(data, Split::Train)?
+            .scans()
+            .into_iter()
+            .collect();
         let boxes = graphs
             .par_iter()
             .map(|(_, g)| load_scan_boxes(data, g))
@@ -57,6 +89,8 @@ impl Annotations {
             graphs,
             boxes,
             maps,
+            langnav,
+            train_scans,
         })
     }
 
@@ -72,7 +106,14 @@ impl Annotations {
             .into_par_iter()
             .zip(self.boxes.par_iter())
             .zip(self.maps.par_iter())
-            .map(|((graph, boxes), map)| ScanAnnotations { graph, boxes, map })
+            .zip(self.langnav.par_iter())
+            .map(|(((graph, boxes), map), langnav)| ScanAnnotations {
+                graph,
+                boxes,
+                map,
+                langnav,
+                train: self.train_scans.contains(graph.scan()),
+            })
     }
 
     /// One scan's annotations.
@@ -82,8 +123,19 @@ impl Annotations {
             .keys()
             .position(|s| s == scan)
             .ok_or_else(|| Error::UnknownScan(scan.to_string()))?;
-        match (self.graphs.get(scan), self.boxes.get(i), self.maps.get(i)) {
-            (Some(graph), Some(boxes), Some(map)) => Ok(ScanAnnotations { graph, boxes, map }),
+        match (
+            self.graphs.get(scan),
+            self.boxes.get(i),
+            self.maps.get(i),
+            self.langnav.get(i),
+        ) {
+            (Some(graph), Some(boxes), Some(map), Some(langnav)) => Ok(ScanAnnotations {
+                graph,
+                boxes,
+                map,
+                langnav,
+                train: self.train_scans.contains(scan),
+            }),
             _ => Err(Error::UnknownScan(scan.to_string())),
         }
     }
@@ -107,7 +159,11 @@ impl Annotations {
             })
             .collect::<Result<Vec<_>>>()?;
         let frusta = Frusta::new(settings.size);
-        let painter = ScanPainter::new(&frusta, s.graph, s.boxes, s.map);
+        let placed = match settings.detections {
+            Some(d) => s.place_detections(&d).0,
+            None => Vec::new(),
+        };
+        let painter = ScanPainter::new(&frusta, s.graph, s.boxes, s.map).with_detections(&placed);
         Ok(nodes
             .par_iter()
             .map(|&n| painter.paint(n, settings.layers))

@@ -68,22 +68,43 @@ impl Lexicon {
 
     /// The classes `text` mentions, as a bit set (bit c for class c).
     pub fn mentions(&self, text: &str) -> ClassSet {
-        let words = tokens(text);
-        let mut set = ClassSet::default();
+        self.spans(&tokens(text)).map(|(_, _, c)| c).collect()
+    }
+
+    /// For each of `words` (lower-case), the class of the phrase it belongs to, if any:
+    /// the same longest-first phrase matching as [`Lexicon::mentions`].
+    pub fn word_classes(&self, words: &[String]) -> Vec<Option<Class>> {
+        let mut out = vec![None; words.len()];
+        for (start, end, class) in self.spans(words) {
+            for slot in out.iter_mut().take(end).skip(start) {
+                *slot = Some(class);
+            }
+        }
+        out
+    }
+
+    /// The matched phrases of `words`: start, end (exclusive) and class, left to right.
+    fn spans<'w>(
+        &'w self,
+        words: &'w [String],
+    ) -> impl Iterator<Item = (usize, usize, Class)> + 'w {
         let mut i = 0;
-        while i < words.len() {
-            let mut matched = 0;
-            for len in (1..=MAX_PHRASE.min(words.len() - i)).rev() {
-                let phrase = &words[i..i + len];
-                if let Some(c) = self.lookup(phrase) {
-                    set.insert(c);
-                    matched = len;
-                    break;
+        std::iter::from_fn(move || {
+            while i < words.len() {
+                let start = i;
+                let found = (1..=MAX_PHRASE.min(words.len() - i))
+                    .rev()
+                    .find_map(|len| Some((len, self.lookup(words.get(i..i + len)?)?)));
+                match found {
+                    Some((len, class)) => {
+                        i += len;
+                        return Some((start, start + len, class));
+                    }
+                    None => i += 1,
                 }
             }
-            i += matched.max(1);
-        }
-        set
+            None
+        })
     }
 
     fn lookup(&self, phrase: &[String]) -> Option<Class> {
@@ -92,8 +113,7 @@ impl Lexicon {
             return Some(c);
         }
         // Plurals: "chairs", "couches", "stairs" → also try the singular of the last word.
-        let last = phrase.last()?;
-        let head = &phrase[..phrase.len() - 1];
+        let (last, head) = phrase.split_last()?;
         [last.strip_suffix("es"), last.strip_suffix('s')]
             .into_iter()
             .flatten()

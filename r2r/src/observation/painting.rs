@@ -6,6 +6,9 @@
 //! The optional far layer adds objects annotated at viewpoints that the connectivity file
 //! marks visible from this one within a radius, drawn from the object map as the angular
 //! footprint of their extent, behind anything nearer.
+//! The detection layer, when given, paints every box of every placed detection
+//! ([`super::detections`]) at the object's depth, through the same z-buffer: a detection in
+//! front of an annotation covers it, one behind it stays hidden. [`ZStats`] counts which.
 
 use std::fmt;
 use std::str::FromStr;
@@ -14,6 +17,7 @@ use nalgebra::Vector3;
 use rustc_hash::FxHashSet;
 use serde::{Deserialize, Serialize};
 
+use super::detections::DetectedObject;
 use super::pano::{Frusta, PanoSize, SemanticPano};
 use crate::boxes::{ObjectBoxes, ObjectId};
 use crate::categories::Class;
@@ -79,6 +83,27 @@ pub struct ScanPainter<'a> {
     graph: &'a NavGraph,
     boxes: &'a [Vec<ObjectBoxes>],
     map: &'a ObjectMap,
+    detected: &'a [Vec<DetectedObject>],
+}
+
+/// What the z-buffer did with the pixels of detection boxes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ZStats {
+    /// Pixels painted by a detection where nothing was before.
+    pub onto_void: usize,
+    /// Pixels where a detection covered a farther annotation (or a farther detection).
+    pub in_front: usize,
+    /// Pixels where a detection stayed hidden behind something nearer (or as near).
+    pub hidden: usize,
+}
+
+impl ZStats {
+    /// Adds another count.
+    pub fn add(&mut self, o: &ZStats) {
+        self.onto_void += o.onto_void;
+        self.in_front += o.in_front;
+        self.hidden += o.hidden;
+    }
 }
 
 impl<'a> ScanPainter<'a> {
@@ -95,11 +120,22 @@ impl<'a> ScanPainter<'a> {
             graph,
             boxes,
             map,
+            detected: &[],
         }
+    }
+
+    /// The same painter, painting also the placed detections (indexed by node).
+    pub fn with_detections(self, detected: &'a [Vec<DetectedObject>]) -> Self {
+        ScanPainter { detected, ..self }
     }
 
     /// The ground-truth panorama of `node`.
     pub fn paint(&self, node: Node, layers: Layers) -> SemanticPano {
+        self.paint_counted(node, layers).0
+    }
+
+    /// The ground-truth panorama of `node` and what the z-buffer did with its detections.
+    pub fn paint_counted(&self, node: Node, layers: Layers) -> (SemanticPano, ZStats) {
         let size = self.frusta.size();
         let mut canvas = Canvas::new(size);
         let eye = Vector3::from(self.graph.position(node));
@@ -130,7 +166,32 @@ impl<'a> ScanPainter<'a> {
                 paint_extent(&mut canvas, &eye, obj);
             }
         }
-        canvas.pano
+        let mut z = ZStats::default();
+        for obj in self
+            .detected
+            .get(node as usize)
+            .map(Vec::as_slice)
+            .unwrap_or(&[])
+        {
+            for (view, [x1, y1, x2, y2]) in &obj.boxes {
+                for fp in self.frusta.view(usize::from(*view)) {
+                    if fp.u >= *x1 && fp.u < *x2 && fp.v >= *y1 && fp.v < *y2 {
+                        let p = fp.pixel as usize;
+                        let was_void = canvas.pano.class.get(p) == Some(&0);
+                        if canvas.put_instance(p, obj.class, obj.depth, obj.instance) {
+                            if was_void {
+                                z.onto_void += 1;
+                            } else {
+                                z.in_front += 1;
+                            }
+                        } else {
+                            z.hidden += 1;
+                        }
+                    }
+                }
+            }
+        }
+        (canvas.pano, z)
     }
 
     /// Objects annotated at visible viewpoints within `radius` that are not annotated here,
@@ -171,14 +232,28 @@ impl Canvas {
     }
 
     fn put(&mut self, pixel: usize, class: Class, depth: f32, id: ObjectId) {
-        if let Some(z) = self.zbuf.get_mut(pixel) {
-            if depth < *z {
-                *z = depth;
-                self.pano.class[pixel] = class;
-                self.pano.depth[pixel] = depth;
-                self.pano.instance[pixel] = u16::try_from(id).unwrap_or(u16::MAX);
-            }
+        self.put_instance(pixel, class, depth, u16::try_from(id).unwrap_or(u16::MAX));
+    }
+
+    /// Paints the pixel when `depth` is nearer than what it shows; says whether it did.
+    fn put_instance(&mut self, pixel: usize, class: Class, depth: f32, instance: u16) -> bool {
+        let Some(z) = self.zbuf.get_mut(pixel) else {
+            return false;
+        };
+        if depth >= *z {
+            return false;
         }
+        *z = depth;
+        if let (Some(c), Some(d), Some(i)) = (
+            self.pano.class.get_mut(pixel),
+            self.pano.depth.get_mut(pixel),
+            self.pano.instance.get_mut(pixel),
+        ) {
+            *c = class;
+            *d = depth;
+            *i = instance;
+        }
+        true
     }
 }
 

@@ -1,5 +1,5 @@
-//! The ground-truth panoramas and features of every included viewpoint, built in parallel
-//! and cached on disk.
+//! The ground-truth observations of every included viewpoint — structure panoramas and
+//! their features, caption words and detections — built in parallel and cached on disk.
 //!
 //! The cache file is named by a hash of everything that determines its content — the
 //! settings, the versions of the object-map and painting code, and a fingerprint of the data
@@ -7,43 +7,85 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use rayon::prelude::*;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
 
 use super::annotations::Annotations;
+use super::detections::{DetectionSettings, PlacementCounts};
 use super::features::{view_features, FEATURE_DIM};
-use super::painting::{Layers, ScanPainter};
+use super::langnav::{Detection, ScanLangNav};
+use super::language::{CaptionVocab, LanguageIndex, ScanWords, ViewWords};
+use super::painting::{Layers, ScanPainter, ZStats};
 use super::pano::{Frusta, PanoSize, SemanticPano};
+use super::v2::{self, Detections, Language, Observation, Structure};
 use crate::categories::Categories;
 use crate::data_dir::DataDir;
 use crate::error::{Error, Result};
+use crate::geometry::NUM_VIEWS;
 use crate::manifest::sha256_bytes;
 use crate::navgraph::Node;
 
 /// Bump when the painting or the object map changes what a panorama holds.
-pub const GROUND_TRUTH_VERSION: u32 = 1;
+///
+/// 2: the structure layer paints the DETR detections too; the language and detection
+/// layers.
+pub const GROUND_TRUTH_VERSION: u32 = 2;
 
-/// What determines a ground-truth panorama.
+/// What determines a ground-truth observation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ObsSettings {
     /// Panorama size.
     pub size: PanoSize,
     /// Which annotations are drawn.
     pub layers: Layers,
+    /// How detections are painted into the structure; `None` paints the annotations only
+    /// (the structure before v2). The detection layer keeps the detections at least
+    /// `min_confidence` confident either way (the default's when `None`).
+    pub detections: Option<DetectionSettings>,
 }
 
 impl Default for ObsSettings {
     /// The default: 32x64 panoramas with the far layer within 4 m, the setting with the
-    /// largest grounding gap in `vln-bench obs grounding --split val_unseen` (gold 0.445 vs
-    /// random 0.343; the own layer alone gives 0.282 vs 0.219).
+    /// largest grounding gap in `vln-bench obs grounding --split val_unseen --settings`
+    /// (gold 0.445 vs random 0.343; the own layer alone gives 0.282 vs 0.219), and the
+    /// detections painted with their default settings.
     fn default() -> Self {
         ObsSettings {
             size: PanoSize::DEFAULT,
             layers: Layers::OwnAndFar { radius_m: 4.0 },
+            detections: Some(DetectionSettings::default()),
         }
     }
+}
+
+impl ObsSettings {
+    /// The same settings without the detections in the structure: the annotation-only
+    /// panoramas of before v2.
+    pub fn annotations_only(self) -> Self {
+        ObsSettings {
+            detections: None,
+            ..self
+        }
+    }
+
+    /// The confidence threshold of the detection layer.
+    pub fn min_confidence(&self) -> f32 {
+        self.detections.unwrap_or_default().min_confidence
+    }
+}
+
+/// What building the ground truth did, for `vln-bench obs stats`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct BuildReport {
+    /// What became of the detections.
+    pub placement: PlacementCounts,
+    /// What the z-buffer did with their pixels.
+    pub zbuffer: ZStats,
+    /// Share of all panorama pixels that are not void.
+    pub non_void_share: f64,
 }
 
 /// Ground truth of one scan.
@@ -51,14 +93,21 @@ impl Default for ObsSettings {
 struct ScanTruth {
     panos: Vec<SemanticPano>,
     features: Vec<f32>,
+    /// Captions and the detections of the detection layer.
+    langnav: Arc<ScanLangNav>,
+    words: Arc<ScanWords>,
+    train: bool,
 }
 
-/// Ground-truth panoramas and features of every included viewpoint of every scan.
+/// Ground-truth observations of every included viewpoint of every scan: the structure
+/// panoramas and their (v1) features, the caption words and the detections.
 #[derive(Debug)]
 pub struct GroundTruth {
     settings: ObsSettings,
     frusta: Frusta,
     scans: BTreeMap<String, ScanTruth>,
+    vocab: Arc<CaptionVocab>,
+    report: BuildReport,
 }
 
 /// Where the ground truth came from.
@@ -79,25 +128,59 @@ impl GroundTruth {
         ))
     }
 
-    /// Paints every viewpoint of the annotations and computes its features.
+    /// Paints every viewpoint of the annotations, computes its features, builds the
+    /// caption vocabulary from the train scans and encodes every caption.
     pub fn from_annotations(annotations: &Annotations, settings: ObsSettings) -> Self {
         let frusta = Frusta::new(settings.size);
-        let scans = annotations
+        let vocab = Arc::new(CaptionVocab::build(
+            annotations
+                .scans()
+                .filter(|s| s.train)
+                .flat_map_iter(|s| s.langnav.all_captions()),
+        ));
+        let min_confidence = settings.min_confidence();
+        let built: Vec<(String, ScanTruth, PlacementCounts, ZStats)> = annotations
             .scans()
             .map(|s| {
-                let painter = ScanPainter::new(&frusta, s.graph, s.boxes, s.map);
-                let panos: Vec<SemanticPano> = (0..s.graph.len() as Node)
+                let (placed, counts) = match &settings.detections {
+                    Some(d) => s.place_detections(d),
+                    None => (Vec::new(), PlacementCounts::default()),
+                };
+                let painter =
+                    ScanPainter::new(&frusta, s.graph, s.boxes, s.map).with_detections(&placed);
+                let painted: Vec<(SemanticPano, ZStats)> = (0..s.graph.len() as Node)
                     .into_par_iter()
-                    .map(|n| painter.paint(n, settings.layers))
+                    .map(|n| painter.paint_counted(n, settings.layers))
                     .collect();
+                let mut z = ZStats::default();
+                painted.iter().for_each(|(_, zs)| z.add(zs));
+                let panos: Vec<SemanticPano> = painted.into_iter().map(|(p, _)| p).collect();
                 let features = features_of(&panos, &frusta);
-                (s.graph.scan().to_string(), ScanTruth { panos, features })
+                let words = ScanWords::encode(&vocab, s.langnav.all_captions());
+                let truth = ScanTruth {
+                    panos,
+                    features,
+                    langnav: Arc::new(s.langnav.confident(min_confidence)),
+                    words: Arc::new(words),
+                    train: s.train,
+                };
+                (s.graph.scan().to_string(), truth, counts, z)
             })
-            .collect::<BTreeMap<_, _>>();
+            .collect();
+        let mut report = BuildReport::default();
+        let mut scans = BTreeMap::new();
+        for (scan, truth, counts, z) in built {
+            report.placement.add(&counts);
+            report.zbuffer.add(&z);
+            scans.insert(scan, truth);
+        }
+        report.non_void_share = non_void_share(&scans);
         GroundTruth {
             settings,
             frusta,
             scans,
+            vocab,
+            report,
         }
     }
 
@@ -157,13 +240,20 @@ impl GroundTruth {
                     .map(|(n, p)| replace(scan, n as Node, p).unwrap_or_else(|| p.clone()))
                     .collect();
                 let features = features_of(&panos, &self.frusta);
-                (scan.clone(), ScanTruth { panos, features })
+                let truth = ScanTruth {
+                    panos,
+                    features,
+                    ..t.clone_layers()
+                };
+                (scan.clone(), truth)
             })
             .collect();
         GroundTruth {
             settings: self.settings,
             frusta: self.frusta.clone(),
             scans,
+            vocab: self.vocab.clone(),
+            report: self.report,
         }
     }
 
@@ -187,15 +277,91 @@ impl GroundTruth {
         self.scans.values().map(|s| s.panos.len()).sum()
     }
 
+    /// Number of viewpoints of a scan.
+    pub fn num_viewpoints_of(&self, scan: &str) -> Option<usize> {
+        Some(self.scans.get(scan)?.panos.len())
+    }
+
     /// The panorama of a viewpoint.
     pub fn pano(&self, scan: &str, node: Node) -> Option<&SemanticPano> {
         self.scans.get(scan)?.panos.get(node as usize)
     }
 
-    /// The features of a viewpoint (`FEATURE_DIM` numbers).
+    /// The (v1) features of a viewpoint's structure (`FEATURE_DIM` numbers).
     pub fn features(&self, scan: &str, node: Node) -> Option<&[f32]> {
         let s = node as usize * FEATURE_DIM;
         self.scans.get(scan)?.features.get(s..s + FEATURE_DIM)
+    }
+
+    /// The caption vocabulary.
+    pub fn vocab(&self) -> &CaptionVocab {
+        &self.vocab
+    }
+
+    /// What building did (for a ground truth read from the cache: what building it did).
+    pub fn report(&self) -> &BuildReport {
+        &self.report
+    }
+
+    /// The caption of one view of a viewpoint.
+    pub fn caption(&self, scan: &str, node: Node, view: usize) -> Option<&str> {
+        let t = self.scans.get(scan)?;
+        ((node as usize) < t.panos.len() && view < NUM_VIEWS).then(|| t.langnav.caption(node, view))
+    }
+
+    /// The caption words of each view of a viewpoint.
+    pub fn words(&self, scan: &str, node: Node) -> Option<ViewWords<'_>> {
+        self.scans.get(scan)?.words.viewpoint(node as usize)
+    }
+
+    /// The detections of a viewpoint at least [`ObsSettings::min_confidence`] confident.
+    pub fn detections(&self, scan: &str, node: Node) -> Option<&[Detection]> {
+        let t = self.scans.get(scan)?;
+        ((node as usize) < t.panos.len()).then(|| t.langnav.detections(node))
+    }
+
+    /// The whole observation of a viewpoint.
+    pub fn observation(&self, scan: &str, node: Node) -> Option<Observation<'_>> {
+        Some(Observation {
+            structure: Structure::Hard(self.pano(scan, node)?),
+            language: Language::Words(self.words(scan, node)?),
+            detections: Detections::Boxes(self.detections(scan, node)?),
+        })
+    }
+
+    /// The v2 features of a viewpoint ([`v2::V2_FEATURE_DIM`] numbers), computed on demand:
+    /// all viewpoints' would take 0.9 GB.
+    pub fn features_v2(&self, scan: &str, node: Node) -> Option<Vec<f32>> {
+        let obs = self.observation(scan, node)?;
+        Some(v2::features_with_structure(
+            self.features(scan, node)?,
+            &obs,
+        ))
+    }
+
+    /// Whether a scan is one of the train scans.
+    pub fn is_train_scan(&self, scan: &str) -> bool {
+        self.scans.get(scan).is_some_and(|t| t.train)
+    }
+
+    /// The distinct caption bags of the train scans' views, for decoding a predicted bag
+    /// into the nearest real caption.
+    pub fn train_language_index(&self) -> LanguageIndex {
+        LanguageIndex::new(
+            self.scans
+                .values()
+                .filter(|t| t.train)
+                .flat_map(|t| {
+                    (0..t.panos.len()).filter_map(move |n| {
+                        let w = t.words.viewpoint(n)?;
+                        Some(
+                            (0..NUM_VIEWS)
+                                .map(move |v| (w.view(v), t.langnav.caption(n as Node, v))),
+                        )
+                    })
+                })
+                .flatten(),
+        )
     }
 
     fn write(&self, file: &Path) -> Result<()> {
@@ -203,29 +369,81 @@ impl GroundTruth {
         let mut class = Vec::new();
         let mut depth = Vec::new();
         let mut instance = Vec::new();
-        let mut counts = Vec::new();
+        let (mut text, mut caption_starts) = (Vec::new(), Vec::new());
+        let (mut word_ids, mut word_starts) = (Vec::new(), Vec::new());
+        let (mut dets, mut det_starts) = (Vec::new(), Vec::new());
+        let mut scans = Vec::new();
         for (scan, t) in &self.scans {
-            counts.push((scan.clone(), t.panos.len()));
             for p in &t.panos {
                 class.extend_from_slice(&p.class);
                 depth.extend(p.depth.iter().flat_map(|d| d.to_le_bytes()));
                 instance.extend(p.instance.iter().flat_map(|i| i.to_le_bytes()));
             }
+            let (txt, cs, ds, dss) = t.langnav.parts();
+            text.extend_from_slice(txt.as_bytes());
+            caption_starts.extend(cs.iter().flat_map(|x| x.to_le_bytes()));
+            for d in ds {
+                let row = [
+                    f32::from(d.view),
+                    f32::from(d.class),
+                    d.bbox[0],
+                    d.bbox[1],
+                    d.bbox[2],
+                    d.bbox[3],
+                    d.confidence,
+                ];
+                dets.extend(row.iter().flat_map(|x| x.to_le_bytes()));
+            }
+            det_starts.extend(dss.iter().flat_map(|x| x.to_le_bytes()));
+            let (ids, ws) = t.words.parts();
+            word_ids.extend(ids.iter().flat_map(|x| x.to_le_bytes()));
+            word_starts.extend(ws.iter().flat_map(|x| x.to_le_bytes()));
+            scans.push(ScanMeta {
+                scan: scan.clone(),
+                viewpoints: t.panos.len(),
+                text_bytes: txt.len(),
+                detections: ds.len(),
+                words: ids.len(),
+                train: t.train,
+            });
         }
-        let n = counts.iter().map(|c| c.1).sum::<usize>();
+        let n = scans.iter().map(|c| c.viewpoints).sum::<usize>();
         let shape = vec![n, size.height, size.width];
-        fn view<'b>(dtype: Dtype, shape: &[usize], bytes: &'b [u8]) -> Result<TensorView<'b>> {
-            TensorView::new(dtype, shape.to_vec(), bytes)
+        fn view<'b>(dtype: Dtype, shape: Vec<usize>, bytes: &'b [u8]) -> Result<TensorView<'b>> {
+            TensorView::new(dtype, shape, bytes)
                 .map_err(|e| Error::Invalid(format!("cannot pack the cache: {e}")))
         }
         let tensors = vec![
-            ("class", view(Dtype::U8, &shape, &class)?),
-            ("depth", view(Dtype::F32, &shape, &depth)?),
-            ("instance", view(Dtype::U16, &shape, &instance)?),
+            ("class", view(Dtype::U8, shape.clone(), &class)?),
+            ("depth", view(Dtype::F32, shape.clone(), &depth)?),
+            ("instance", view(Dtype::U16, shape, &instance)?),
+            ("caption_text", view(Dtype::U8, vec![text.len()], &text)?),
+            (
+                "caption_starts",
+                view(Dtype::U32, vec![caption_starts.len() / 4], &caption_starts)?,
+            ),
+            (
+                "word_ids",
+                view(Dtype::U16, vec![word_ids.len() / 2], &word_ids)?,
+            ),
+            (
+                "word_starts",
+                view(Dtype::U32, vec![word_starts.len() / 4], &word_starts)?,
+            ),
+            (
+                "detections",
+                view(Dtype::F32, vec![dets.len() / 28, 7], &dets)?,
+            ),
+            (
+                "detection_starts",
+                view(Dtype::U32, vec![det_starts.len() / 4], &det_starts)?,
+            ),
         ];
         let meta = CacheMeta {
             settings: self.settings,
-            scans: counts,
+            scans,
+            vocab: self.vocab.parts(),
+            report: self.report,
         };
         let mut info = std::collections::HashMap::new();
         info.insert(
@@ -266,7 +484,7 @@ impl GroundTruth {
         };
         let size = settings.size;
         let px = size.pixels();
-        let total: usize = meta.scans.iter().map(|c| c.1).sum();
+        let total: usize = meta.scans.iter().map(|c| c.viewpoints).sum();
         let (class, depth, instance) = (
             get("class", Dtype::U8)?,
             get("depth", Dtype::F32)?,
@@ -278,10 +496,18 @@ impl GroundTruth {
         {
             return Err(bad("tensor sizes do not match the metadata".into()));
         }
+        let mut text = Cursor::new(get("caption_text", Dtype::U8)?, 1);
+        let mut caption_starts = Cursor::new(get("caption_starts", Dtype::U32)?, 4);
+        let mut word_ids = Cursor::new(get("word_ids", Dtype::U16)?, 2);
+        let mut word_starts = Cursor::new(get("word_starts", Dtype::U32)?, 4);
+        let mut dets = Cursor::new(get("detections", Dtype::F32)?, 28);
+        let mut det_starts = Cursor::new(get("detection_starts", Dtype::U32)?, 4);
         let frusta = Frusta::new(size);
         let mut scans = BTreeMap::new();
+        let mismatch = || bad("the layers do not match the metadata".into());
         let mut at = 0;
-        for (scan, count) in meta.scans {
+        for m in meta.scans {
+            let count = m.viewpoints;
             let panos: Vec<SemanticPano> = (at..at + count)
                 .map(|i| SemanticPano {
                     size,
@@ -298,20 +524,140 @@ impl GroundTruth {
                 .collect();
             at += count;
             let features = features_of(&panos, &frusta);
-            scans.insert(scan, ScanTruth { panos, features });
+            let txt = String::from_utf8(text.take(m.text_bytes).ok_or_else(mismatch)?.to_vec())
+                .map_err(|_| mismatch())?;
+            let starts = caption_starts
+                .u32s(count * NUM_VIEWS + 1)
+                .ok_or_else(mismatch)?;
+            let detections = dets
+                .take(m.detections)
+                .ok_or_else(mismatch)?
+                .chunks_exact(28)
+                .map(|b| {
+                    let f: Vec<f32> = b
+                        .chunks_exact(4)
+                        .map(|x| f32::from_le_bytes([x[0], x[1], x[2], x[3]]))
+                        .collect();
+                    Detection {
+                        view: f[0] as u8,
+                        class: f[1] as u8,
+                        bbox: [f[2], f[3], f[4], f[5]],
+                        confidence: f[6],
+                    }
+                })
+                .collect();
+            let dstarts = det_starts.u32s(count + 1).ok_or_else(mismatch)?;
+            let langnav =
+                ScanLangNav::from_parts(txt, starts, detections, dstarts).ok_or_else(mismatch)?;
+            let ids: Vec<u16> = word_ids
+                .take(m.words)
+                .ok_or_else(mismatch)?
+                .chunks_exact(2)
+                .map(|b| u16::from_le_bytes([b[0], b[1]]))
+                .collect();
+            let wstarts = word_starts
+                .u32s(count * NUM_VIEWS + 1)
+                .ok_or_else(mismatch)?;
+            let words = ScanWords::from_parts(ids, wstarts).ok_or_else(mismatch)?;
+            let truth = ScanTruth {
+                panos,
+                features,
+                langnav: Arc::new(langnav),
+                words: Arc::new(words),
+                train: m.train,
+            };
+            scans.insert(m.scan, truth);
         }
         Ok(GroundTruth {
             settings,
             frusta,
             scans,
+            vocab: Arc::new(
+                CaptionVocab::from_parts(meta.vocab.0, meta.vocab.1).ok_or_else(mismatch)?,
+            ),
+            report: meta.report,
         })
     }
+}
+
+impl ScanTruth {
+    /// A copy of the layers other than the structure (shared, not copied).
+    fn clone_layers(&self) -> ScanTruth {
+        ScanTruth {
+            panos: Vec::new(),
+            features: Vec::new(),
+            langnav: self.langnav.clone(),
+            words: self.words.clone(),
+            train: self.train,
+        }
+    }
+}
+
+/// Reads consecutive records of `width` bytes from a cache tensor.
+struct Cursor<'b> {
+    bytes: &'b [u8],
+    width: usize,
+    at: usize,
+}
+
+impl<'b> Cursor<'b> {
+    fn new(bytes: &'b [u8], width: usize) -> Self {
+        Cursor {
+            bytes,
+            width,
+            at: 0,
+        }
+    }
+
+    /// The next `n` records' bytes.
+    fn take(&mut self, n: usize) -> Option<&'b [u8]> {
+        let end = self.at.checked_add(n.checked_mul(self.width)?)?;
+        let out = self.bytes.get(self.at..end)?;
+        self.at = end;
+        Some(out)
+    }
+
+    /// The next `n` records as little-endian u32s.
+    fn u32s(&mut self, n: usize) -> Option<Vec<u32>> {
+        Some(
+            self.take(n)?
+                .chunks_exact(4)
+                .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect(),
+        )
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+struct ScanMeta {
+    scan: String,
+    viewpoints: usize,
+    text_bytes: usize,
+    detections: usize,
+    words: usize,
+    train: bool,
 }
 
 #[derive(Serialize, Deserialize)]
 struct CacheMeta {
     settings: ObsSettings,
-    scans: Vec<(String, usize)>,
+    scans: Vec<ScanMeta>,
+    vocab: (Vec<String>, Vec<(String, u16)>),
+    report: BuildReport,
+}
+
+/// Share of non-void pixels over every panorama.
+fn non_void_share(scans: &BTreeMap<String, ScanTruth>) -> f64 {
+    let (mut filled, mut all) = (0usize, 0usize);
+    for p in scans.values().flat_map(|t| &t.panos) {
+        filled += p.class.iter().filter(|&&c| c != 0).count();
+        all += p.class.len();
+    }
+    if all == 0 {
+        0.0
+    } else {
+        filled as f64 / all as f64
+    }
 }
 
 fn features_of(panos: &[SemanticPano], frusta: &Frusta) -> Vec<f32> {
@@ -321,8 +667,8 @@ fn features_of(panos: &[SemanticPano], frusta: &Frusta) -> Vec<f32> {
 
 /// The cache directory, `$VLN_BENCH_CACHE`; `None` (no caching) when it is not set.
 ///
-/// Caching is opt-in: building all 10,567 viewpoints takes about 0.3 s in a release build,
-/// about as long as reading the 150 MB cache file back.
+/// Caching is opt-in: building all layers of all 10,567 viewpoints takes a few seconds in a
+/// release build, reading the 170 MB cache file back about a second.
 pub fn default_cache_dir() -> Option<PathBuf> {
     std::env::var_os("VLN_BENCH_CACHE")
         .filter(|v| !v.is_empty())
@@ -349,7 +695,13 @@ fn data_fingerprint(data: &DataDir) -> Result<String> {
         return Ok(sha256_bytes(&data.read(&manifest)?));
     }
     let mut parts = Vec::new();
-    for dir in ["connectivity", "REVERIE/BBox", "matterport"] {
+    for dir in [
+        "connectivity",
+        "REVERIE/BBox",
+        "LangNav/r2r_blip_DETR_vis2text",
+        "matterport",
+        "R2R",
+    ] {
         let path = data.root().join(dir);
         let entries = std::fs::read_dir(&path).map_err(|e| Error::io(&path, e))?;
         for e in entries.flatten() {

@@ -1,5 +1,6 @@
-//! `vln-bench obs build`: the ground-truth panoramas and features of every included
-//! viewpoint, timed, cached, and optionally drawn.
+//! `vln-bench obs build`: all layers of the ground-truth observation of every included
+//! viewpoint (structure panoramas and features, caption words, detections), timed, cached,
+//! and optionally drawn with their captions.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -14,13 +15,13 @@ use r2r::observation::store::{default_cache_dir, GroundTruth, ObsSettings, Origi
 use rayon::prelude::*;
 
 use crate::commands::Globals;
-use crate::render::{render, Row};
+use crate::render::{chars_for, horizon_lines, render_with_captions, Row};
 
 /// Arguments of `vln-bench obs build`.
 #[derive(Debug, clap::Args)]
 pub struct BuildArgs {
     /// Which annotations to paint: `own`, or `far:<metres>` [default: far:4, chosen by
-    /// `obs grounding`]
+    /// `obs grounding --settings`]
     #[arg(long)]
     layers: Option<String>,
     /// Cache the result in DIR [default: $VLN_BENCH_CACHE; no caching when unset]
@@ -52,12 +53,16 @@ pub fn run(g: &Globals, args: BuildArgs) -> Result<()> {
         Origin::Cached(f) => format!("read from the cache {}", f.display()),
     };
     println!(
-        "ground truth of {} viewpoints in {} scans ({}x{} panoramas, layers {layers}, and their features): {what} in {secs:.2} s",
+        "ground truth of {} viewpoints in {} scans ({}x{} panoramas, layers {layers} and detections, their features; captions as {} words; detections): {what} in {secs:.2} s",
         gt.num_viewpoints(),
         gt.scans().count(),
         settings.size.height,
         settings.size.width,
+        gt.vocab().len(),
     );
+    if g.timing {
+        eprintln!("timing: all layers of all viewpoints: {secs:.3} s");
+    }
     if let Some(dir) = &args.render {
         render_all(g, dir, settings, &categories)?;
     }
@@ -90,16 +95,21 @@ fn render_all(
         std::fs::create_dir_all(&out)
             .with_context(|| format!("cannot create {}", out.display()))?;
         let panos = annotations.paint(scan, graph.ids(), ObsSettings { size, ..settings })?;
+        let langnav = annotations.scan(scan)?.langnav;
         graph
             .ids()
             .par_iter()
             .zip(&panos)
-            .map(|(vp, pano)| -> Result<()> {
-                let img = render(
+            .enumerate()
+            .map(|(node, (vp, pano))| -> Result<()> {
+                let lines =
+                    horizon_lines(|ix| langnav.caption(node as u32, ix), chars_for(size.width));
+                let img = render_with_captions(
                     &[Row {
                         caption: format!("{scan} {vp}"),
                         pano,
                     }],
+                    &[lines],
                     categories,
                 );
                 let file = out.join(format!("{vp}.png"));

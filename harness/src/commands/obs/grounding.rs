@@ -1,12 +1,16 @@
-//! `vln-bench obs grounding`: which panorama layers carry the objects instructions mention.
+//! `vln-bench obs grounding`: how much of what instructions say each observation layer
+//! shows (`r2r::observation::word_grounding`), and, with `--settings`, which annotation
+//! layers of the structure carry the objects instructions mention.
 
 use anyhow::Result;
 use r2r::categories::Categories;
 use r2r::connectivity::{load_graphs, read_scans};
+use r2r::observation::annotations::Annotations;
 use r2r::observation::grounding::{measure, Grounding};
 use r2r::observation::lexicon::{ClassSet, Lexicon};
 use r2r::observation::painting::Layers;
 use r2r::observation::store::{default_cache_dir, GroundTruth, ObsSettings};
+use r2r::observation::word_grounding::{self, holdings_of, LayerGrounding};
 use r2r::{Dataset, Split};
 use serde::Serialize;
 
@@ -25,19 +29,82 @@ struct Row {
     default: bool,
 }
 
-pub fn run(g: &Globals, split: &str, json: bool) -> Result<()> {
-    let mut timer = Timer::new(g.timing);
+/// The JSON of the layer table.
+#[derive(Serialize)]
+struct LayersJson {
+    layers: Vec<LayerGrounding>,
+}
+
+fn gold_split(split: &str) -> Result<Split> {
     let split: Split = split.parse()?;
     if !split.has_gold() {
         anyhow::bail!("the test split has no gold paths to measure grounding on");
     }
+    Ok(split)
+}
+
+/// The observation layers: structure (the annotation panorama), language, detections, all.
+pub fn run(g: &Globals, split: &str, json: bool) -> Result<()> {
+    let mut timer = Timer::new(g.timing);
+    let split = gold_split(split)?;
+    let data = g.data()?;
+    let categories = Categories::load(&data)?;
+    let lexicon = Lexicon::new(&categories);
+    let dataset = Dataset::load(&data, split)?;
+    let annotations = Annotations::load(&data, &categories)?;
+    timer.phase("load");
+    let settings = ObsSettings::default();
+    let structure = GroundTruth::from_annotations(&annotations, settings.annotations_only());
+    let all = GroundTruth::from_annotations(&annotations, settings);
+    timer.phase("build the observations");
+    let hold = |scan: &str, node| holdings_of(&structure, &all, scan, node);
+    let rows = word_grounding::measure(
+        &dataset,
+        annotations.graphs(),
+        all.vocab(),
+        &lexicon,
+        &hold,
+        SEED,
+    );
+    timer.phase("measure");
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&LayersJson { layers: rows })?
+        );
+    } else {
+        println!("grounding on {split}: the share of an instruction's words that each layer holds along the gold path vs a random walk,");
+        println!("and how often the neighbour whose observation holds the most of them is the gold next viewpoint");
+        println!("| layer | gold | random | next-step pick | chance | pick - chance |");
+        println!("|---|---:|---:|---:|---:|---:|");
+        for r in &rows {
+            println!(
+                "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {:+.3} |",
+                serde_json::to_value(r.layer)?.as_str().unwrap_or("?"),
+                r.gold,
+                r.random,
+                r.next_step_pick,
+                r.chance,
+                r.next_step_pick - r.chance
+            );
+        }
+    }
+    timer.total();
+    Ok(())
+}
+
+/// The annotation layer settings of the structure (`--settings`).
+pub fn run_settings(g: &Globals, split: &str, json: bool) -> Result<()> {
+    let mut timer = Timer::new(g.timing);
+    let split = gold_split(split)?;
     let data = g.data()?;
     let categories = Categories::load(&data)?;
     let lexicon = Lexicon::new(&categories);
     let dataset = Dataset::load(&data, split)?;
     let graphs = load_graphs(&data, &read_scans(&data)?)?;
     timer.phase("load");
-    let default = ObsSettings::default();
+    // The settings compare the annotations alone, as they did when the default was chosen.
+    let default = ObsSettings::default().annotations_only();
     let mut rows = Vec::new();
     for layers in Layers::CANDIDATES {
         let settings = ObsSettings { layers, ..default };

@@ -4,6 +4,7 @@
 
 mod build;
 mod grounding;
+mod layers;
 mod stats;
 
 use anyhow::Result;
@@ -23,10 +24,12 @@ pub enum ObsCommand {
         #[arg(long, value_enum, default_value_t = stats::Method::Robust)]
         triangulation: stats::Method,
     },
-    /// Build (and cache) the ground-truth panoramas and features of every included viewpoint
+    /// Build (and cache) the ground-truth observations of every included viewpoint: all
+    /// layers and the structure's features
     Build(build::BuildArgs),
-    /// Measure, for each layer setting, how many of the object classes an instruction
-    /// mentions appear along the gold path versus along a random walk
+    /// Measure, for each observation layer (structure, language, detections, all), how many
+    /// of an instruction's words appear along the gold path versus a random walk, and how
+    /// often the neighbour holding the most of them is the gold next step
     Grounding {
         /// The split whose instructions and gold paths are used
         #[arg(long, default_value = "val_unseen")]
@@ -34,6 +37,10 @@ pub enum ObsCommand {
         /// Print JSON instead of a table
         #[arg(long)]
         json: bool,
+        /// Compare instead the annotation layer settings of the structure (own, far:R), by
+        /// the object classes instructions mention
+        #[arg(long)]
+        settings: bool,
     },
 }
 
@@ -44,6 +51,11 @@ pub fn run(g: &Globals, cmd: ObsCommand) -> Result<()> {
             triangulation,
         } => stats::run(g, json, triangulation),
         ObsCommand::Build(args) => build::run(g, args),
-        ObsCommand::Grounding { split, json } => grounding::run(g, &split, json),
+        ObsCommand::Grounding {
+            split,
+            json,
+            settings: true,
+        } => grounding::run_settings(g, &split, json),
+        ObsCommand::Grounding { split, json, .. } => grounding::run(g, &split, json),
     }
 }

@@ -1,12 +1,15 @@
-//! `vln-bench obs stats`: the object map behind the ground-truth observations, and how well
-//! its triangulated centroids fit the annotated boxes.
+//! `vln-bench obs stats`: the object map behind the ground-truth observations, how well
+//! its triangulated centroids fit the annotated boxes, and the language and detection
+//! layers.
 
 use anyhow::Result;
 use r2r::categories::Categories;
 use r2r::connectivity::{load_graphs, read_scans};
 use r2r::objects::{build_object_maps, summarize, MapOptions, MapStats, Triangulation};
+use r2r::observation::layer_stats::LayerStats;
 use serde::Serialize;
 
+use super::layers;
 use crate::commands::Globals;
 use crate::timing::Timer;
 
@@ -54,10 +57,12 @@ struct StatsJson {
     scans: usize,
     triangulation: &'static str,
     build_seconds: f64,
+    #[serde(flatten)]
+    layers: LayerStats,
 }
 
 impl StatsJson {
-    fn new(s: &MapStats, method: Method, build_seconds: f64) -> Self {
+    fn new(s: &MapStats, method: Method, build_seconds: f64, layers: LayerStats) -> Self {
         StatsJson {
             viewpoints: s.viewpoints,
             objects: s.objects,
@@ -75,6 +80,7 @@ impl StatsJson {
             scans: s.scans,
             triangulation: method.name(),
             build_seconds,
+            layers,
         }
     }
 }
@@ -95,8 +101,9 @@ pub fn run(g: &Globals, json: bool, method: Method) -> Result<()> {
     let build_seconds = start.elapsed().as_secs_f64();
     timer.phase("load boxes and build object maps");
     let s = summarize(&maps);
+    let layer_stats = layers::stats(&data, &categories, &mut timer)?;
     if json {
-        let out = StatsJson::new(&s, method, build_seconds);
+        let out = StatsJson::new(&s, method, build_seconds, layer_stats);
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         let metres = |v: Option<f64>| v.map_or("n/a".to_string(), |m| format!("{m:.3} m"));
@@ -126,6 +133,7 @@ pub fn run(g: &Globals, json: bool, method: Method) -> Result<()> {
                 .map_or("n/a".to_string(), |r| format!("{:.1}%", 100.0 * r))
         );
         println!("built in {build_seconds:.3} s");
+        layers::print(&layer_stats);
     }
     timer.total();
     Ok(())
