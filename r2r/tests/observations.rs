@@ -158,17 +158,9 @@ fn the_cache_serves_only_matching_settings_and_data() {
     assert_eq!(again.pano("synthA", 3), built.pano("synthA", 3));
 }
 
-#[test]
-fn detections_densify_the_structure_behind_and_beside_the_annotations() {
-    let (tmp, _) = world();
-    let data = DataDir::open(tmp.path()).unwrap();
-    let cats = Categories::load(&data).unwrap();
-    let before = GroundTruth::build(&data, &cats, own()).unwrap();
-    let with = ObsSettings {
-        detections: Some(DetectionSettings::default()),
-        ..own()
-    };
-    let after = GroundTruth::build(&data, &cats, with).unwrap();
+/// Pixels the detections painted where the annotations left void, and pixels of detected
+/// objects that match no annotation.
+fn densified(before: &GroundTruth, after: &GroundTruth) -> (usize, usize) {
     let (mut added, mut detected) = (0, 0);
     for scan in ["synthA", "synthB"] {
         for n in 0..before.num_viewpoints_of(scan).unwrap() as u32 {
@@ -186,10 +178,26 @@ fn detections_densify_the_structure_behind_and_beside_the_annotations() {
             }
         }
     }
-    // Cubes detected beyond the annotation radius are placed by their ground contact.
-    assert!(added > 0 && detected > 0, "{added} {detected}");
+    (added, detected)
+}
+
+#[test]
+fn detections_densify_the_structure_behind_and_beside_the_annotations() {
+    let (tmp, _) = world();
+    let data = DataDir::open(tmp.path()).unwrap();
+    let cats = Categories::load(&data).unwrap();
+    let before = GroundTruth::build(&data, &cats, own()).unwrap();
+    let with = |d: DetectionSettings| ObsSettings {
+        detections: Some(d),
+        ..own()
+    };
+    let after = GroundTruth::build(&data, &cats, with(DetectionSettings::default())).unwrap();
+    // Cubes detected beyond the annotation radius of a viewpoint are annotated at others:
+    // the ray through their box finds them in the object map, with their ids.
+    let (added, detected) = densified(&before, &after);
+    assert!(added > 0 && detected == 0, "{added} {detected}");
     let r = after.report();
-    assert!(r.placement.contact > 0 && r.placement.matched > 0, "{r:?}");
+    assert!(r.placement.ray > 0 && r.placement.matched > 0, "{r:?}");
     assert!(r.non_void_share > before.report().non_void_share);
     // The unconfident false tv of every viewpoint is in neither layer.
     assert_eq!(r.placement.confident, r.placement.detections - 18);
@@ -198,6 +206,16 @@ fn detections_densify_the_structure_behind_and_beside_the_annotations() {
         .unwrap()
         .iter()
         .all(|d| d.confidence >= 0.5));
+    // Without the ray match, their ground contact places them, as detected objects.
+    let no_ray = DetectionSettings {
+        ray_match_m: 0.0,
+        ..DetectionSettings::default()
+    };
+    let contact = GroundTruth::build(&data, &cats, with(no_ray)).unwrap();
+    let (added, detected) = densified(&before, &contact);
+    assert!(added > 0 && detected > 0, "{added} {detected}");
+    let r = contact.report();
+    assert!(r.placement.contact > 0 && r.placement.ray == 0, "{r:?}");
 }
 
 #[test]
