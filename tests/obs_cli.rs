@@ -192,25 +192,31 @@ fn missing_data_dir_is_one_line_error() {
     assert!(line.contains("/nonexistent/vln-data"), "{line}");
 }
 
-#[test]
-fn the_default_layers_have_the_largest_grounding_gap_on_val_unseen() {
+/// `obs grounding --split val_unseen --json` on the real data with extra arguments.
+fn grounding_json(extra: &[&str]) -> Value {
     let data = real_data();
-    let out = run(&[
+    let mut args = vec![
         "--data-dir",
         data.to_str().unwrap(),
         "obs",
         "grounding",
         "--split",
         "val_unseen",
-        "--settings",
         "--json",
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    let out = run(&args);
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let rows: Vec<Value> = serde_json::from_str(&stdout(&out)).unwrap();
+    serde_json::from_str(&stdout(&out)).unwrap()
+}
+
+#[test]
+fn the_default_layers_have_the_largest_grounding_gap_on_val_unseen() {
+    let rows: Vec<Value> = serde_json::from_value(grounding_json(&["--settings"])).unwrap();
     assert!(rows.len() >= 2);
     let best = rows
         .iter()
@@ -227,22 +233,7 @@ fn the_default_layers_have_the_largest_grounding_gap_on_val_unseen() {
 
 #[test]
 fn captions_pick_the_gold_next_step_and_all_layers_together_no_worse() {
-    let data = real_data();
-    let out = run(&[
-        "--data-dir",
-        data.to_str().unwrap(),
-        "obs",
-        "grounding",
-        "--split",
-        "val_unseen",
-        "--json",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: Value = serde_json::from_str(&stdout(&out)).unwrap();
+    let v = grounding_json(&[]);
     let rows = v["layers"].as_array().expect("{\"layers\": [...]}");
     let names: Vec<&str> = rows.iter().map(|r| r["layer"].as_str().unwrap()).collect();
     assert_eq!(names, ["structure", "language", "detections", "all"]);

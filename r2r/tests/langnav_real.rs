@@ -109,3 +109,16 @@ fn ground_contact_places_only_the_classes_it_measures_well() {
     assert!(chair.floor && chair.pairs > 1_000, "{chair:?}");
     assert!(COCO.iter().filter(|c| c.floor).count() >= 5);
 }
+
+#[test]
+fn the_pinned_checksums_are_the_reference_datas_langnav_included() {
+    let data = real_data();
+    let text = std::fs::read_to_string(data.manifest_file()).unwrap();
+    let mut reference = r2r::manifest::parse_manifest(&text).unwrap();
+    let mut pinned = r2r::manifest::pinned();
+    reference.sort_by(|a, b| a.path.cmp(&b.path));
+    pinned.sort_by(|a, b| a.path.cmp(&b.path));
+    assert_eq!(pinned, reference);
+    assert!(pinned.iter().any(|e| e.path == "LangNav/LICENSE"));
+    assert!(r2r::manifest::verify(&data).unwrap().ok());
+}

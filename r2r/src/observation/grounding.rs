@@ -14,7 +14,7 @@ use rayon::prelude::*;
 
 use super::lexicon::{ClassSet, Lexicon};
 use crate::navgraph::{random_walk, NavGraph, Node};
-use crate::splits::Dataset;
+use crate::splits::{Dataset, R2rPath};
 
 /// Gold and random fractions over the instructions that mention at least one class.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -34,6 +34,23 @@ impl Grounding {
     }
 }
 
+/// The graph of a path, its gold viewpoints, and a random walk of the same length from
+/// the same start, drawn from a generator seeded with `seed + index`; `None` when the path
+/// is not on the graphs.
+pub fn gold_and_walk<'g>(
+    graphs: &'g BTreeMap<String, NavGraph>,
+    path: &R2rPath,
+    seed: u64,
+    index: usize,
+) -> Option<(&'g NavGraph, Vec<Node>, Vec<Node>)> {
+    let g = graphs.get(&path.scan)?;
+    let gold: Vec<Node> = path.path.iter().map(|v| g.node(v)).collect::<Option<_>>()?;
+    let first = *gold.first()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_add(index as u64));
+    let walk = random_walk(g, first, gold.len(), &mut rng);
+    Some((g, gold, walk))
+}
+
 /// Measures grounding for `dataset`; `seen(scan, node)` gives the classes of the panorama
 /// at a viewpoint. The random walk of path `i` is drawn from a generator seeded with
 /// `seed + i`, so results do not depend on the thread count.
@@ -49,10 +66,7 @@ pub fn measure(
         .par_iter()
         .enumerate()
         .filter_map(|(i, p)| {
-            let g = graphs.get(&p.scan)?;
-            let gold: Vec<Node> = p.path.iter().map(|v| g.node(v)).collect::<Option<_>>()?;
-            let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_add(i as u64));
-            let walk = random_walk(g, gold[0], gold.len(), &mut rng);
+            let (_, gold, walk) = gold_and_walk(graphs, p, seed, i)?;
             let along = |nodes: &[Node]| {
                 nodes
                     .iter()

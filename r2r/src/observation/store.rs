@@ -667,8 +667,8 @@ fn features_of(panos: &[SemanticPano], frusta: &Frusta) -> Vec<f32> {
 
 /// The cache directory, `$VLN_BENCH_CACHE`; `None` (no caching) when it is not set.
 ///
-/// Caching is opt-in: building all layers of all 10,567 viewpoints takes a few seconds in a
-/// release build, reading the 170 MB cache file back about a second.
+/// Caching is opt-in: building all layers of all 10,567 viewpoints takes about 3 s in a
+/// release build, reading the 180 MB cache file back about 0.3 s.
 pub fn default_cache_dir() -> Option<PathBuf> {
     std::env::var_os("VLN_BENCH_CACHE")
         .filter(|v| !v.is_empty())

@@ -29,15 +29,14 @@
 
 use std::collections::BTreeMap;
 
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use super::grounding::gold_and_walk;
 use super::language::{CaptionVocab, WordId, MAX_WORDS};
 use super::lexicon::{ClassSet, Lexicon};
 use crate::categories::Class;
-use crate::navgraph::{random_walk, NavGraph, Node};
+use crate::navgraph::{NavGraph, Node};
 use crate::splits::Dataset;
 
 /// The layers compared.
@@ -209,11 +208,7 @@ pub fn measure(
         .par_iter()
         .enumerate()
         .filter_map(|(i, p)| {
-            let g = graphs.get(&p.scan)?;
-            let gold: Vec<Node> = p.path.iter().map(|v| g.node(v)).collect::<Option<_>>()?;
-            let first = *gold.first()?;
-            let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_add(i as u64));
-            let walk = random_walk(g, first, gold.len(), &mut rng);
+            let (g, gold, walk) = gold_and_walk(graphs, p, seed, i)?;
             let at = |n: Node| holdings(&p.scan, n);
             let (gold_h, walk_h): (Vec<Holdings>, Vec<Holdings>) = (
                 gold.iter().map(|&n| at(n)).collect(),
@@ -335,13 +330,19 @@ mod tests {
     use crate::splits::Split;
     use crate::DataDir;
 
-    #[test]
-    fn words_carry_their_caption_id_and_class() {
+    /// The synthetic world and its default ground truth.
+    fn world() -> (tempfile::TempDir, DataDir, Categories, GroundTruth) {
         let dir = tempfile::tempdir().unwrap();
         crate::synthetic::write(dir.path(), 5).unwrap();
         let data = DataDir::open(dir.path()).unwrap();
         let cats = Categories::load(&data).unwrap();
         let gt = GroundTruth::build(&data, &cats, ObsSettings::default()).unwrap();
+        (dir, data, cats, gt)
+    }
+
+    #[test]
+    fn words_carry_their_caption_id_and_class() {
+        let (_dir, _, cats, gt) = world();
         let lexicon = Lexicon::new(&cats);
         let words = instruction_words(
             "Walk past the chairs to the kitchen cabinet.",
@@ -366,11 +367,7 @@ mod tests {
 
     #[test]
     fn each_layer_counts_the_words_it_holds_at_the_gold_step() {
-        let dir = tempfile::tempdir().unwrap();
-        crate::synthetic::write(dir.path(), 5).unwrap();
-        let data = DataDir::open(dir.path()).unwrap();
-        let cats = Categories::load(&data).unwrap();
-        let gt = GroundTruth::build(&data, &cats, ObsSettings::default()).unwrap();
+        let (_dir, data, cats, gt) = world();
         let graphs = crate::connectivity::load_graphs(
             &data,
             &crate::connectivity::read_scans(&data).unwrap(),

@@ -11,7 +11,7 @@ use r2r::observation::lexicon::{ClassSet, Lexicon};
 use r2r::observation::painting::Layers;
 use r2r::observation::store::{default_cache_dir, GroundTruth, ObsSettings};
 use r2r::observation::word_grounding::{self, holdings_of, LayerGrounding};
-use r2r::{Dataset, Split};
+use r2r::{DataDir, Dataset, Split};
 use serde::Serialize;
 
 use crate::commands::Globals;
@@ -35,22 +35,24 @@ struct LayersJson {
     layers: Vec<LayerGrounding>,
 }
 
-fn gold_split(split: &str) -> Result<Split> {
+/// What both tables read: the categories, the lexicon and the split (which needs gold).
+fn load(g: &Globals, split: &str) -> Result<(DataDir, Categories, Lexicon, Dataset)> {
     let split: Split = split.parse()?;
     if !split.has_gold() {
         anyhow::bail!("the test split has no gold paths to measure grounding on");
     }
-    Ok(split)
+    let data = g.data()?;
+    let categories = Categories::load(&data)?;
+    let lexicon = Lexicon::new(&categories);
+    let dataset = Dataset::load(&data, split)?;
+    Ok((data, categories, lexicon, dataset))
 }
 
 /// The observation layers: structure (the annotation panorama), language, detections, all.
 pub fn run(g: &Globals, split: &str, json: bool) -> Result<()> {
     let mut timer = Timer::new(g.timing);
-    let split = gold_split(split)?;
-    let data = g.data()?;
-    let categories = Categories::load(&data)?;
-    let lexicon = Lexicon::new(&categories);
-    let dataset = Dataset::load(&data, split)?;
+    let (data, categories, lexicon, dataset) = load(g, split)?;
+    let split = dataset.split;
     let annotations = Annotations::load(&data, &categories)?;
     timer.phase("load");
     let settings = ObsSettings::default();
@@ -96,11 +98,8 @@ pub fn run(g: &Globals, split: &str, json: bool) -> Result<()> {
 /// The annotation layer settings of the structure (`--settings`).
 pub fn run_settings(g: &Globals, split: &str, json: bool) -> Result<()> {
     let mut timer = Timer::new(g.timing);
-    let split = gold_split(split)?;
-    let data = g.data()?;
-    let categories = Categories::load(&data)?;
-    let lexicon = Lexicon::new(&categories);
-    let dataset = Dataset::load(&data, split)?;
+    let (data, categories, lexicon, dataset) = load(g, split)?;
+    let split = dataset.split;
     let graphs = load_graphs(&data, &read_scans(&data)?)?;
     timer.phase("load");
     // The settings compare the annotations alone, as they did when the default was chosen.
