@@ -7,7 +7,7 @@ use image::{Rgb, RgbImage};
 pub mod pano;
 pub mod plot;
 
-pub use pano::{strip, upscale, Row};
+pub use pano::{chars_for, horizon_lines, strip, strip_with_captions, upscale, Row};
 
 /// Fills the `w`×`h` rectangle at (`x0`, `y0`) with `c`, clipped to the image.
 pub fn fill(img: &mut RgbImage, x0: u32, y0: u32, w: u32, h: u32, c: Rgb<u8>) {

@@ -6,6 +6,9 @@
 //! The optional far layer adds objects annotated at viewpoints that the connectivity file
 //! marks visible from this one within a radius, drawn from the object map as the angular
 //! footprint of their extent, behind anything nearer.
+//! The detection layer, when given, paints every box of every placed detection
+//! ([`super::detections`]) at the object's depth, through the same z-buffer: a detection in
+//! front of an annotation covers it, one behind it stays hidden. [`ZStats`] counts which.
 
 use std::fmt;
 use std::str::FromStr;
@@ -14,6 +17,7 @@ use nalgebra::Vector3;
 use rustc_hash::FxHashSet;
 use serde::{Deserialize, Serialize};
 
+use super::detections::{DetectedObject, DetectionSettings};
 use super::pano::{Frusta, PanoSize, SemanticPano};
 use crate::boxes::{ObjectBoxes, ObjectId};
 use crate::categories::Class;
@@ -21,24 +25,46 @@ use crate::geometry::heading_elevation;
 use crate::navgraph::{NavGraph, Node};
 use crate::objects::{MapObject, ObjectMap};
 
-/// What determines a ground-truth panorama.
+/// What determines a ground-truth observation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ObsSettings {
     /// Panorama size.
     pub size: PanoSize,
     /// Which annotations are drawn.
     pub layers: Layers,
+    /// How detections are painted into the structure; `None` paints the annotations only
+    /// (the structure before v2). The detection layer keeps the detections at least
+    /// `min_confidence` confident either way (the default's when `None`).
+    pub detections: Option<DetectionSettings>,
 }
 
 impl Default for ObsSettings {
     /// The default: 32x64 panoramas with the far layer within 4 m, the setting with the
-    /// largest grounding gap in `vln-bench obs grounding --split val_unseen` (gold 0.445 vs
-    /// random 0.343; the own layer alone gives 0.282 vs 0.219).
+    /// largest grounding gap in `vln-bench obs grounding --split val_unseen --settings`
+    /// (gold 0.445 vs random 0.343; the own layer alone gives 0.282 vs 0.219), and the
+    /// detections painted with their default settings.
     fn default() -> Self {
         ObsSettings {
             size: PanoSize::DEFAULT,
             layers: Layers::OwnAndFar { radius_m: 4.0 },
+            detections: Some(DetectionSettings::default()),
         }
+    }
+}
+
+impl ObsSettings {
+    /// The same settings without the detections in the structure: the annotation-only
+    /// panoramas of before v2.
+    pub fn annotations_only(self) -> Self {
+        ObsSettings {
+            detections: None,
+            ..self
+        }
+    }
+
+    /// The confidence threshold of the detection layer.
+    pub fn min_confidence(&self) -> f32 {
+        self.detections.unwrap_or_default().min_confidence
     }
 }
 
@@ -100,6 +126,27 @@ pub struct ScanPainter<'a> {
     graph: &'a NavGraph,
     boxes: &'a [Vec<ObjectBoxes>],
     map: &'a ObjectMap,
+    detected: &'a [Vec<DetectedObject>],
+}
+
+/// What the z-buffer did with the pixels of detection boxes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ZStats {
+    /// Pixels painted by a detection where nothing was before.
+    pub onto_void: usize,
+    /// Pixels where a detection covered a farther annotation (or a farther detection).
+    pub in_front: usize,
+    /// Pixels where a detection stayed hidden behind something nearer (or as near).
+    pub hidden: usize,
+}
+
+impl ZStats {
+    /// Adds another count.
+    pub fn add(&mut self, o: &ZStats) {
+        self.onto_void += o.onto_void;
+        self.in_front += o.in_front;
+        self.hidden += o.hidden;
+    }
 }
 
 impl<'a> ScanPainter<'a> {
@@ -116,11 +163,22 @@ impl<'a> ScanPainter<'a> {
             graph,
             boxes,
             map,
+            detected: &[],
         }
+    }
+
+    /// The same painter, painting also the placed detections (indexed by node).
+    pub fn with_detections(self, detected: &'a [Vec<DetectedObject>]) -> Self {
+        ScanPainter { detected, ..self }
     }
 
     /// The ground-truth panorama of `node`.
     pub fn paint(&self, node: Node, layers: Layers) -> SemanticPano {
+        self.paint_counted(node, layers).0
+    }
+
+    /// The ground-truth panorama of `node` and what the z-buffer did with its detections.
+    pub fn paint_counted(&self, node: Node, layers: Layers) -> (SemanticPano, ZStats) {
         let size = self.frusta.size();
         let mut canvas = Canvas::new(size);
         let eye = Vector3::from(self.graph.position(node));
@@ -151,7 +209,32 @@ impl<'a> ScanPainter<'a> {
                 paint_extent(&mut canvas, &eye, obj);
             }
         }
-        canvas.pano
+        let mut z = ZStats::default();
+        for obj in self
+            .detected
+            .get(node as usize)
+            .map(Vec::as_slice)
+            .unwrap_or(&[])
+        {
+            for (view, [x1, y1, x2, y2]) in &obj.boxes {
+                for fp in self.frusta.view(usize::from(*view)) {
+                    if fp.u >= *x1 && fp.u < *x2 && fp.v >= *y1 && fp.v < *y2 {
+                        let p = fp.pixel as usize;
+                        let was_void = canvas.pano.class.get(p) == Some(&0);
+                        if canvas.put_instance(p, obj.class, obj.depth, obj.instance) {
+                            if was_void {
+                                z.onto_void += 1;
+                            } else {
+                                z.in_front += 1;
+                            }
+                        } else {
+                            z.hidden += 1;
+                        }
+                    }
+                }
+            }
+        }
+        (canvas.pano, z)
     }
 
     /// Objects annotated at visible viewpoints within `radius` that are not annotated here,
@@ -192,14 +275,28 @@ impl Canvas {
     }
 
     fn put(&mut self, pixel: usize, class: Class, depth: f32, id: ObjectId) {
-        if let Some(z) = self.zbuf.get_mut(pixel) {
-            if depth < *z {
-                *z = depth;
-                self.pano.class[pixel] = class;
-                self.pano.depth[pixel] = depth;
-                self.pano.instance[pixel] = u16::try_from(id).unwrap_or(u16::MAX);
-            }
+        self.put_instance(pixel, class, depth, u16::try_from(id).unwrap_or(u16::MAX));
+    }
+
+    /// Paints the pixel when `depth` is nearer than what it shows; says whether it did.
+    fn put_instance(&mut self, pixel: usize, class: Class, depth: f32, instance: u16) -> bool {
+        let Some(z) = self.zbuf.get_mut(pixel) else {
+            return false;
+        };
+        if depth >= *z {
+            return false;
         }
+        *z = depth;
+        if let (Some(c), Some(d), Some(i)) = (
+            self.pano.class.get_mut(pixel),
+            self.pano.depth.get_mut(pixel),
+            self.pano.instance.get_mut(pixel),
+        ) {
+            *c = class;
+            *d = depth;
+            *i = instance;
+        }
+        true
     }
 }
 
