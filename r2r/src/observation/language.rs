@@ -17,8 +17,8 @@
 //! - [`STOP_WORDS`] (function words) are left out;
 //! - a plural is counted as its singular when the singular also occurs ("chairs" →
 //!   "chair", "couches" → "couch"), because captions and instructions use both for the same
-//!   things: on val_unseen this raises the next-step pick from 0.358 to 0.363 (a Python
-//!   check of the same rules while choosing them);
+//!   things: the language layer's next-step pick (`vln-bench obs grounding`) on train is
+//!   0.343 with the folding and 0.340 without (val_seen 0.342 both ways);
 //! - words seen at least [`MIN_COUNT`] times, the [`MAX_WORDS`] most frequent (ties by the
 //!   word), indexed from 0 in that order.
 //!

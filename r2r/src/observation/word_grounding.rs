@@ -23,9 +23,10 @@
 //! For `all`, a neighbour's count is the sum of its three layers' counts: a word that the
 //! captions name and the structure shows counts twice, as two pieces of evidence. Counting
 //! each word once (held by any layer) lets the layer that holds a word almost everywhere
-//! (the structure's far layer shows a door from most viewpoints) make the neighbours alike:
-//! on val_unseen that picks the gold step 0.359 of the time, below the language layer alone
-//! (0.363), while the sum picks 0.377.
+//! (the structure's far layer shows a door from most viewpoints) make the neighbours alike.
+//! On train and val_seen (the splits choices are made on), counting once picks the gold
+//! step 0.339 / 0.335 of the time, the sum 0.352 / 0.352 (the language layer alone: 0.343 /
+//! 0.342).
 
 use std::collections::BTreeMap;
 
