@@ -56,7 +56,7 @@ fn main() -> Result<()> {
         None => 30,
     };
     let data = DataDir::resolve(None)?;
-    let exp = Experiment::load(&data, Split::ValUnseen, "models".as_ref(), false)?;
+    let exp = Experiment::load(&data, &Split::ValUnseen.into(), "models".as_ref(), false)?;
     let episodes = exp.episodes(Shard::ALL, Some(limit));
     let records = episodes
         .iter()

@@ -1,6 +1,7 @@
 //! The compatibility model on its own (`compat eval|bench`, `train compat`): loading it with
 //! its tokenizer, its evaluation against fixed-seed distractors, and a scoring benchmark.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
 
@@ -12,7 +13,7 @@ use compat_model::eval::evaluate;
 use compat_model::{Ensemble, Features, Scorer, TrajectoryInput};
 use r2r::connectivity::load_graphs;
 use r2r::stats::quantile_of_sorted;
-use r2r::{DataDir, Dataset, Split};
+use r2r::{DataDir, Dataset, NavGraph, Split};
 use serde::Serialize;
 
 use crate::agent_eval::fixed_observations;
@@ -23,14 +24,6 @@ use crate::timing::Timer;
 pub const DEFAULT_MODEL: &str = "models/compat.safetensors";
 /// The shipped tokenizer.
 pub const DEFAULT_TOKENIZER: &str = "models/tokenizer.json";
-
-/// `split`, if it has gold paths to evaluate against.
-pub fn gold_split(split: Split) -> Result<Split> {
-    if !split.has_gold() {
-        bail!("the test split has no gold paths, so the compatibility model cannot be evaluated on it");
-    }
-    Ok(split)
-}
 
 /// Loads the model and the tokenizer and checks that they fit each other.
 pub fn load_model(model: &Path, tokenizer: &Path) -> Result<(Ensemble, InstructionTokenizer)> {
@@ -69,8 +62,10 @@ pub struct EvalReport {
 /// What `compat eval` evaluates.
 #[derive(Debug, Clone, Copy)]
 pub struct EvalSetup<'a> {
-    /// A split with gold paths.
-    pub split: Split,
+    /// The episodes (with gold paths).
+    pub dataset: &'a Dataset,
+    /// The graphs of their scans.
+    pub graphs: &'a BTreeMap<String, NavGraph>,
     /// The observations along the trajectories.
     pub obs: ObservationKind,
     /// The checkpoint.
@@ -86,30 +81,29 @@ pub struct EvalSetup<'a> {
 /// Ranks every instruction's gold path of the split among its distractors.
 pub fn eval(data: &DataDir, setup: EvalSetup<'_>, timer: &mut Timer) -> Result<EvalReport> {
     let (model, tokenizer) = load_model(setup.model, setup.tokenizer)?;
-    let dataset = Dataset::load(data, setup.split)?;
-    let graphs = load_graphs(data, &dataset.scans())?;
-    timer.phase("load model, split and graphs");
+    let (dataset, graphs) = (setup.dataset, setup.graphs);
+    timer.phase("load model");
     let (set, from) = match setup.distractors {
         Some(file) => (
-            DistractorSet::read(file, &dataset, &graphs)?,
+            DistractorSet::read(file, dataset, graphs)?,
             file.display().to_string(),
         ),
         None => (
-            DistractorSet::generate(&dataset, &graphs, setup.seed, DEFAULT_COUNT)?,
+            DistractorSet::generate(dataset, graphs, setup.seed, DEFAULT_COUNT)?,
             format!("drawn with seed {}", setup.seed),
         ),
     };
     timer.phase("distractors");
-    let obs = fixed_observations(data, setup.obs, &graphs)?;
+    let obs = fixed_observations(data, setup.obs, graphs)?;
     timer.phase("observations");
     let pb = bar(set.paths.len(), "scoring paths");
-    let result = evaluate(&model, &tokenizer, &dataset, &graphs, &obs, &set, &|n| {
+    let result = evaluate(&model, &tokenizer, dataset, graphs, &obs, &set, &|n| {
         pb.inc(n as u64)
     })?;
     pb.finish_and_clear();
     timer.phase("score");
     Ok(EvalReport {
-        split: setup.split.to_string(),
+        split: dataset.label(),
         obs: setup.obs.name(),
         model: setup.model.display().to_string(),
         distractors_from: from,

@@ -6,9 +6,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use r2r::connectivity::load_graphs;
+use r2r::episode_file::{SplitArg, SplitSource};
 use r2r::observation::store::{GroundTruth, ObsSettings};
-use r2r::{DataDir, Dataset, Episode, NavGraph, Split};
+use r2r::{DataDir, Dataset, Episode, NavGraph};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -61,8 +61,9 @@ pub fn default_plan(plan_steps: usize) -> PlanSettings {
 pub struct RunConfig {
     /// Journal format version.
     pub version: u32,
-    /// The split.
-    pub split: Split,
+    /// The episodes: a split's name, or an episode file's path and sha256 (so that a run
+    /// over an edited file is not resumed).
+    pub split: SplitSource,
     /// The observation source of unvisited viewpoints.
     pub obs: SourceKind,
     /// The planner's search.
@@ -92,12 +93,11 @@ impl Experiment {
     /// when `world_model`).
     pub fn load(
         data: &DataDir,
-        split: Split,
+        split: &SplitArg,
         models_dir: &Path,
         world_model: bool,
     ) -> Result<Self> {
-        let dataset = Dataset::load(data, split)?;
-        let graphs = load_graphs(data, &dataset.scans())?;
+        let (dataset, graphs) = split.load(data)?;
         let truth = GroundTruth::load_default(data)?;
         let models = Models::load(models_dir, world_model)?;
         Ok(Experiment {
@@ -124,7 +124,7 @@ impl Experiment {
     pub fn config(&self, obs: SourceKind, plan: PlanSettings, shard: Shard) -> RunConfig {
         RunConfig {
             version: RUN_FORMAT_VERSION,
-            split: self.dataset.split,
+            split: self.dataset.source(),
             obs,
             plan,
             shard,
@@ -281,13 +281,30 @@ impl Experiment {
     }
 }
 
-/// The default run directory of a cell.
-pub fn default_dir(split: Split, obs: SourceKind, plan_steps: usize, shard: Shard) -> PathBuf {
+/// The default run directory of a cell: `runs/<split>/<obs>-h<steps>`, or for an episode
+/// file `runs/<file stem>-<sha256 prefix>/…`.
+pub fn default_dir(
+    split: &SplitSource,
+    obs: SourceKind,
+    plan_steps: usize,
+    shard: Shard,
+) -> PathBuf {
     let mut name = format!("{}-h{plan_steps}", obs.name());
     if shard != Shard::ALL {
         name.push_str(&format!("-shard{}of{}", shard.index + 1, shard.count));
     }
-    PathBuf::from("runs").join(split.name()).join(name)
+    let episodes = match split {
+        SplitSource::Split(split) => split.name().to_string(),
+        // The file's name and the start of its checksum: two files of one name stay apart.
+        SplitSource::File(file) => format!(
+            "{}-{}",
+            file.path
+                .file_stem()
+                .map_or("episodes".into(), |s| s.to_string_lossy()),
+            file.sha256.get(..8).unwrap_or(&file.sha256)
+        ),
+    };
+    PathBuf::from("runs").join(episodes).join(name)
 }
 
 /// Seconds since `start`, for wall-time reports.

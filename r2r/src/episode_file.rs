@@ -88,7 +88,10 @@ impl SplitArg {
 }
 
 /// An episode file as it was read.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+///
+/// Two are equal when their contents are (the same sha256), wherever they were read from:
+/// a run over a file that was moved or copied resumes, one over an edited file does not.
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EpisodeFile {
     /// The path it was read from, as given.
     pub path: PathBuf,
@@ -96,7 +99,16 @@ pub struct EpisodeFile {
     pub sha256: String,
 }
 
-/// Where a dataset's episodes come from, as a run config records it: a built-in split
+impl PartialEq for EpisodeFile {
+    fn eq(&self, other: &Self) -> bool {
+        self.sha256 == other.sha256
+    }
+}
+
+impl Eq for EpisodeFile {}
+
+/// Where a dataset's episodes come from, as a run config records it (equal when they hold
+/// the same episodes: the same split, or files of the same content): a built-in split
 /// serialises as its name (`"val_unseen"`, as configs have always held), a file as
 /// `{"path": ..., "sha256": ...}`.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -114,16 +126,6 @@ impl SplitSource {
         match self {
             SplitSource::Split(split) => split.name().to_string(),
             SplitSource::File(file) => file.path.display().to_string(),
-        }
-    }
-
-    /// Whether two sources hold the same episodes: the same split, or files with the same
-    /// content wherever they were read from (a moved file resumes, an edited one does not).
-    pub fn same_episodes(&self, other: &SplitSource) -> bool {
-        match (self, other) {
-            (SplitSource::Split(a), SplitSource::Split(b)) => a == b,
-            (SplitSource::File(a), SplitSource::File(b)) => a.sha256 == b.sha256,
-            _ => false,
         }
     }
 
@@ -349,8 +351,8 @@ mod tests {
             path: "a/R4R.json".into(),
             sha256: "cd".into(),
         });
-        assert!(file.same_episodes(&moved) && !file.same_episodes(&edited));
-        assert!(!split.same_episodes(&file) && split.same_episodes(&split));
+        assert!(file == moved && file != edited);
+        assert!(split != file && split == split.clone());
         assert!(file.has_gold() && !SplitSource::Split(Split::Test).has_gold());
         assert_eq!(file.label(), "a/R4R.json");
     }

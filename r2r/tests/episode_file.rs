@@ -97,8 +97,8 @@ fn a_copy_of_a_split_loads_as_its_episodes() {
         let (b, gb) = by_file.load(&w.data).unwrap();
         assert_eq!(a.paths, b.paths);
         assert_eq!(ga.keys().collect::<Vec<_>>(), gb.keys().collect::<Vec<_>>());
-        assert!(a.source().same_episodes(&SplitSource::Split(split)));
-        assert!(!a.source().same_episodes(&b.source()));
+        assert_eq!(a.source(), SplitSource::Split(split));
+        assert_ne!(a.source(), b.source());
         let half = b.with_paths(b.paths[..2].to_vec()).unwrap();
         assert_eq!((half.source(), half.split), (b.source(), b.split));
         assert_eq!(half.paths.len(), 2);
@@ -126,11 +126,13 @@ fn an_edited_file_has_another_checksum() {
     let b = w.write_paths("b.json", &paths);
     let (da, _) = load_episode_file(&w.data, &a).unwrap();
     let (db, _) = load_episode_file(&w.data, &b).unwrap();
-    assert!(!da.source().same_episodes(&db.source()));
+    assert_ne!(da.source(), db.source());
     let moved = w.dir.join("moved.json");
     std::fs::copy(&a, &moved).unwrap();
     let (dm, _) = load_episode_file(&w.data, &moved).unwrap();
-    assert!(da.source().same_episodes(&dm.source()) && da.source() != dm.source());
+    // A moved copy holds the same episodes: a run over it resumes.
+    assert_eq!(da.source(), dm.source());
+    assert_ne!(da.source().label(), dm.source().label());
 }
 
 #[test]

@@ -15,10 +15,10 @@ use harness::agent_eval::{
 };
 use harness::report::{print_summary, write_per_episode};
 use harness::timing::Timer;
-use r2r::connectivity::load_graphs;
+use r2r::episode_file::SplitArg;
 use r2r::metrics::Summary;
 use r2r::submission::write_predictions;
-use r2r::{DataDir, Dataset, Node, Split};
+use r2r::{DataDir, Node};
 
 use super::args::{observation_kind, AnySplit, Globals, Limit, MetricsJson, Tokenizer};
 
@@ -53,7 +53,7 @@ pub enum Decode {
 
 /// Arguments of `vln-bench agent eval`.
 #[derive(Debug, clap::Args)]
-#[command(mut_arg("split", |a| a.help("The split: train, val_seen, val_unseen, or test (no metrics; needs --submit)")))]
+#[command(mut_arg("split", |a| a.help("The episodes: train, val_seen, val_unseen, test (no metrics; needs --submit), or an R2R-format episode file (a file named like a split is given with a directory: ./train)")))]
 pub struct EvalArgs {
     #[command(flatten)]
     split: AnySplit,
@@ -110,7 +110,7 @@ impl EvalArgs {
     }
 
     /// The label of the summary row.
-    fn label(&self, split: Split) -> String {
+    fn label(&self, split: &str) -> String {
         match self.agent {
             AgentKind::Follower => format!(
                 "follower {} obs {} on {split}",
@@ -133,8 +133,11 @@ pub fn run(g: &Globals, cmd: AgentCommand) -> Result<()> {
 fn eval(g: &Globals, args: EvalArgs) -> Result<()> {
     keep_candle_elementwise_serial();
     let mut timer = Timer::new(g.timing);
-    let split = args.split.split;
-    if !split.has_gold() {
+    let has_gold = match &args.split.split {
+        SplitArg::Split(split) => split.has_gold(),
+        SplitArg::File(_) => true,
+    };
+    if !has_gold {
         if args.submit.is_none() {
             bail!("the test split has no gold paths, so it cannot be scored here; pass --submit FILE to write a leaderboard submission");
         }
@@ -146,8 +149,8 @@ fn eval(g: &Globals, args: EvalArgs) -> Result<()> {
         bail!("--beam must be at least 1");
     }
     let data = g.data()?;
-    let dataset = Dataset::load(&data, split)?;
-    let graphs = load_graphs(&data, &dataset.scans())?;
+    let (dataset, graphs) = args.split.split.load(&data)?;
+    let split = dataset.label();
     let eps = eval_episodes(&dataset, &graphs, args.limit.limit)?;
     timer.phase("load split and graphs");
     let walks = walks(&args, &data, &graphs, &eps, &mut timer)?;
@@ -161,7 +164,7 @@ fn eval(g: &Globals, args: EvalArgs) -> Result<()> {
         write_predictions(path, &predictions)?;
         timer.phase("write submission");
     }
-    if !split.has_gold() {
+    if !has_gold {
         if let Some(path) = &args.submit {
             eprintln!(
                 "wrote {} trajectories of the test split to {}; submit it to the R2R leaderboard",
@@ -178,7 +181,7 @@ fn eval(g: &Globals, args: EvalArgs) -> Result<()> {
     if let Some(path) = &args.per_episode {
         write_per_episode(path, scored.iter().map(|(id, m)| (id.clone(), m)))?;
     }
-    print_summary(&args.label(split), &summary, args.json.format())?;
+    print_summary(&args.label(&split), &summary, args.json.format())?;
     timer.total();
     Ok(())
 }

@@ -2,14 +2,16 @@
 //! them into its own arguments (`#[command(flatten)]`) and, where its flag means something
 //! more particular, says so in its own help text (`mut_arg`).
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use agents::observations::ObservationKind;
-use anyhow::Result;
+use anyhow::{bail, Result};
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use harness::report::Format;
 use harness::world_eval::DEFAULT_CHECKPOINT;
-use r2r::{DataDir, Split};
+use r2r::episode_file::SplitArg;
+use r2r::{DataDir, Dataset, NavGraph, Split};
 
 /// Options every subcommand takes.
 #[derive(Debug, Clone, clap::Args)]
@@ -29,25 +31,61 @@ impl Globals {
     }
 }
 
-/// `--split`, a split with gold paths.
-#[derive(Debug, Clone, Copy, clap::Args)]
+/// `--split`, a split with gold paths or an episode file.
+#[derive(Debug, Clone, clap::Args)]
 pub struct GoldSplit {
-    /// The split: train, val_seen or val_unseen
-    #[arg(long)]
-    pub split: Split,
+    /// The episodes: train, val_seen, val_unseen, or an R2R-format episode file (a file
+    /// named like a split is given with a directory: ./train)
+    #[arg(long, value_name = "SPLIT|FILE")]
+    pub split: SplitArg,
 }
 
-/// `--split`, any split.
-#[derive(Debug, Clone, Copy, clap::Args)]
+impl GoldSplit {
+    /// The episodes and the graphs of their scans; the test split is refused, it has no
+    /// gold paths.
+    pub fn load_gold(
+        &self,
+        data: &DataDir,
+        what: &str,
+    ) -> Result<(Dataset, BTreeMap<String, NavGraph>)> {
+        if let SplitArg::Split(split) = &self.split {
+            if !split.has_gold() {
+                bail!("the {split} split has no gold paths, so {what}");
+            }
+        }
+        Ok(self.split.load(data)?)
+    }
+}
+
+/// `--split`, any split or an episode file.
+#[derive(Debug, Clone, clap::Args)]
 pub struct AnySplit {
+    /// The episodes: train, val_seen, val_unseen, test, or an R2R-format episode file (a
+    /// file named like a split is given with a directory: ./train)
+    #[arg(long, value_name = "SPLIT|FILE")]
+    pub split: SplitArg,
+}
+
+/// `--split`, val_unseen unless given; a split or an episode file.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SplitOrUnseen {
+    /// The episodes: train, val_seen, val_unseen, test, or an R2R-format episode file (a
+    /// file named like a split is given with a directory: ./train)
+    #[arg(long, value_name = "SPLIT|FILE", default_value = "val_unseen")]
+    pub split: SplitArg,
+}
+
+/// `--split`, one of R2R's four splits (where an episode file makes no sense).
+#[derive(Debug, Clone, Copy, clap::Args)]
+pub struct SplitName {
     /// The split: train, val_seen, val_unseen or test
     #[arg(long)]
     pub split: Split,
 }
 
-/// `--split`, val_unseen unless given.
+/// `--split`, one of R2R's four splits, val_unseen unless given.
 #[derive(Debug, Clone, Copy, clap::Args)]
-pub struct SplitOrUnseen {
+pub struct SplitNameOrUnseen {
     /// The split: train, val_seen, val_unseen or test
     #[arg(long, default_value = "val_unseen")]
     pub split: Split,

@@ -8,12 +8,10 @@ use agents::observations::ObservationKind;
 use anyhow::{bail, Result};
 use compat_model::distractors::{DistractorSet, DEFAULT_COUNT, DEFAULT_SEED};
 use compat_model::Ensemble;
-use harness::compat_eval::{self, gold_split, EvalSetup, DEFAULT_MODEL};
+use harness::compat_eval::{self, EvalSetup, DEFAULT_MODEL};
 use harness::markdown::{Align, Table};
 use harness::models::sha256_or_note;
 use harness::timing::Timer;
-use r2r::connectivity::load_graphs;
-use r2r::Dataset;
 
 use super::args::{Globals, GoldSplit, Json, Tokenizer};
 
@@ -126,16 +124,22 @@ pub fn run(g: &Globals, cmd: CompatCommand) -> Result<()> {
 
 fn run_eval(g: &Globals, args: EvalArgs) -> Result<()> {
     let mut timer = Timer::new(g.timing);
-    let split = gold_split(args.split.split)?;
+    let data = g.data()?;
+    let (dataset, graphs) = args
+        .split
+        .load_gold(&data, "the compatibility model cannot be evaluated on it")?;
+    timer.phase("load episodes and graphs");
+    let split = dataset.label();
     let setup = EvalSetup {
-        split,
+        dataset: &dataset,
+        graphs: &graphs,
         obs: args.obs,
         model: &args.model.model,
         tokenizer: &args.model.tokenizer.tokenizer,
         distractors: args.distractors.as_deref(),
         seed: args.seed.seed,
     };
-    let report = compat_eval::eval(&g.data()?, setup, &mut timer)?;
+    let report = compat_eval::eval(&data, setup, &mut timer)?;
     let s = &report.summary;
     if args.json.json {
         println!("{}", serde_json::to_string(&report)?);
@@ -185,10 +189,11 @@ fn run_eval(g: &Globals, args: EvalArgs) -> Result<()> {
 }
 
 fn run_distractors(g: &Globals, args: DistractorArgs) -> Result<()> {
-    let split = gold_split(args.split.split)?;
     let data = g.data()?;
-    let dataset = Dataset::load(&data, split)?;
-    let graphs = load_graphs(&data, &dataset.scans())?;
+    let (dataset, graphs) = args
+        .split
+        .load_gold(&data, "the compatibility model cannot be evaluated on it")?;
+    let split = dataset.label();
     let set = DistractorSet::generate(&dataset, &graphs, args.seed.seed, args.count)?;
     set.write(&args.out)?;
     let n: usize = set.paths.iter().map(|p| p.distractors.len()).sum();

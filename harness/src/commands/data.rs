@@ -1,13 +1,16 @@
-//! `vln-bench data stats|verify|fetch`: what the data directory holds, whether it is intact,
-//! and filling it.
+//! `vln-bench data stats|verify|fetch|r4r`: what the data directory holds, whether it is
+//! intact, filling it, and R4R built from its R2R splits.
 
 use std::collections::{BTreeMap, HashSet};
 
-use anyhow::Result;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Result};
 use r2r::boxes::load_scan_boxes;
 use r2r::categories::Categories;
 use r2r::connectivity::{load_graphs, read_scans};
 use r2r::manifest::{verify, ChecksumSource};
+use r2r::r4r;
 use r2r::{DataDir, Dataset, Split};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -39,6 +42,23 @@ pub enum DataCommand {
         #[arg(long, value_name = "DIR|URL")]
         from: Option<String>,
     },
+    /// Build R4R from R2R by the published rule (Jain et al., ACL 2019): join P1 to P2 of
+    /// the same scan when P1's end is at most 3 m (shortest path, floor points) from P2's
+    /// start, connect them by that shortest path, and pair every instruction of P1 with
+    /// every instruction of P2; prints the published script's summary
+    ///
+    /// The file is in R2R's format (with R4R's extra keys), so every `--split` takes it.
+    R4r {
+        /// The R2R split to join: train, val_seen or val_unseen
+        #[arg(long)]
+        split: Split,
+        /// Where to write the R4R episodes (JSON)
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+        /// Print the summary as JSON instead of text
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// Runs one `vln-bench data` subcommand.
@@ -47,7 +67,29 @@ pub fn run(g: &Globals, cmd: DataCommand) -> Result<()> {
         DataCommand::Stats { json } => stats(g, json.json),
         DataCommand::Verify => verify_cmd(g),
         DataCommand::Fetch { from } => fetch_cmd(g, from.as_deref()),
+        DataCommand::R4r { split, out, json } => r4r_cmd(g, split, &out, json),
     }
+}
+
+fn r4r_cmd(g: &Globals, split: Split, out: &Path, json: bool) -> Result<()> {
+    let mut timer = Timer::new(g.timing);
+    if !split.has_gold() {
+        bail!("the {split} split has no gold paths to join into R4R paths");
+    }
+    let data = g.data()?;
+    let r2r = Dataset::load(&data, split)?;
+    let built = r4r::generate(&data, &r2r, r4r::MAX_JOIN_DISTANCE)?;
+    timer.phase("join paths");
+    r4r::write(out, &built.paths)?;
+    timer.phase("write");
+    if json {
+        println!("{}", serde_json::to_string(&built.summary)?);
+    } else {
+        println!("R4R from R2R {split} -> {}", out.display());
+        println!("{}", built.summary);
+    }
+    timer.total();
+    Ok(())
 }
 
 fn fetch_cmd(g: &Globals, from: Option<&str>) -> Result<()> {

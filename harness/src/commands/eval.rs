@@ -5,17 +5,15 @@ use std::path::PathBuf;
 use anyhow::{bail, Result};
 use harness::report::{print_summary, write_per_episode, Format};
 use harness::timing::Timer;
-use r2r::connectivity::load_graphs;
 use r2r::metrics::{score, EpisodeMetrics, Summary};
 use r2r::submission::{read_predictions, resolve};
-use r2r::Dataset;
 use rayon::prelude::*;
 
 use super::args::{Globals, GoldSplit};
 
 /// Arguments of `vln-bench eval`.
 #[derive(Debug, clap::Args)]
-#[command(mut_arg("split", |a| a.help("The split the predictions answer: train, val_seen or val_unseen")))]
+#[command(mut_arg("split", |a| a.help("The episodes the predictions answer: train, val_seen, val_unseen, or an R2R-format episode file (a file named like a split is given with a directory: ./train)")))]
 pub struct EvalArgs {
     #[command(flatten)]
     split: GoldSplit,
@@ -35,21 +33,14 @@ pub struct EvalArgs {
 
 pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
     let mut timer = Timer::new(g.timing);
-    let split = args.split.split;
-    if !split.has_gold() {
-        bail!(
-            "the test split has no gold paths, so it cannot be scored here; submit {} to the R2R leaderboard",
-            args.predictions.display()
-        );
-    }
+    let what = format!(
+        "it cannot be scored here; submit {} to the R2R leaderboard",
+        args.predictions.display()
+    );
     let data = g.data()?;
-    // The predictions are parsed while the split and its graphs load.
+    // The predictions are parsed while the episodes and their graphs load.
     let (loaded, predictions) = rayon::join(
-        || -> Result<_> {
-            let dataset = Dataset::load(&data, split)?;
-            let graphs = load_graphs(&data, &dataset.scans())?;
-            Ok((dataset, graphs))
-        },
+        || args.split.load_gold(&data, &what),
         || read_predictions(&args.predictions),
     );
     let (dataset, graphs) = loaded?;
@@ -75,6 +66,7 @@ pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
         })
         .collect();
     timer.phase("score");
+    let split = dataset.label();
     if scored.is_empty() {
         bail!(
             "{}: no trajectory to score (it holds no prediction for an instruction of {split})",
@@ -92,7 +84,7 @@ pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
     if let Some(path) = &args.per_episode {
         write_per_episode(path, scored.iter().map(|(id, m)| (id.clone(), m)))?;
     }
-    print_summary(&format!("{split}"), &summary, args.format)?;
+    print_summary(&split, &summary, args.format)?;
     timer.total();
     std::mem::forget((scored, resolved, predictions, graphs));
     Ok(())

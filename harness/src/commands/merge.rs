@@ -90,7 +90,7 @@ pub fn run(_g: &Globals, args: MergeArgs) -> Result<()> {
     let records: Vec<_> = records.into_values().collect();
     finish_run(
         &args.out,
-        config.split,
+        &config.split,
         &records,
         args.submit.as_deref(),
         args.json.json,

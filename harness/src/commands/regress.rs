@@ -41,7 +41,7 @@ fn cells() -> Vec<(SourceKind, usize)> {
 pub fn run(g: &Globals, args: RegressArgs) -> Result<()> {
     let start = Instant::now();
     let data = g.data()?;
-    let exp = Experiment::load(&data, Split::ValUnseen, &args.models.models, true)?;
+    let exp = Experiment::load(&data, &Split::ValUnseen.into(), &args.models.models, true)?;
     let episodes = exp.episodes(Shard::ALL, Some(REGRESSION_EPISODES));
     let scratch = tempfile_dir()?;
     let mut changed = Vec::new();

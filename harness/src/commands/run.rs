@@ -53,7 +53,6 @@ pub struct RunArgs {
 
 pub fn run(g: &Globals, args: RunArgs) -> Result<()> {
     let start = Instant::now();
-    let split = args.split.split;
     if args.beam == 0 {
         bail!("--beam must be at least 1");
     }
@@ -67,7 +66,7 @@ pub fn run(g: &Globals, args: RunArgs) -> Result<()> {
     let data = g.data()?;
     let exp = Experiment::load(
         &data,
-        split,
+        &args.split.split,
         &args.models.models,
         args.obs == SourceKind::Pathdreamer,
     )?;
@@ -78,6 +77,7 @@ pub fn run(g: &Globals, args: RunArgs) -> Result<()> {
         follower_weight: args.follower_weight,
     };
     let config = exp.config(args.obs, plan, args.shard);
+    let split = &config.split;
     let dir = args
         .out
         .clone()
@@ -85,8 +85,9 @@ pub fn run(g: &Globals, args: RunArgs) -> Result<()> {
     let episodes = exp.episodes(args.shard, limit);
     if episodes.is_empty() {
         bail!(
-            "shard {} selects none of the {} episodes of {split}{}",
+            "shard {} selects none of the {} episodes of {}{}",
             args.shard,
+            exp.dataset.describe(),
             exp.dataset.episodes().count(),
             limit
                 .map(|n| format!(" (first {n} taken)"))

@@ -68,7 +68,8 @@ fn plan(exp: &Experiment, truth: &GroundTruth, kind: SourceKind, index: usize) -
 #[test]
 fn replacing_unvisited_panoramas_changes_no_decision_except_under_ground_truth() {
     let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
-    let exp = Experiment::load(&data_dir(), Split::ValUnseen, &models, true).expect("experiment");
+    let exp =
+        Experiment::load(&data_dir(), &Split::ValUnseen.into(), &models, true).expect("experiment");
     let mut gt_changed = 0;
     for index in [0, 1, 2] {
         let episode = exp.dataset.episodes().nth(index).expect("episode");

@@ -9,9 +9,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Result;
+use r2r::episode_file::SplitSource;
 use r2r::metrics::Summary;
 use r2r::submission::{write_predictions, Prediction};
-use r2r::Split;
 
 use crate::report::{print_summary, Format};
 use record::EpisodeRecord;
@@ -28,7 +28,7 @@ pub fn summarize(records: &[EpisodeRecord]) -> Summary {
 /// when asked, or on the test split) and prints the metrics (`json`: as one JSON object).
 pub fn finish_run(
     dir: &Path,
-    split: Split,
+    split: &SplitSource,
     records: &[EpisodeRecord],
     submit: Option<&Path>,
     json: bool,
@@ -39,9 +39,9 @@ pub fn finish_run(
         dir.join("summary.json"),
         serde_json::to_string_pretty(&summary)? + "\n",
     )?;
-    let submit = submit
-        .map(PathBuf::from)
-        .or_else(|| (!split.has_gold()).then(|| dir.join(format!("submit_{split}.json"))));
+    let submit = submit.map(PathBuf::from).or_else(|| {
+        (!split.has_gold()).then(|| dir.join(format!("submit_{}.json", split.label())))
+    });
     if let Some(path) = &submit {
         let predictions: Vec<Prediction> = records
             .iter()
@@ -59,7 +59,7 @@ pub fn finish_run(
     }
     if split.has_gold() {
         print_summary(
-            &split.to_string(),
+            &split.label(),
             &summary,
             if json { Format::Json } else { Format::Md },
         )?;

@@ -9,7 +9,7 @@ mod stats;
 
 use anyhow::Result;
 
-use super::args::{Globals, Json, SplitOrUnseen};
+use super::args::{Globals, Json, SplitNameOrUnseen};
 
 /// Subcommands of `vln-bench obs`.
 #[derive(Debug, clap::Subcommand)]
@@ -32,7 +32,7 @@ pub enum ObsCommand {
     #[command(mut_arg("split", |a| a.help("The split whose instructions and gold paths are used")))]
     Grounding {
         #[command(flatten)]
-        split: SplitOrUnseen,
+        split: SplitNameOrUnseen,
         #[command(flatten)]
         json: Json,
         /// Compare instead the annotation layer settings of the structure (own, far:R), by

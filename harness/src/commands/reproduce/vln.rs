@@ -17,9 +17,10 @@ use harness::planner::SourceKind;
 use harness::report::pct;
 use harness::runs::shard::Shard;
 use harness::table3::{paper, table, Cell, Run, Setting, Table3};
+use r2r::episode_file::SplitSource;
 use r2r::Split;
 
-use crate::commands::args::{Globals, Limit, ModelsDir, SplitOrUnseen};
+use crate::commands::args::{Globals, Limit, ModelsDir, SplitNameOrUnseen};
 
 /// Arguments of `vln-bench reproduce vln`.
 #[derive(Debug, clap::Args)]
@@ -29,7 +30,7 @@ use crate::commands::args::{Globals, Limit, ModelsDir, SplitOrUnseen};
 )]
 pub struct VlnArgs {
     #[command(flatten)]
-    split: SplitOrUnseen,
+    split: SplitNameOrUnseen,
     #[command(flatten)]
     limit: Limit,
     #[command(flatten)]
@@ -46,7 +47,7 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
         anyhow::bail!("the test split has no gold paths to score the table on");
     }
     let data = g.data()?;
-    let exp = Experiment::load(&data, split, &args.models.models, true)?;
+    let exp = Experiment::load(&data, &split.into(), &args.models.models, true)?;
     let episodes = exp.episodes(Shard::ALL, args.limit.limit);
     // Every cell's records in the same (split) order, for the paired bootstrap.
     let mut runs: Vec<Run> = exp
@@ -62,7 +63,7 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
     for h in 1..=3 {
         for obs in SourceKind::ALL {
             let config = exp.config(obs, default_plan(h), Shard::ALL);
-            let dir = default_dir(split, obs, h, Shard::ALL);
+            let dir = default_dir(&SplitSource::Split(split), obs, h, Shard::ALL);
             let label = format!("{} h={h}", obs.name());
             let records = exp.run_cell(&config, &episodes, &dir, &label)?;
             eprintln!(

@@ -9,14 +9,14 @@ use harness::report::write_file;
 use harness::world_eval::World;
 use worldmodel::eval::random_walk_paths;
 
-use crate::commands::args::{AnySplit, Globals};
+use crate::commands::args::{Globals, SplitName};
 
 /// Arguments of `vln-bench worldmodel walks`.
 #[derive(Debug, clap::Args)]
 #[command(mut_arg("split", |a| a.help("Walk over the scans of this split (train, val_seen, val_unseen, test)")))]
 pub struct WalksArgs {
     #[command(flatten)]
-    split: AnySplit,
+    split: SplitName,
     /// Number of walks (spread round robin over the scans)
     #[arg(long, default_value_t = 500)]
     count: usize,
