@@ -4,7 +4,7 @@
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::annotations::Annotations;
+use super::annotations::{Annotations, ScanAnnotations};
 use super::coco::{coco, NUM_COCO};
 use super::detections::{
     best_annotation, depth_errors, depth_estimate_errors, overlap_share, BoxConvention,
@@ -108,48 +108,7 @@ pub fn measure(
     let min_confidence = settings.min_confidence();
     let sums: Vec<ScanSums> = annotations
         .scans()
-        .map(|s| {
-            let dets = |n: Node| s.langnav.detections(n);
-            let mut out = ScanSums {
-                views: s.graph.len() * NUM_VIEWS,
-                captioned: s.langnav.all_captions().filter(|c| !c.is_empty()).count(),
-                detections: s.langnav.all_detections().len(),
-                errors: vec![ClassErrors::default(); NUM_COCO],
-                ..ScanSums::default()
-            };
-            let d = settings.detections.unwrap_or_default();
-            depth_estimate_errors(s.graph, s.boxes, s.map, &dets, &d, &mut out.errors);
-            for (slot, convention) in out.conventions.iter_mut().zip([
-                BoxConvention::AsWritten,
-                BoxConvention::HeadingShifted,
-                BoxConvention::Mirrored,
-            ]) {
-                *slot = overlap_share(s.boxes, s.map, &dets, 0.0, convention);
-            }
-            out.kept = THRESHOLDS
-                .iter()
-                .map(|&t| {
-                    let (mut kept, mut mapped, mut annotated) = (0, 0, 0);
-                    for node in 0..s.graph.len() as Node {
-                        let own = s.boxes.get(node as usize).map(Vec::as_slice).unwrap_or(&[]);
-                        for d in dets(node).iter().filter(|d| d.confidence >= t) {
-                            kept += 1;
-                            let Some(c) = coco(d.class).filter(|c| c.mpcat40 != 0) else {
-                                continue;
-                            };
-                            mapped += 1;
-                            if best_annotation(own, s.map, c.mpcat40, d.view, &d.bbox)
-                                .is_some_and(|(_, v)| v >= EVAL_IOU)
-                            {
-                                annotated += 1;
-                            }
-                        }
-                    }
-                    (kept, mapped, annotated)
-                })
-                .collect();
-            out
-        })
+        .map(|s| scan_sums(&s, settings))
         .collect();
     let viewpoints = after.num_viewpoints().max(1) as f64;
     let views: usize = sums.iter().map(|s| s.views).sum();
@@ -222,4 +181,49 @@ pub fn measure(
         },
         min_confidence,
     }
+}
+
+/// One scan's counts behind [`measure`]: captions, detections, depth errors, the box
+/// convention check and the detections kept at every confidence threshold.
+fn scan_sums(s: &ScanAnnotations<'_>, settings: &ObsSettings) -> ScanSums {
+    let dets = |n: Node| s.langnav.detections(n);
+    let mut out = ScanSums {
+        views: s.graph.len() * NUM_VIEWS,
+        captioned: s.langnav.all_captions().filter(|c| !c.is_empty()).count(),
+        detections: s.langnav.all_detections().len(),
+        errors: vec![ClassErrors::default(); NUM_COCO],
+        ..ScanSums::default()
+    };
+    let d = settings.detections.unwrap_or_default();
+    depth_estimate_errors(s.graph, s.boxes, s.map, &dets, &d, &mut out.errors);
+    for (slot, convention) in out.conventions.iter_mut().zip([
+        BoxConvention::AsWritten,
+        BoxConvention::HeadingShifted,
+        BoxConvention::Mirrored,
+    ]) {
+        *slot = overlap_share(s.boxes, s.map, &dets, 0.0, convention);
+    }
+    out.kept = THRESHOLDS
+        .iter()
+        .map(|&t| {
+            let (mut kept, mut mapped, mut annotated) = (0, 0, 0);
+            for node in 0..s.graph.len() as Node {
+                let own = s.boxes.get(node as usize).map(Vec::as_slice).unwrap_or(&[]);
+                for d in dets(node).iter().filter(|d| d.confidence >= t) {
+                    kept += 1;
+                    let Some(c) = coco(d.class).filter(|c| c.mpcat40 != 0) else {
+                        continue;
+                    };
+                    mapped += 1;
+                    if best_annotation(own, s.map, c.mpcat40, d.view, &d.bbox)
+                        .is_some_and(|(_, v)| v >= EVAL_IOU)
+                    {
+                        annotated += 1;
+                    }
+                }
+            }
+            (kept, mapped, annotated)
+        })
+        .collect();
+    out
 }
