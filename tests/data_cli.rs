@@ -44,8 +44,11 @@ fn assert_same_files(a: &Path, b: &Path, entries: &[ManifestEntry]) {
     }
 }
 
+/// `data verify` against the synthetic world's own checksums (the pinned ones are the
+/// reference data's).
 fn verify(dir: &Path) -> Output {
-    run(&["--data-dir", s(dir), "data", "verify"])
+    let manifest = dir.join("MANIFEST.sha256");
+    run(&["--data-dir", s(dir), "data", "verify", "--manifest", s(&manifest)])
 }
 
 /// The numbers of the summary line

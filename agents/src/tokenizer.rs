@@ -114,7 +114,9 @@ impl InstructionTokenizer {
 
     /// Writes the tokenizer as one JSON file.
     pub fn save(&self, path: &Path) -> Result<(), TokenizerError> {
-        self.inner.save(path, true).map_err(other)
+        let json = self.inner.to_string(true).map_err(other)?;
+        r2r::fs::write_atomic(path, json.as_bytes())
+            .map_err(|e| other(format!("cannot write {}: {e}", path.display())))
     }
 
     /// Vocabulary size, special tokens included.

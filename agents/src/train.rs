@@ -355,11 +355,10 @@ impl Trainer {
         }
         let step = Tensor::from_vec(vec![self.step as u32], 1, &Device::Cpu)?;
         t.insert("adam_step".into(), step);
-        let tmp = path.with_extension("part");
-        candle_core::safetensors::save(&t, &tmp)
-            .map_err(|e| AgentError::Other(format!("cannot write {}: {e}", tmp.display())))?;
-        std::fs::rename(&tmp, path)
-            .map_err(|e| AgentError::Other(format!("cannot write {}: {e}", path.display())))
+        r2r::fs::write_atomic_with(path, |tmp| {
+            candle_core::safetensors::save(&t, tmp).map_err(std::io::Error::other)
+        })
+        .map_err(|e| AgentError::Other(format!("cannot write {}: {e}", path.display())))
     }
 
     /// Reads a state written by [`Trainer::save_state`] into this trainer.
@@ -371,6 +370,7 @@ impl Trainer {
         let bytes = std::fs::read(path).map_err(|e| err(format!("cannot read: {e}")))?;
         let mut t = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu)
             .map_err(|e| err(format!("not a readable safetensors file ({e})")))?;
+        crate::nn::check_finite(&t).map_err(&err)?;
         let mut take = |name: String, like: &Tensor| -> Result<Tensor> {
             let x = t
                 .remove(&name)

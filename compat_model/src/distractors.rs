@@ -12,7 +12,6 @@
 //! every path against the data: its gold path, node ranges and that every move is an edge.
 
 use std::collections::{BTreeMap, HashMap};
-use std::io::Write;
 use std::path::Path;
 
 use r2r::{Dataset, NavGraph, Node, Split};
@@ -242,8 +241,7 @@ impl DistractorSet {
         if let Some(dir) = file.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| CompatError::io(dir, e))?;
         }
-        let mut f = std::fs::File::create(file).map_err(|e| io(&e))?;
-        f.write_all(&out).map_err(|e| io(&e))
+        r2r::fs::write_atomic(file, &out).map_err(|e| io(&e))
     }
 
     /// Reads a set written by [`DistractorSet::write`] and checks it against the split and
@@ -269,6 +267,10 @@ impl DistractorSet {
                 "format {:?}, expected {FORMAT:?}",
                 header.format
             )));
+        }
+        if header.count == 0 {
+            // Ranking gold against nothing puts it first every time: AUC and R@1 of 1.
+            return Err(bad("made with --count 0: there are no distractors to rank".into()));
         }
         if header.split != dataset.split {
             return Err(bad(format!(

@@ -356,6 +356,10 @@ pub(crate) fn read_checkpoint<M: serde::de::DeserializeOwned>(
             msg: format!("unreadable ({e})"),
         }
     })?;
+    agents::nn::check_finite(&tensors).map_err(|msg| CompatError::Checkpoint {
+        path: weights.display().to_string(),
+        msg,
+    })?;
     Ok((meta, tensors))
 }
 
@@ -642,14 +646,11 @@ pub(crate) fn write_checkpoint_files<M: Serialize>(
     if let Some(dir) = weights.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| CompatError::io(dir, e))?;
     }
-    let tmp = weights.with_extension("safetensors.part");
-    write(&tmp).map_err(|e| CompatError::io(&tmp, e))?;
-    std::fs::rename(&tmp, weights).map_err(|e| CompatError::io(weights, e))?;
+    r2r::fs::write_atomic_with(weights, |tmp| write(tmp).map_err(std::io::Error::other))
+        .map_err(|e| CompatError::io(weights, e))?;
     let json = weights.with_extension("json");
-    let tmp = weights.with_extension("json.part");
     let text = serde_json::to_string_pretty(meta).map_err(|e| CompatError::io(&json, e))?;
-    std::fs::write(&tmp, text + "\n").map_err(|e| CompatError::io(&tmp, e))?;
-    std::fs::rename(&tmp, &json).map_err(|e| CompatError::io(&json, e))
+    r2r::fs::write_atomic(&json, (text + "\n").as_bytes()).map_err(|e| CompatError::io(&json, e))
 }
 
 #[cfg(test)]

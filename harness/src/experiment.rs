@@ -69,6 +69,10 @@ pub struct RunConfig {
     pub plan: PlanSettings,
     /// Which part of the split.
     pub shard: Shard,
+    /// Only the first this many episodes of the split (`--limit`, taken before sharding):
+    /// shards of differently limited runs are not parts of one run.
+    #[serde(default)]
+    pub limit: Option<usize>,
     /// The ground-truth observation settings.
     pub observations: ObsSettings,
     /// sha256 of every model file used.
@@ -111,13 +115,7 @@ impl Experiment {
     /// The episodes of `shard` among the first `limit` of the split, in split order, so
     /// that the shards of a limited run together are exactly the unsharded run.
     pub fn episodes(&self, shard: Shard, limit: Option<usize>) -> Vec<Episode<'_>> {
-        self.dataset
-            .episodes()
-            .take(limit.unwrap_or(usize::MAX))
-            .enumerate()
-            .filter(|(i, _)| shard.contains(*i))
-            .map(|(_, e)| e)
-            .collect()
+        crate::runs::shard::select(&self.dataset, shard, limit)
     }
 
     /// The config of a planning cell.
@@ -128,6 +126,7 @@ impl Experiment {
             obs,
             plan,
             shard,
+            limit: None,
             observations: self.truth.settings(),
             models: self.models.fingerprints(obs == SourceKind::Pathdreamer),
         }

@@ -19,6 +19,7 @@ use std::time::Duration;
 use anyhow::{bail, Context, Result};
 use indicatif::{HumanBytes, ProgressBar, ProgressStyle};
 use r2r::manifest::ManifestEntry;
+use r2r::DataDir;
 use r2r::manifest::{format_manifest, parse_manifest, pinned, sha256_file, upstream_url};
 use rayon::prelude::*;
 
@@ -59,6 +60,62 @@ impl Source {
             Some(s) => Source::Dir(PathBuf::from(s)),
         }
     }
+}
+
+/// Environment variable naming where a first run fills the per-user data cache from: a
+/// mirror's base URL or a local copy (as `data fetch --from` takes); unset, the pinned
+/// upstream URLs.
+pub const MIRROR_ENV: &str = "VLN_BENCH_MIRROR";
+
+/// The per-user cache directory of the data, by the platform's convention:
+/// `$XDG_CACHE_HOME/vln-bench/data` (else `~/.cache/vln-bench/data`) on Linux and other
+/// Unix systems, `~/Library/Caches/vln-bench/data` on macOS, `%LOCALAPPDATA%\vln-bench\data`
+/// on Windows. `None` when the platform names no home.
+pub fn user_cache_data_dir() -> Option<PathBuf> {
+    let var = |name: &str| {
+        std::env::var_os(name)
+            .map(PathBuf::from)
+            .filter(|p| p.is_absolute())
+    };
+    let base = if cfg!(target_os = "windows") {
+        var("LOCALAPPDATA")?
+    } else if cfg!(target_os = "macos") {
+        var("HOME")?.join("Library").join("Caches")
+    } else {
+        var("XDG_CACHE_HOME").or_else(|| Some(var("HOME")?.join(".cache")))?
+    };
+    Some(base.join("vln-bench").join("data"))
+}
+
+/// The data directory of a command: `explicit` (`--data-dir`), else `$VLN_BENCH_DATA`, else
+/// `./data`; when none of these was given or exists, the per-user cache
+/// ([`user_cache_data_dir`]), which the first run fills from the pinned sources (or
+/// `$VLN_BENCH_MIRROR`) with a progress bar, checksummed and resumable, before the command
+/// goes on. A directory named explicitly is never filled behind the user's back.
+pub fn data_dir_or_fetch(explicit: Option<&Path>) -> Result<DataDir> {
+    let named = explicit.is_some()
+        || std::env::var_os(r2r::data_dir::DATA_ENV).is_some_and(|v| !v.is_empty());
+    let local = DataDir::locate(explicit);
+    if named || local.is_dir() {
+        return Ok(DataDir::resolve(explicit)?);
+    }
+    let Some(cache) = user_cache_data_dir() else {
+        return Ok(DataDir::resolve(explicit)?);
+    };
+    // The manifest is written last, once every file is in place and checked: without it the
+    // cache is new or an interrupted fill, which the fetch resumes.
+    if !cache.join(MANIFEST_NAME).is_file() {
+        let from = std::env::var(MIRROR_ENV).ok().filter(|s| !s.is_empty());
+        eprintln!(
+            "no data directory given (--data-dir, ${}) and no ./data: filling {} from {} (once; interrupted, the next run resumes)",
+            r2r::data_dir::DATA_ENV,
+            cache.display(),
+            from.as_deref().unwrap_or("the pinned upstream sources")
+        );
+        let report = fetch(&cache, &Source::from_arg(from.as_deref()))?;
+        eprintln!("{}", report.summary(&cache));
+    }
+    Ok(DataDir::open(cache)?)
 }
 
 /// What a completed fetch did.
@@ -521,9 +578,7 @@ fn url_path(rel: &str) -> String {
 
 /// Writes `bytes` to `path` through a temporary file and a rename.
 fn write_atomically(path: &Path, bytes: &[u8]) -> io::Result<()> {
-    let tmp = part_path(path);
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, path)
+    r2r::fs::write_atomic(path, bytes)
 }
 
 #[cfg(test)]

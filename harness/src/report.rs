@@ -1,7 +1,6 @@
 //! Printing metric summaries for people (Markdown, percent) and programs (JSON, CSV), and
 //! the number formats the tables share.
 
-use std::io::Write;
 use std::path::Path;
 
 use anyhow::{Context, Result};
@@ -63,9 +62,7 @@ pub fn write_per_episode<'a>(
     path: &Path,
     rows: impl IntoIterator<Item = (String, &'a EpisodeMetrics)>,
 ) -> Result<()> {
-    let file =
-        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-    let mut w = csv::Writer::from_writer(std::io::BufWriter::new(file));
+    let mut w = csv::Writer::from_writer(Vec::new());
     let mut header = vec!["instr_id"];
     header.extend(EpisodeMetrics::NAMES);
     w.write_record(&header)?;
@@ -74,17 +71,16 @@ pub fn write_per_episode<'a>(
         rec.extend(m.values().iter().map(|v| v.to_string()));
         w.write_record(&rec)?;
     }
-    w.into_inner()
-        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?
-        .flush()
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+    let bytes = w
+        .into_inner()
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+    write_file(path, &bytes)
 }
 
 /// Writes `bytes` to `path`, creating its folder.
 pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
     create_parent(path)?;
-    std::fs::write(path, bytes).with_context(|| format!("cannot write {}", path.display()))
+    r2r::fs::write_atomic(path, bytes).with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// Writes `value` as pretty JSON and a final newline to `path`, creating its folder.

@@ -18,6 +18,7 @@ pub mod connectivity;
 pub mod data_dir;
 pub mod episode_file;
 pub mod error;
+pub mod fs;
 pub mod geometry;
 pub mod manifest;
 pub mod metrics;

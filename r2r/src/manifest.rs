@@ -153,10 +153,10 @@ pub fn upstream_url(rel_path: &str) -> Option<String> {
 }
 
 /// Which checksums a verification used.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub enum ChecksumSource {
-    /// The data directory's own `MANIFEST.sha256`.
-    DataDir,
+    /// A checksum list given by the user (another data set: a mirror's, the synthetic world's).
+    File(std::path::PathBuf),
     /// The checksums compiled into this program.
     Pinned,
 }
@@ -181,18 +181,29 @@ impl VerifyReport {
     }
 }
 
-/// Checks that every expected file is present and unchanged. A data directory with its own
-/// `MANIFEST.sha256` (the reference copy, a fetched copy, the synthetic world) is checked
-/// against it; one without is checked against the pinned list of the reference data.
+/// Checks that every file of the reference data is present and unchanged, against the
+/// checksums compiled into this program — never the data directory's own
+/// `MANIFEST.sha256`, which whoever changed a file can change too.
 pub fn verify(data: &DataDir) -> Result<VerifyReport> {
-    let manifest_file = data.manifest_file();
-    let (entries, source) = if manifest_file.is_file() {
-        let text = data.read_text(&manifest_file)?;
-        let own = parse_manifest(&text).map_err(|m| Error::format(&manifest_file, m))?;
-        (own, ChecksumSource::DataDir)
-    } else {
-        (pinned(), ChecksumSource::Pinned)
-    };
+    verify_against(data, pinned(), ChecksumSource::Pinned)
+}
+
+/// Checks a data directory against the checksum list in `manifest` (for data sets other
+/// than the reference one, e.g. a mirror's or the synthetic world's).
+pub fn verify_with(data: &DataDir, manifest: &Path) -> Result<VerifyReport> {
+    let text = data.read_text(manifest)?;
+    let entries = parse_manifest(&text).map_err(|m| Error::format(manifest, m))?;
+    if entries.is_empty() {
+        return Err(Error::format(manifest, "lists no files"));
+    }
+    verify_against(data, entries, ChecksumSource::File(manifest.to_path_buf()))
+}
+
+fn verify_against(
+    data: &DataDir,
+    entries: Vec<ManifestEntry>,
+    source: ChecksumSource,
+) -> Result<VerifyReport> {
     let mut missing = Vec::new();
     let results: Vec<(String, Option<bool>)> = entries
         .par_iter()

@@ -27,7 +27,6 @@
 
 use std::collections::BTreeMap;
 use std::fmt;
-use std::io::Write;
 use std::path::Path;
 
 use rayon::prelude::*;
@@ -335,9 +334,7 @@ fn summarize(paths: &[R4rPath], max_join: f64, distance_filtered: usize) -> Summ
 
 /// Writes joined paths as an R2R-format JSON file (one line, R2R fields first).
 pub fn write(path: &Path, paths: &[R4rPath]) -> Result<()> {
-    let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
-    let mut w = std::io::BufWriter::new(file);
-    serde_json::to_writer(&mut w, paths)
+    let bytes = serde_json::to_vec(paths)
         .map_err(|e| Error::Invalid(format!("cannot write {}: {e}", path.display())))?;
-    w.flush().map_err(|e| Error::io(path, e))
+    crate::fs::write_atomic(path, &bytes).map_err(|e| Error::io(path, e))
 }

@@ -272,7 +272,7 @@ fn sub_err(path: &Path, msg: String) -> Error {
 pub fn write_predictions(path: &Path, predictions: &[Prediction]) -> Result<()> {
     let text = serde_json::to_string(predictions)
         .map_err(|e| Error::Invalid(format!("cannot serialise predictions: {e}")))?;
-    std::fs::write(path, text).map_err(|e| Error::io(path, e))
+    crate::fs::write_atomic(path, text.as_bytes()).map_err(|e| Error::io(path, e))
 }
 
 /// A prediction checked against its episode.

@@ -3,7 +3,7 @@
 use r2r::boxes::load_scan_boxes;
 use r2r::categories::Categories;
 use r2r::connectivity::{load_graphs, read_scans};
-use r2r::manifest::verify;
+use r2r::manifest::{verify, verify_with};
 use r2r::{DataDir, Dataset, Split};
 
 #[test]
@@ -42,5 +42,7 @@ fn synthetic_world_loads_like_the_real_data() {
     }
     assert_eq!(categories.class_of("unknown"), Some(0));
     assert_eq!(categories.class_of("kitchen#cabinet"), Some(7));
-    assert!(verify(&data).unwrap().ok());
+    assert!(verify_with(&data, &data.manifest_file()).unwrap().ok());
+    // The reference data's pinned checksums are not the synthetic world's.
+    assert!(!verify(&data).unwrap().ok());
 }

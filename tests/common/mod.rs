@@ -20,6 +20,12 @@ pub fn bin() -> Command {
     ] {
         c.env_remove(v);
     }
+    // A run given no data dir fills the per-user cache from the network: in tests it is a
+    // cache that does not exist, filled from a mirror that does not either, so such a run
+    // fails at once instead of downloading (the fresh-machine test sets both itself).
+    let nowhere = std::env::temp_dir().join("vln-bench-tests-nowhere");
+    c.env("XDG_CACHE_HOME", nowhere.join("cache"));
+    c.env("VLN_BENCH_MIRROR", nowhere.join("mirror"));
     c
 }
 

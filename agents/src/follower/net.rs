@@ -225,7 +225,11 @@ impl Params {
 
     /// Writes the parameters as safetensors.
     pub fn save(&self, path: &Path) -> Result<()> {
-        candle_core::safetensors::save(&self.tensors(), path).map_err(|e| {
+        let tensors = self.tensors();
+        r2r::fs::write_atomic_with(path, |tmp| {
+            candle_core::safetensors::save(&tensors, tmp).map_err(std::io::Error::other)
+        })
+        .map_err(|e| {
             AgentError::Other(format!(
                 "cannot write {}: {}",
                 path.display(),
@@ -257,6 +261,7 @@ impl Params {
         cfg: NetConfig,
         mut tensors: HashMap<String, Tensor>,
     ) -> std::result::Result<Self, String> {
+        crate::nn::check_finite(&tensors)?;
         let mut vars = BTreeMap::new();
         for (name, shape, _) in specs(&cfg) {
             let t = tensors

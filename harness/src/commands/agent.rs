@@ -20,7 +20,10 @@ use r2r::metrics::Summary;
 use r2r::submission::write_predictions;
 use r2r::{DataDir, Dataset, Node, Split};
 
-use super::args::{observation_kind, AnySplit, Globals, Limit, MetricsJson, Tokenizer};
+use super::args::{
+    at_least_one, count_in, observation_kind, AnySplit, Globals, Limit, MetricsJson, Tokenizer,
+    MAX_BEAM,
+};
 
 /// Subcommands of `vln-bench agent`.
 #[derive(Debug, clap::Subcommand)]
@@ -63,8 +66,8 @@ pub struct EvalArgs {
     /// How the follower decodes
     #[arg(long, value_enum, default_value = "greedy")]
     decode: Decode,
-    /// Beam width of --decode beam
-    #[arg(long, default_value_t = 5)]
+    /// Beam width of --decode beam (1 to 64)
+    #[arg(long, default_value_t = 5, value_parser = count_in(1, MAX_BEAM))]
     beam: usize,
     /// What the follower observes
     #[arg(long, default_value = "gt", value_parser = observation_kind())]
@@ -88,7 +91,7 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Episodes per batch of greedy decoding
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = 64, value_parser = at_least_one())]
     batch: usize,
 }
 

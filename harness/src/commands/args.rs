@@ -14,7 +14,8 @@ use r2r::{DataDir, Split};
 /// Options every subcommand takes.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Globals {
-    /// The data directory [default: $VLN_BENCH_DATA, else ./data]
+    /// The data directory [default: $VLN_BENCH_DATA, else ./data, else the per-user cache
+    /// (~/.cache/vln-bench/data on Linux), filled on first use from the pinned sources]
     #[arg(long, global = true, value_name = "DIR")]
     pub data_dir: Option<PathBuf>,
     /// Print the wall time of each phase on stderr
@@ -23,9 +24,10 @@ pub struct Globals {
 }
 
 impl Globals {
-    /// The data directory chosen by `--data-dir`, `$VLN_BENCH_DATA` or `./data`.
+    /// The data directory chosen by `--data-dir`, `$VLN_BENCH_DATA` or `./data`, else the
+    /// per-user cache, filled first if it is not yet complete.
     pub fn data(&self) -> Result<DataDir> {
-        Ok(DataDir::resolve(self.data_dir.as_deref())?)
+        harness::fetch::data_dir_or_fetch(self.data_dir.as_deref())
     }
 }
 
@@ -95,8 +97,8 @@ impl MetricsJson {
 /// `--limit N`.
 #[derive(Debug, Clone, Copy, clap::Args)]
 pub struct Limit {
-    /// Only the first N episodes of the split (file order)
-    #[arg(long, value_name = "N")]
+    /// Only the first N episodes of the split (file order; at least 1)
+    #[arg(long, value_name = "N", value_parser = at_least_one())]
     pub limit: Option<usize>,
 }
 
@@ -132,4 +134,93 @@ pub fn observation_kind() -> impl TypedValueParser<Value = ObservationKind> {
             .help("Blank panoramas everywhere (the ablation: what the agent does without seeing)"),
     ])
     .try_map(|s| s.parse::<ObservationKind>())
+}
+
+// The one validation of numeric flags: every command's numbers go through these parsers, so a
+// bad value is refused (exit 2, one line naming the flag) before any data is read or any
+// work starts, and no NaN, infinity or negative rate reaches a trainer or a checkpoint.
+
+/// A parsed float, or clap's one-line complaint.
+fn finite(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?} is not a number"))?;
+    if !v.is_finite() {
+        return Err(format!("{s} is not a finite number"));
+    }
+    Ok(v)
+}
+
+/// A finite number > 0 (learning rates, durations).
+pub fn positive(s: &str) -> Result<f64, String> {
+    let v = finite(s)?;
+    if v <= 0.0 {
+        return Err(format!("{s} must be > 0"));
+    }
+    Ok(v)
+}
+
+/// A finite number >= 0 (loss weights, weight decay, distances).
+pub fn non_negative(s: &str) -> Result<f64, String> {
+    let v = finite(s)?;
+    if v < 0.0 {
+        return Err(format!("{s} must be >= 0"));
+    }
+    Ok(v)
+}
+
+/// A probability: a number in [0, 1].
+pub fn probability(s: &str) -> Result<f64, String> {
+    let v = finite(s)?;
+    if !(0.0..=1.0).contains(&v) {
+        return Err(format!("{s} must be in [0, 1]"));
+    }
+    Ok(v)
+}
+
+/// A probability below 1 (dropout: at 1 nothing is left).
+pub fn dropout(s: &str) -> Result<f32, String> {
+    let v = probability(s)?;
+    if v >= 1.0 {
+        return Err(format!("{s} must be in [0, 1)"));
+    }
+    Ok(v as f32)
+}
+
+/// A count in `min..=max`: sizes the user gives are capped where larger ones would run
+/// unbounded, and the cap is stated in the flag's help.
+pub fn count_in(min: u64, max: u64) -> impl TypedValueParser<Value = usize> {
+    clap::value_parser!(u64)
+        .range(min..=max)
+        .map(|v| usize::try_from(v).unwrap_or(usize::MAX))
+}
+
+/// A count of at least 1, with no cap beyond what the data holds.
+pub fn at_least_one() -> impl TypedValueParser<Value = usize> {
+    count_in(1, u64::MAX)
+}
+
+/// The most candidates a beam search keeps (`--beam`): each one is a decoder state per step.
+pub const MAX_BEAM: u64 = 64;
+
+/// The most samples a world model draws per viewpoint (`dream`, `worldmodel diversity`).
+pub const MAX_SAMPLES: u64 = 64;
+
+/// The most worker threads `RAYON_NUM_THREADS` may ask for.
+pub const MAX_THREADS: usize = 256;
+
+/// Refuses a `RAYON_NUM_THREADS` that is not a number or asks for more than
+/// [`MAX_THREADS`] threads (rayon would try to start them all, each with its own stack).
+pub fn check_threads() -> Result<()> {
+    let Some(v) = std::env::var_os("RAYON_NUM_THREADS") else {
+        return Ok(());
+    };
+    let text = v.to_string_lossy();
+    match text.trim().parse::<usize>() {
+        // 0 is rayon's own "one per core".
+        Ok(n) if n <= MAX_THREADS => Ok(()),
+        Ok(n) => anyhow::bail!("RAYON_NUM_THREADS={n} is more than {MAX_THREADS} threads"),
+        Err(_) => anyhow::bail!("RAYON_NUM_THREADS={text:?} is not a number of threads"),
+    }
 }

@@ -15,7 +15,7 @@ use harness::timing::Timer;
 use r2r::connectivity::load_graphs;
 use r2r::Dataset;
 
-use super::args::{Globals, GoldSplit, Json, Tokenizer};
+use super::args::{at_least_one, Globals, GoldSplit, Json, Tokenizer};
 
 /// Subcommands of `vln-bench compat`.
 #[derive(Debug, clap::Subcommand)]
@@ -79,7 +79,7 @@ pub struct DistractorArgs {
     #[command(flatten)]
     seed: DistractorSeed,
     /// Distractors per gold path
-    #[arg(long, default_value_t = DEFAULT_COUNT)]
+    #[arg(long, default_value_t = DEFAULT_COUNT, value_parser = at_least_one())]
     count: usize,
     /// Where to write them
     #[arg(long, value_name = "FILE")]
@@ -101,13 +101,13 @@ pub struct EnsembleArgs {
 #[derive(Debug, clap::Args)]
 pub struct BenchArgs {
     /// Trajectories per scoring call
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = 64, value_parser = at_least_one())]
     trajectories: usize,
     /// Viewpoints per trajectory
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = at_least_one())]
     steps: usize,
     /// Timed scoring calls (after 5 untimed ones)
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 200, value_parser = at_least_one())]
     iters: usize,
     #[command(flatten)]
     json: Json,

@@ -7,7 +7,7 @@ use anyhow::Result;
 use r2r::boxes::load_scan_boxes;
 use r2r::categories::Categories;
 use r2r::connectivity::{load_graphs, read_scans};
-use r2r::manifest::{verify, ChecksumSource};
+use r2r::manifest::{verify, verify_with, ChecksumSource};
 use r2r::{DataDir, Dataset, Split};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -24,8 +24,14 @@ pub enum DataCommand {
         #[command(flatten)]
         json: Json,
     },
-    /// Check that every expected file is present and matches its checksum
-    Verify,
+    /// Check that every file of the reference data is present and matches the checksums
+    /// compiled into this program (not the data dir's own MANIFEST.sha256, which whoever
+    /// changed a file could have changed too)
+    Verify {
+        /// Check against this checksum list instead (another data set, e.g. a mirror's)
+        #[arg(long, value_name = "FILE")]
+        manifest: Option<std::path::PathBuf>,
+    },
     /// Fill the data directory (created if needed), checksum-verified and resumable
     ///
     /// Files come from their pinned upstream URLs, or from `--from`: a local copy of a data
@@ -45,7 +51,7 @@ pub enum DataCommand {
 pub fn run(g: &Globals, cmd: DataCommand) -> Result<()> {
     match cmd {
         DataCommand::Stats { json } => stats(g, json.json),
-        DataCommand::Verify => verify_cmd(g),
+        DataCommand::Verify { manifest } => verify_cmd(g, manifest.as_deref()),
         DataCommand::Fetch { from } => fetch_cmd(g, from.as_deref()),
     }
 }
@@ -157,12 +163,15 @@ fn stats(g: &Globals, json: bool) -> Result<()> {
     Ok(())
 }
 
-fn verify_cmd(g: &Globals) -> Result<()> {
+fn verify_cmd(g: &Globals, manifest: Option<&std::path::Path>) -> Result<()> {
     let data = g.data()?;
-    let report = verify(&data)?;
-    let source = match report.source {
-        ChecksumSource::DataDir => "the data dir's MANIFEST.sha256",
-        ChecksumSource::Pinned => "the pinned checksums (the data dir has no MANIFEST.sha256)",
+    let report = match manifest {
+        Some(m) => verify_with(&data, m)?,
+        None => verify(&data)?,
+    };
+    let source = match &report.source {
+        ChecksumSource::File(f) => f.display().to_string(),
+        ChecksumSource::Pinned => "the pinned checksums".to_string(),
     };
     if report.ok() {
         println!("ok: {} files present and matching {source}", report.checked);

@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
-use harness::draw::{strip, upscale, Row};
+use harness::draw::{save_png, strip, upscale, Row};
 use harness::report::pct_or_dash as pct;
 use harness::world_eval::dream::{dream, path_nodes, DreamStep};
 use harness::world_eval::{load_stage, miou_against, World};
@@ -13,7 +13,7 @@ use r2r::categories::Categories;
 use r2r::NavGraph;
 use worldmodel::Stage;
 
-use super::args::{Globals, SgCheckpoint};
+use super::args::{at_least_one, count_in, Globals, SgCheckpoint, MAX_SAMPLES};
 
 /// Arguments of `vln-bench dream`.
 #[derive(Debug, clap::Args)]
@@ -25,11 +25,11 @@ pub struct DreamArgs {
     /// The path: viewpoints separated by commas
     #[arg(long, value_delimiter = ',', required = true)]
     path: Vec<String>,
-    /// Ground-truth viewpoints given as context
-    #[arg(long, default_value_t = 1)]
+    /// Ground-truth viewpoints given as context (at least 1)
+    #[arg(long, default_value_t = 1, value_parser = at_least_one())]
     context: usize,
-    /// Prior samples per step
-    #[arg(long, default_value_t = 4)]
+    /// Prior samples per step (1 to 64)
+    #[arg(long, default_value_t = 4, value_parser = count_in(1, MAX_SAMPLES))]
     samples: usize,
     /// Folder for the PNG strips (step1.png, step2.png, ...)
     #[arg(long)]
@@ -45,15 +45,12 @@ pub struct DreamArgs {
 }
 
 pub fn run(g: &Globals, args: DreamArgs) -> Result<()> {
-    if args.context == 0 || args.path.len() <= args.context {
+    if args.path.len() <= args.context {
         bail!(
             "--path has {} viewpoints: it needs more than --context {} (at least one to predict)",
             args.path.len(),
             args.context
         );
-    }
-    if args.samples == 0 || args.samples > 64 {
-        bail!("--samples {} must be in 1..=64", args.samples);
     }
     if !(64..=4096).contains(&args.width) {
         bail!("--width {} must be in 64..=4096", args.width);
@@ -73,9 +70,7 @@ pub fn run(g: &Globals, args: DreamArgs) -> Result<()> {
         &mut |d| {
             let guided = 100.0 * d.guidance.guided() as f64 / pixels;
             let file = args.out.join(format!("step{}.png", d.step));
-            draw_step(&d, graph, &args, guided, &categories)
-                .save(&file)
-                .with_context(|| format!("cannot write {}", file.display()))?;
+            save_png(&draw_step(&d, graph, &args, guided, &categories), &file)?;
             let sample_scores: Vec<String> = d
                 .samples
                 .iter()

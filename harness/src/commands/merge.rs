@@ -1,14 +1,16 @@
 //! `vln-bench merge`: combines the shards of a run.
 
-use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use harness::experiment::RunConfig;
-use harness::runs::finish_run;
-use harness::runs::journal::{read_records, Journal};
-use harness::runs::shard::Shard;
+use harness::runs::journal::{describe_difference, scan_records, Journal};
+use harness::runs::record::EpisodeRecord;
+use harness::runs::shard::{select, Shard};
+use harness::runs::{finish_run, rescore};
+use r2r::connectivity::load_graphs;
+use r2r::Dataset;
 
 use super::args::{Globals, MetricsJson};
 
@@ -28,11 +30,19 @@ pub struct MergeArgs {
     json: MetricsJson,
 }
 
-pub fn run(_g: &Globals, args: MergeArgs) -> Result<()> {
+pub fn run(g: &Globals, args: MergeArgs) -> Result<()> {
     let start = Instant::now();
+    let out_dir = canonical(&args.out);
+    if let Some(d) = args.dirs.iter().find(|d| canonical(d) == out_dir) {
+        bail!(
+            "--out {} is one of the shards being merged ({}); merge into another directory",
+            args.out.display(),
+            d.display()
+        );
+    }
     let mut config: Option<RunConfig> = None;
-    let mut records = BTreeMap::new();
     let mut shards = Vec::new();
+    let mut read = Vec::new();
     for dir in &args.dirs {
         let file = dir.join("config.json");
         let text = std::fs::read_to_string(&file).with_context(|| {
@@ -43,26 +53,49 @@ pub fn run(_g: &Globals, args: MergeArgs) -> Result<()> {
         shards.push(c.shard);
         let unsharded = RunConfig {
             shard: Shard::ALL,
-            ..c
+            ..c.clone()
         };
         match &config {
             None => config = Some(unsharded),
             Some(first) if *first != unsharded => {
                 bail!(
-                    "{} is a run with other settings than {}",
+                    "{} is a run with other settings than {} ({})",
                     dir.display(),
-                    args.dirs[0].display()
+                    args.dirs[0].display(),
+                    describe_difference(&unsharded, first)
                 )
             }
             Some(_) => {}
         }
-        for (id, r) in read_records(&dir.join("episodes.jsonl"))? {
-            records.entry(id).or_insert(r);
+        let journal = dir.join("episodes.jsonl");
+        let lines = scan_records(&journal)?;
+        if lines.torn {
+            eprintln!(
+                "note: {} ends with a partial line (a run interrupted mid-write); that episode is not merged",
+                journal.display()
+            );
         }
+        read.push((c, journal, lines.records));
     }
     let Some(config) = config else {
         bail!("no run directories given");
     };
+    let data = g.data()?;
+    let dataset = Dataset::load(&data, config.split)?;
+    let graphs = load_graphs(&data, &dataset.scans())?;
+    // Each shard's records must be episodes of that shard; then every metric is recomputed.
+    let mut checked = Vec::new();
+    for (c, journal, records) in read {
+        let allowed = select(&dataset, c.shard, c.limit);
+        let own: Vec<_> = records.into_iter().map(|r| (journal.clone(), r)).collect();
+        checked.extend(rescore(own, &allowed, &dataset, &graphs)?);
+    }
+    let records = rescore(
+        checked.into_iter().map(|r| (args.out.clone(), r)).collect(),
+        &select(&dataset, Shard::ALL, config.limit),
+        &dataset,
+        &graphs,
+    )?;
     if records.is_empty() {
         bail!(
             "the run directories hold no finished episodes ({})",
@@ -83,11 +116,7 @@ pub fn run(_g: &Globals, args: MergeArgs) -> Result<()> {
             );
         }
     }
-    let journal = Journal::open(&args.out, &config)?;
-    for r in records.values().filter(|r| !journal.is_done(&r.instr_id)) {
-        journal.append(r)?;
-    }
-    let records: Vec<_> = records.into_values().collect();
+    replace_run(&args.out, &config, &records)?;
     finish_run(
         &args.out,
         config.split,
@@ -96,4 +125,44 @@ pub fn run(_g: &Globals, args: MergeArgs) -> Result<()> {
         args.json.json,
         start,
     )
+}
+
+/// A path made absolute where it exists, to tell whether two names are one directory.
+fn canonical(p: &Path) -> PathBuf {
+    std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf())
+}
+
+/// Makes `dir` hold exactly the merged run, whatever it held before (an older merge
+/// included): the old config goes first, so that an interruption leaves a directory that a
+/// rerun of `merge` replaces and that `run` refuses (episodes without a config), never a
+/// mix of old and new episodes under one config.
+fn replace_run(dir: &Path, config: &RunConfig, records: &[EpisodeRecord]) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let config_file = dir.join("config.json");
+    match std::fs::remove_file(&config_file) {
+        Ok(()) => eprintln!("note: replacing the run in {}", dir.display()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => {
+            return Err(e).with_context(|| format!("cannot replace {}", config_file.display()))
+        }
+    }
+    let mut lines = String::new();
+    for r in records {
+        lines.push_str(&serde_json::to_string(r)?);
+        lines.push('\n');
+    }
+    let journal = dir.join("episodes.jsonl");
+    r2r::fs::write_atomic(&journal, lines.as_bytes())
+        .with_context(|| format!("cannot write {}", journal.display()))?;
+    r2r::fs::write_atomic(
+        &config_file,
+        (serde_json::to_string_pretty(config)? + "\n").as_bytes(),
+    )
+    .with_context(|| format!("cannot write {}", config_file.display()))?;
+    // Through the journal, which checks the config and the episodes read back.
+    let reopened = Journal::open(dir, config)?;
+    if reopened.done().len() != records.len() {
+        bail!("{} did not read back as written", journal.display());
+    }
+    Ok(())
 }

@@ -94,6 +94,7 @@ impl Command {
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
     let g = &cli.globals;
+    args::check_threads()?;
     if cli.command.parallel_over_calls() && std::env::var_os("CANDLE_NUM_THREADS").is_none() {
         // candle splits large element-wise operations over its own pool of spinning
         // threads, one call at a time: calls from several rayon threads queue and spin on it

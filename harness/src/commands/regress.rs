@@ -55,7 +55,7 @@ pub fn run(g: &Globals, args: RegressArgs) -> Result<()> {
         if args.update {
             std::fs::create_dir_all(&args.dir)
                 .with_context(|| format!("cannot create {}", args.dir.display()))?;
-            std::fs::write(&file, &table)
+            r2r::fs::write_atomic(&file, table.as_bytes())
                 .with_context(|| format!("cannot write {}", file.display()))?;
             eprintln!("wrote {}", file.display());
             continue;

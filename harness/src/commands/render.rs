@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use r2r::categories::Categories;
 use r2r::observation::annotations::Annotations;
 use r2r::observation::painting::Layers;
@@ -12,7 +12,7 @@ use r2r::observation::pano::PanoSize;
 use r2r::observation::store::ObsSettings;
 
 use super::Globals;
-use harness::draw::{chars_for, horizon_lines, strip_with_captions, Row};
+use harness::draw::{chars_for, check_png_name, horizon_lines, save_png, strip_with_captions, Row};
 
 /// Arguments of `vln-bench render`.
 #[derive(Debug, clap::Args)]
@@ -46,6 +46,7 @@ pub fn run(g: &Globals, args: RenderArgs) -> Result<()> {
             args.width
         );
     }
+    check_png_name(&args.out)?;
     let layers: Layers = match &args.layers {
         Some(l) => l.parse().map_err(anyhow::Error::msg)?,
         None => ObsSettings::default().layers,
@@ -91,8 +92,7 @@ pub fn run(g: &Globals, args: RenderArgs) -> Result<()> {
         })
         .collect();
     let img = strip_with_captions(&rows, &captions, &categories);
-    img.save(&args.out)
-        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    save_png(&img, &args.out)?;
     println!(
         "wrote {} ({}x{}, {} panorama{})",
         args.out.display(),

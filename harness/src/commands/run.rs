@@ -5,13 +5,15 @@ use std::time::Instant;
 
 use anyhow::{bail, Result};
 use harness::experiment::{
-    default_dir, Experiment, DEFAULT_BEAM, DEFAULT_FOLLOWER_WEIGHT, MAX_MOVES,
+    default_dir, Experiment, RunConfig, DEFAULT_BEAM, DEFAULT_FOLLOWER_WEIGHT, MAX_MOVES,
 };
 use harness::planner::{PlanSettings, SourceKind};
 use harness::runs::finish_run;
 use harness::runs::shard::Shard;
 
-use super::args::{Globals, Limit, MetricsJson, ModelsDir, SplitOrUnseen};
+use super::args::{
+    count_in, non_negative, Globals, Limit, MetricsJson, ModelsDir, SplitOrUnseen, MAX_BEAM,
+};
 
 /// Arguments of `vln-bench run`.
 #[derive(Debug, clap::Args)]
@@ -41,11 +43,11 @@ pub struct RunArgs {
     submit: Option<PathBuf>,
     #[command(flatten)]
     json: MetricsJson,
-    /// Candidates the follower proposes at each decision
-    #[arg(long, default_value_t = DEFAULT_BEAM)]
+    /// Candidates the follower proposes at each decision (1 to 64)
+    #[arg(long, default_value_t = DEFAULT_BEAM, value_parser = count_in(1, MAX_BEAM))]
     beam: usize,
     /// Weight of the follower's log-probability beside the compatibility score in the ranking
-    #[arg(long, default_value_t = DEFAULT_FOLLOWER_WEIGHT)]
+    #[arg(long, default_value_t = DEFAULT_FOLLOWER_WEIGHT, value_parser = non_negative)]
     follower_weight: f64,
     #[command(flatten)]
     models: ModelsDir,
@@ -54,16 +56,7 @@ pub struct RunArgs {
 pub fn run(g: &Globals, args: RunArgs) -> Result<()> {
     let start = Instant::now();
     let split = args.split.split;
-    if args.beam == 0 {
-        bail!("--beam must be at least 1");
-    }
     let limit = args.limit.limit;
-    if limit == Some(0) {
-        bail!("--limit must be at least 1");
-    }
-    if !args.follower_weight.is_finite() || args.follower_weight < 0.0 {
-        bail!("--follower-weight must be a finite number >= 0");
-    }
     let data = g.data()?;
     let exp = Experiment::load(
         &data,
@@ -77,7 +70,10 @@ pub fn run(g: &Globals, args: RunArgs) -> Result<()> {
         max_moves: MAX_MOVES,
         follower_weight: args.follower_weight,
     };
-    let config = exp.config(args.obs, plan, args.shard);
+    let config = RunConfig {
+        limit,
+        ..exp.config(args.obs, plan, args.shard)
+    };
     let dir = args
         .out
         .clone()

@@ -33,6 +33,16 @@ impl Journal {
     ) -> Result<Self> {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         let config_file = dir.join("config.json");
+        let path = dir.join("episodes.jsonl");
+        if !config_file.is_file() && !read_records(&path)?.is_empty() {
+            // config.json is written (atomically) before the first episode, so episodes
+            // without it were written with settings nobody can tell any more: resuming them
+            // under this run's config would mix two runs.
+            bail!(
+                "{} holds episodes but no config.json, so its settings are unknown; use another --out or remove it",
+                dir.display()
+            );
+        }
         if config_file.is_file() {
             let text = std::fs::read_to_string(&config_file)
                 .with_context(|| format!("cannot read {}", config_file.display()))?;
@@ -51,10 +61,9 @@ impl Journal {
             }
         } else {
             let text = serde_json::to_string_pretty(config)?;
-            std::fs::write(&config_file, text + "\n")
+            r2r::fs::write_atomic(&config_file, (text + "\n").as_bytes())
                 .with_context(|| format!("cannot write {}", config_file.display()))?;
         }
-        let path = dir.join("episodes.jsonl");
         let done = read_records(&path)?;
         let file = OpenOptions::new()
             .create(true)
@@ -98,42 +107,66 @@ impl Journal {
     }
 }
 
-/// Reads the finished episodes of a journal, cutting off a partial last line.
-pub fn read_records(path: &Path) -> Result<BTreeMap<String, EpisodeRecord>> {
-    let mut done = BTreeMap::new();
-    let Ok(file) = File::open(path) else {
-        return Ok(done);
+/// A journal's lines as read, without changing the file.
+#[derive(Debug, Default)]
+pub struct JournalLines {
+    /// Every complete record, in file order (duplicates included).
+    pub records: Vec<EpisodeRecord>,
+    /// Bytes of the complete lines.
+    pub good_len: u64,
+    /// Whether the file ends with a partial line (a kill during a write).
+    pub torn: bool,
+}
+
+/// Reads every complete line of a journal; a missing file has none. Only the last line may
+/// be partial; a bad complete line is an error naming the file and line.
+pub fn scan_records(path: &Path) -> Result<JournalLines> {
+    let mut out = JournalLines::default();
+    let file = match File::open(path) {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(out),
+        Err(e) => return Err(e).with_context(|| format!("cannot read {}", path.display())),
     };
     let mut reader = BufReader::new(file);
-    let mut good_len: u64 = 0;
-    let mut line = String::new();
+    // Bytes, not text: a torn write can cut a character in two.
+    let mut line = Vec::new();
     let mut line_no = 0;
     loop {
         line.clear();
         let n = reader
-            .read_line(&mut line)
+            .read_until(b'\n', &mut line)
             .with_context(|| format!("cannot read {}", path.display()))?;
         if n == 0 {
             break;
         }
         line_no += 1;
-        let complete = line.ends_with('\n');
-        match serde_json::from_str::<EpisodeRecord>(line.trim_end()) {
-            Ok(r) if complete => {
-                good_len += n as u64;
-                done.entry(r.instr_id.clone()).or_insert(r);
+        if line.last() != Some(&b'\n') {
+            out.torn = true;
+            break;
+        }
+        match serde_json::from_slice::<EpisodeRecord>(&line) {
+            Ok(r) => {
+                out.good_len += n as u64;
+                out.records.push(r);
             }
-            // Only the last line may be partial (a kill during the write); drop it.
-            _ if !complete => break,
             Err(e) => bail!(
                 "{} line {line_no} is not an episode record: {e}",
                 path.display()
             ),
-            Ok(_) => unreachable!("complete lines are handled above"),
         }
     }
-    let len = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
-    if len > good_len {
+    Ok(out)
+}
+
+/// Reads the finished episodes of a journal, cutting off a partial last line.
+pub fn read_records(path: &Path) -> Result<BTreeMap<String, EpisodeRecord>> {
+    let lines = scan_records(path)?;
+    let good_len = lines.good_len;
+    let mut done = BTreeMap::new();
+    for r in lines.records {
+        done.entry(r.instr_id.clone()).or_insert(r);
+    }
+    if lines.torn {
         let f = OpenOptions::new()
             .write(true)
             .open(path)
@@ -145,7 +178,7 @@ pub fn read_records(path: &Path) -> Result<BTreeMap<String, EpisodeRecord>> {
 }
 
 /// The first top-level key on which two configs differ, for the error message.
-fn describe_difference<C: Serialize>(old: &C, new: &C) -> String {
+pub fn describe_difference<C: Serialize>(old: &C, new: &C) -> String {
     let (a, b) = (serde_json::to_value(old), serde_json::to_value(new));
     if let (Ok(serde_json::Value::Object(a)), Ok(serde_json::Value::Object(b))) = (a, b) {
         for (k, v) in &a {

@@ -8,7 +8,9 @@ pub mod shard;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::Result;
+use std::collections::BTreeMap;
+
+use anyhow::{anyhow, bail, Context, Result};
 use r2r::metrics::Summary;
 use r2r::submission::{write_predictions, Prediction};
 use r2r::Split;
@@ -24,6 +26,81 @@ pub fn summarize(records: &[EpisodeRecord]) -> Summary {
     Summary::of(sorted.iter().filter_map(|r| r.metrics.as_ref()))
 }
 
+/// Checks records written by runs against the split they claim to belong to and recomputes
+/// their metrics from their trajectories: a record is never trusted for its own numbers.
+///
+/// `records` come with the file they were read from (for the messages). Every instr_id must
+/// be one of `allowed` (the episodes the run was to plan: its split, shard and limit), each
+/// trajectory a walk of its scan's graph from the episode's start; an instr_id recorded
+/// twice must be recorded the same way both times. Returns one record per instr_id, in
+/// instr_id order, with the metrics of its trajectory against the gold path (none when the
+/// split has no gold paths).
+pub fn rescore(
+    records: Vec<(PathBuf, EpisodeRecord)>,
+    allowed: &[r2r::Episode<'_>],
+    dataset: &r2r::Dataset,
+    graphs: &BTreeMap<String, r2r::NavGraph>,
+) -> Result<Vec<EpisodeRecord>> {
+    let allowed: BTreeMap<String, ()> = allowed.iter().map(|e| (e.instr_id(), ())).collect();
+    let mut by_id: BTreeMap<String, (PathBuf, EpisodeRecord)> = BTreeMap::new();
+    for (file, r) in records {
+        if !allowed.contains_key(&r.instr_id) {
+            bail!(
+                "{}: episode {} is not one of the episodes this run plans ({}{})",
+                file.display(),
+                r.instr_id,
+                dataset.describe(),
+                if dataset.episode(&r.instr_id).is_some() {
+                    ", but outside its shard or --limit"
+                } else {
+                    ""
+                }
+            );
+        }
+        match by_id.get(&r.instr_id) {
+            Some((first, old)) if old != &r => bail!(
+                "episode {} is recorded differently in {} and {}",
+                r.instr_id,
+                first.display(),
+                file.display()
+            ),
+            Some(_) => {}
+            None => {
+                by_id.insert(r.instr_id.clone(), (file, r));
+            }
+        }
+    }
+    let predictions: Vec<Prediction> = by_id
+        .values()
+        .map(|(_, r)| Prediction {
+            instr_id: r.instr_id.clone(),
+            trajectory: r.trajectory.clone(),
+        })
+        .collect();
+    let label = by_id
+        .values()
+        .next()
+        .map(|(f, _)| f.clone())
+        .unwrap_or_default();
+    let resolved = r2r::submission::resolve(&label, &predictions, dataset, graphs, true)?;
+    let gold = dataset.split.has_gold();
+    by_id
+        .into_values()
+        .zip(resolved.entries)
+        .map(|((_, mut r), entry)| {
+            r.metrics = if gold {
+                let graph = graphs
+                    .get(&entry.episode.path.scan)
+                    .ok_or_else(|| anyhow!("no graph for scan {}", entry.episode.path.scan))?;
+                Some(r2r::metrics::score(graph, &entry.reference, &entry.nodes))
+            } else {
+                None
+            };
+            Ok(r)
+        })
+        .collect()
+}
+
 /// Closes a run directory (`run`, `merge`): writes `summary.json` (and a leaderboard file
 /// when asked, or on the test split) and prints the metrics (`json`: as one JSON object).
 pub fn finish_run(
@@ -34,11 +111,20 @@ pub fn finish_run(
     json: bool,
     start: Instant,
 ) -> Result<()> {
+    if records.is_empty() {
+        bail!("{} holds no finished episodes to summarise", dir.display());
+    }
     let summary = summarize(records);
-    std::fs::write(
-        dir.join("summary.json"),
-        serde_json::to_string_pretty(&summary)? + "\n",
-    )?;
+    if split.has_gold() {
+        crate::report::write_json(&dir.join("summary.json"), &summary)?;
+    } else {
+        // A summary of the test split would be zeros that look like results.
+        let stale = dir.join("summary.json");
+        if stale.is_file() {
+            std::fs::remove_file(&stale)
+                .with_context(|| format!("cannot remove {}", stale.display()))?;
+        }
+    }
     let submit = submit
         .map(PathBuf::from)
         .or_else(|| (!split.has_gold()).then(|| dir.join(format!("submit_{split}.json"))));

@@ -25,6 +25,22 @@ impl Shard {
     }
 }
 
+/// The episodes of `shard` among the first `limit` of `dataset`, in split order: the
+/// shards of a limited run together are exactly the unsharded run.
+pub fn select<'a>(
+    dataset: &'a r2r::Dataset,
+    shard: Shard,
+    limit: Option<usize>,
+) -> Vec<r2r::Episode<'a>> {
+    dataset
+        .episodes()
+        .take(limit.unwrap_or(usize::MAX))
+        .enumerate()
+        .filter(|(i, _)| shard.contains(*i))
+        .map(|(_, e)| e)
+        .collect()
+}
+
 impl FromStr for Shard {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {

@@ -32,7 +32,17 @@ pub fn path_nodes<'w>(
     scan: &str,
     path: &[String],
 ) -> Result<(&'w NavGraph, Vec<Node>)> {
-    Ok(r2r::navgraph::resolve(world.graphs(), scan, path)?)
+    let (graph, nodes) = r2r::navgraph::resolve(world.graphs(), scan, path)?;
+    // Dreaming between viewpoints that are not neighbours would draw a rollout that no agent
+    // can take.
+    if let Some(w) = nodes.windows(2).find(|w| !graph.is_adjacent(w[0], w[1])) {
+        anyhow::bail!(
+            "--path: {} and {} are not neighbours in scan {scan}",
+            graph.id(w[0]),
+            graph.id(w[1])
+        );
+    }
+    Ok((graph, nodes))
 }
 
 /// Rolls `sg` out along `nodes` of `graph` after the ground truth of the first `context`,

@@ -416,9 +416,7 @@ impl GroundTruth {
             std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
         }
         // Written whole, then renamed, so a reader never sees half a file.
-        let tmp = file.with_extension("part");
-        std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
-        std::fs::rename(&tmp, file).map_err(|e| Error::io(file, e))
+        crate::fs::write_atomic(file, &bytes).map_err(|e| Error::io(file, e))
     }
 
     fn read(file: &Path, settings: ObsSettings) -> Result<Self> {

@@ -399,9 +399,7 @@ pub fn write_checkpoint(
         std::fs::create_dir_all(dir)
             .map_err(|e| bad(format!("cannot create {}: {e}", dir.display())))?;
     }
-    let tmp = path.with_extension("safetensors.part");
-    std::fs::write(&tmp, bytes).map_err(|e| bad(format!("cannot write: {e}")))?;
-    std::fs::rename(&tmp, path).map_err(|e| bad(format!("cannot write: {e}")))
+    r2r::fs::write_atomic(path, &bytes).map_err(|e| bad(format!("cannot write: {e}")))
 }
 
 /// Rewrites a safetensors file's header with its keys (and the metadata's) in sorted
@@ -481,6 +479,13 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, WorldModelError> {
         let t = Tensor::from_vec(data, view.shape(), &Device::Cpu)
             .map_err(|e| bad(format!("tensor {name}: {e}")))?;
         stages.entry(stage).or_default().insert(rest.to_string(), t);
+    }
+    for (stage, weights) in &stages {
+        agents::nn::check_finite(weights)
+            .map_err(|m| bad(format!("{}: {m}", stage.prefix())))?;
+    }
+    if let Some((stage, o)) = offsets.iter().find(|(_, o)| !o.is_finite()) {
+        return Err(bad(format!("the void offset of {} is {o}", stage.prefix())));
     }
     Ok((cfg, stages, offsets))
 }

@@ -113,8 +113,7 @@ fn render_all(
                     categories,
                 );
                 let file = out.join(format!("{vp}.png"));
-                img.save(&file)
-                    .with_context(|| format!("cannot write {}", file.display()))?;
+                harness::draw::save_png(&img, &file)?;
                 bar.inc(1);
                 Ok(())
             })

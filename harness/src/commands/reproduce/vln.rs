@@ -34,16 +34,28 @@ pub struct VlnArgs {
     limit: Limit,
     #[command(flatten)]
     models: ModelsDir,
-    /// Where the tables go
-    #[arg(long, default_value = "results")]
+    /// Where the tables go (with --limit, somewhere else than results/)
+    #[arg(long, default_value = DEFAULT_OUT)]
     out: PathBuf,
 }
+
+/// The committed tables' folder.
+const DEFAULT_OUT: &str = "results";
 
 pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
     let start = Instant::now();
     let split = args.split.split;
     if !split.has_gold() {
         anyhow::bail!("the test split has no gold paths to score the table on");
+    }
+    if let Some(n) = args.limit.limit {
+        // A table of the first N episodes is not Table 3: it must not replace the
+        // committed one, and its file names do not say it was limited.
+        if args.out == Path::new(DEFAULT_OUT) {
+            anyhow::bail!(
+                "--limit {n} gives a table of the first {n} episodes only; write it elsewhere with --out DIR, not over the tables in {DEFAULT_OUT}/"
+            );
+        }
     }
     let data = g.data()?;
     let exp = Experiment::load(&data, split, &args.models.models, true)?;
@@ -99,22 +111,17 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
 fn write_tables(dir: &Path, split: Split, t: &Table3) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let stem = dir.join(format!("vln_{split}"));
-    std::fs::write(
-        stem.with_extension("json"),
-        serde_json::to_string_pretty(t)? + "\n",
-    )?;
+    harness::report::write_json(&stem.with_extension("json"), t)?;
     write_csv(&stem.with_extension("csv"), t)?;
-    std::fs::write(stem.with_extension("md"), markdown(split, t))?;
+    harness::report::write_file(&stem.with_extension("md"), markdown(split, t).as_bytes())?;
     let png = dir.join(format!("vln_{split}.png"));
-    plot(split, t)
-        .save(&png)
-        .with_context(|| format!("cannot write {}", png.display()))?;
+    harness::draw::save_png(&plot(split, t), &png)?;
     Ok(())
 }
 
 /// The CSV: our numbers and the paper's (as fractions, NE in metres) per cell.
 fn write_csv(path: &Path, t: &Table3) -> Result<()> {
-    let mut csv = csv::Writer::from_path(path)?;
+    let mut csv = csv::Writer::from_writer(Vec::new());
     csv.write_record([
         "obs",
         "plan_steps",
@@ -163,8 +170,10 @@ fn write_csv(path: &Path, t: &Table3) -> Result<()> {
         }));
         csv.write_record(&row)?;
     }
-    csv.flush()?;
-    Ok(())
+    let bytes = csv
+        .into_inner()
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+    harness::report::write_file(path, &bytes)
 }
 
 /// Our metrics of a cell as table cells: NE, SR with its interval, SPL, nDTW, sDTW.

@@ -18,7 +18,7 @@ use r2r::Split;
 use worldmodel::eval::{random_walk_paths, Row, Sequence};
 use worldmodel::{Stage, WorldModel};
 
-use crate::commands::args::{Globals, SgCheckpoint};
+use crate::commands::args::{count_in, Globals, SgCheckpoint};
 
 /// Arguments of `vln-bench reproduce worldmodel`.
 #[derive(Debug, clap::Args)]
@@ -32,8 +32,8 @@ pub struct WorldmodelArgs {
     /// Splits to evaluate
     #[arg(long, value_delimiter = ',', default_value = "val_seen,val_unseen")]
     splits: Vec<Split>,
-    /// Random walks over the test scans to roll out along (0: skip)
-    #[arg(long, default_value_t = 500)]
+    /// Random walks over the test scans to roll out along (0: skip; at most 100000)
+    #[arg(long, default_value_t = 500, value_parser = count_in(0, 100_000))]
     test_walks: usize,
     /// Skip the best-of-k diversity measurement
     #[arg(long)]
@@ -257,9 +257,7 @@ fn write_tables(
     let json = serde_json::to_string_pretty(&serde_json::json!({ "rows": rows }))? + "\n";
     write_file(&dir.join(format!("{stem}.json")), json.as_bytes())?;
     let png = dir.join(format!("{stem}.png"));
-    plot(title_short(stem), rows)
-        .save(&png)
-        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", png.display()))?;
+    harness::draw::save_png(&plot(title_short(stem), rows), &png)?;
     Ok(())
 }
 

@@ -28,7 +28,9 @@ use r2r::metrics::Summary;
 use r2r::{Dataset, NavGraph, Split};
 use serde::{Deserialize, Serialize};
 
-use crate::commands::args::{observation_kind, Globals, Tokenizer};
+use crate::commands::args::{
+    at_least_one, dropout, non_negative, observation_kind, positive, probability, Globals, Tokenizer,
+};
 
 /// How the agent moves after the teacher-forcing epochs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -55,7 +57,7 @@ pub struct AgentArgs {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Passes over the training instructions
-    #[arg(long, default_value_t = 12)]
+    #[arg(long, default_value_t = 12, value_parser = at_least_one())]
     epochs: usize,
     /// The first this many epochs use teacher forcing
     #[arg(long, default_value_t = 3)]
@@ -65,34 +67,34 @@ pub struct AgentArgs {
     student: Student,
     /// In the student epochs, the probability that a step follows the agent's own action
     /// rather than the teacher's (1: pure student forcing)
-    #[arg(long, default_value_t = 0.25)]
+    #[arg(long, default_value_t = 0.25, value_parser = probability)]
     student_prob: f64,
     /// Episodes per batch
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = 64, value_parser = at_least_one())]
     batch_size: usize,
     /// Adam learning rate
-    #[arg(long, default_value_t = 1e-3)]
+    #[arg(long, default_value_t = 1e-3, value_parser = positive)]
     lr: f64,
     /// Decoupled weight decay
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = non_negative)]
     weight_decay: f64,
     /// Word embedding size
-    #[arg(long, default_value_t = 128)]
+    #[arg(long, default_value_t = 128, value_parser = at_least_one())]
     embed_dim: usize,
     /// Decoder hidden size (each encoder direction has half)
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = 256, value_parser = at_least_one())]
     hidden_dim: usize,
     /// Dropout in training
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, default_value_t = 0.3, value_parser = dropout)]
     dropout: f32,
     /// What the agent observes in training and validation (blank: the ablation)
     #[arg(long, default_value = "gt", value_parser = observation_kind())]
     obs: ObservationKind,
     /// Train on the first N training instructions only (for quick runs)
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", value_parser = at_least_one())]
     train_limit: Option<usize>,
     /// Validate on the first N instructions of each validation split only
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", value_parser = at_least_one())]
     val_limit: Option<usize>,
     /// Continue the interrupted run whose state lies beside --out (with the same settings;
     /// --epochs may be larger)

@@ -21,7 +21,7 @@ use harness::training::{sha256_of, with_facts, TrainingRun};
 use r2r::connectivity::load_graphs;
 use r2r::{Dataset, Split};
 
-use crate::commands::args::{Globals, Tokenizer};
+use crate::commands::args::{at_least_one, non_negative, positive, Globals, Tokenizer};
 
 /// Arguments of `vln-bench train compat`.
 #[derive(Debug, clap::Args)]
@@ -40,19 +40,19 @@ pub struct CompatArgs {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Passes over the train instructions
-    #[arg(long, default_value_t = TrainConfig::default().epochs)]
+    #[arg(long, default_value_t = TrainConfig::default().epochs, value_parser = at_least_one())]
     epochs: usize,
     /// Instructions per batch
-    #[arg(long, default_value_t = TrainConfig::default().batch_size)]
+    #[arg(long, default_value_t = TrainConfig::default().batch_size, value_parser = at_least_one())]
     batch_size: usize,
     /// Peak learning rate
-    #[arg(long, default_value_t = TrainConfig::default().lr)]
+    #[arg(long, default_value_t = TrainConfig::default().lr, value_parser = positive)]
     lr: f64,
     /// Weight of the ranking loss over truncated and overshooting paths
-    #[arg(long, default_value_t = TrainConfig::default().rank_weight)]
+    #[arg(long, default_value_t = TrainConfig::default().rank_weight, value_parser = non_negative)]
     rank_weight: f64,
     /// Train on the first N instructions only (for quick checks)
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", value_parser = at_least_one())]
     limit: Option<usize>,
     /// The per-epoch log [default: <out>.log]
     #[arg(long, value_name = "FILE")]
@@ -125,6 +125,20 @@ pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
     if args.epochs == 0 || args.batch_size < 2 {
         anyhow::bail!("--epochs must be at least 1 and --batch-size at least 2");
     }
+    // Where the results go is settled before any work: a folder that cannot be made fails
+    // now, not after the epochs.
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/compat/seed{}.safetensors", args.seed)));
+    let log_file = args
+        .log
+        .clone()
+        .unwrap_or_else(|| out.with_extension("log"));
+    create_parent(&out)?;
+    create_parent(&log_file)?;
+    let mut log = std::fs::File::create(&log_file)
+        .with_context(|| format!("cannot create {}", log_file.display()))?;
     let tokenizer = InstructionTokenizer::load(&args.tokenizer.tokenizer)?;
     let data = g.data()?;
     let record = Record {
@@ -143,17 +157,6 @@ pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
     let obs = fixed_observations(&data, args.obs, &graphs)?;
     let val_set = DistractorSet::generate(&val, &graphs, DEFAULT_SEED, DEFAULT_COUNT)?;
     let model_config = ModelConfig::new(tokenizer.vocab_size());
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(format!("runs/compat/seed{}.safetensors", args.seed)));
-    let log_file = args
-        .log
-        .clone()
-        .unwrap_or_else(|| out.with_extension("log"));
-    create_parent(&log_file)?;
-    let mut log = std::fs::File::create(&log_file)
-        .with_context(|| format!("cannot create {}", log_file.display()))?;
     writeln!(log, "# {}", record.run.command())
         .with_context(|| format!("cannot write {}", log_file.display()))?;
     let prep_s = record.run.elapsed_s();

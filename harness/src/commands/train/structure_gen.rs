@@ -19,7 +19,14 @@ use worldmodel::structure_gen::write_checkpoint;
 use worldmodel::train::{train, Event, Phase, StepLog, TrainConfig, TrainWorld, Trained};
 use worldmodel::{Stage, StructureGenerator};
 
-use crate::commands::args::Globals;
+use crate::commands::args::{at_least_one, positive, Globals};
+
+/// The default `--widths` as the flag is written, comma-separated (clap would show a list
+/// default separated by spaces, which the flag does not accept).
+fn default_widths() -> &'static str {
+    static WIDTHS: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    WIDTHS.get_or_init(|| NetConfig::default().widths.map(|w| w.to_string()).join(","))
+}
 
 /// Arguments of `vln-bench train structure-gen`.
 #[derive(Debug, clap::Args)]
@@ -34,16 +41,16 @@ pub struct StructureGenArgs {
     #[arg(long, default_value_t = TrainConfig::default().rec_steps)]
     rec_steps: usize,
     /// Walks per batch
-    #[arg(long, default_value_t = TrainConfig::default().batch)]
+    #[arg(long, default_value_t = TrainConfig::default().batch, value_parser = at_least_one())]
     batch: usize,
     /// Peak learning rate of teacher forcing
-    #[arg(long, default_value_t = TrainConfig::default().lr)]
+    #[arg(long, default_value_t = TrainConfig::default().lr, value_parser = positive)]
     lr: f64,
     /// Learning rate at the start of recurrent training
-    #[arg(long, default_value_t = TrainConfig::default().rec_lr)]
+    #[arg(long, default_value_t = TrainConfig::default().rec_lr, value_parser = positive)]
     rec_lr: f64,
     /// Channels at 1/2, 1/4 and 1/8 resolution (small values for quick trials)
-    #[arg(long, value_delimiter = ',', default_values_t = NetConfig::default().widths)]
+    #[arg(long, value_delimiter = ',', default_value = default_widths(), value_parser = at_least_one())]
     widths: Vec<usize>,
     /// Where to write the checkpoint (the JSON record goes beside it)
     #[arg(long, default_value = "models/structure_gen.safetensors")]
@@ -52,7 +59,7 @@ pub struct StructureGenArgs {
     #[arg(long, value_name = "FILE")]
     log: Option<PathBuf>,
     /// Print a loss line every N steps
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = 50, value_parser = at_least_one())]
     log_every: usize,
     /// Skip the headline evaluation on val_unseen after training
     #[arg(long)]

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use agents::tokenizer::InstructionTokenizer;
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use r2r::{Dataset, Split};
 
 use crate::commands::Globals;
@@ -16,7 +16,7 @@ pub struct TokenizerArgs {
     #[arg(long, default_value = "models/tokenizer.json")]
     out: PathBuf,
     /// Keep the words seen at least this many times in the train instructions
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
     min_count: u64,
 }
 
@@ -27,6 +27,15 @@ pub fn run(g: &Globals, args: TokenizerArgs) -> Result<()> {
     let train = Dataset::load(&data, Split::Train)?;
     let texts: Vec<&str> = train.episodes().map(|e| e.instruction()).collect();
     let tok = InstructionTokenizer::train(texts.iter().copied(), args.min_count)?;
+    // PAD and UNK alone: every instruction would be unknown words, which trains nothing.
+    if tok.vocab_size() <= 2 {
+        bail!(
+            "--min-count {} keeps no word of the {} train instructions; nothing written to {}",
+            args.min_count,
+            texts.len(),
+            args.out.display()
+        );
+    }
     if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }

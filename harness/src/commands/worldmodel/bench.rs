@@ -6,7 +6,7 @@ use harness::world_eval::bench::measure;
 use harness::world_eval::{load_stage, World};
 use worldmodel::Stage;
 
-use crate::commands::args::{Globals, Json, SgCheckpoint};
+use crate::commands::args::{positive, Globals, Json, SgCheckpoint};
 
 /// Arguments of `vln-bench worldmodel bench`.
 #[derive(Debug, clap::Args)]
@@ -14,7 +14,7 @@ pub struct BenchArgs {
     #[command(flatten)]
     checkpoint: SgCheckpoint,
     /// Seconds to spend on each measurement (at least one repetition each)
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 2.0, value_parser = positive)]
     seconds: f64,
     #[command(flatten)]
     json: Json,

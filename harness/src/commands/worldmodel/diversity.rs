@@ -8,7 +8,7 @@ use harness::world_eval::{load_stage, World};
 use r2r::Split;
 use worldmodel::Stage;
 
-use crate::commands::args::{Globals, Json, SgCheckpoint};
+use crate::commands::args::{at_least_one, count_in, Globals, Json, SgCheckpoint, MAX_SAMPLES};
 
 /// Arguments of `vln-bench worldmodel diversity`.
 #[derive(Debug, clap::Args)]
@@ -20,11 +20,11 @@ pub struct DiversityArgs {
     /// Any R2R-format JSON file instead of a split
     #[arg(long, value_name = "FILE")]
     paths: Option<PathBuf>,
-    /// The values of k
-    #[arg(long, value_delimiter = ',', default_value = "1,4,8")]
+    /// The values of k, the samples drawn per viewpoint (each 1 to 64)
+    #[arg(long, value_delimiter = ',', default_value = "1,4,8", value_parser = count_in(1, MAX_SAMPLES))]
     samples: Vec<usize>,
-    /// Ground-truth context viewpoints
-    #[arg(long, default_value_t = 1)]
+    /// Ground-truth context viewpoints (at least 1)
+    #[arg(long, default_value_t = 1, value_parser = at_least_one())]
     context: usize,
     /// Seed of the prior samples
     #[arg(long, default_value_t = 0)]
