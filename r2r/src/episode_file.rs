@@ -129,6 +129,25 @@ impl SplitSource {
         }
     }
 
+    /// Loads the episodes again (a run's records are checked against them): a split by its
+    /// name, a file from the recorded path, refused when its content is no longer what was
+    /// recorded.
+    pub fn load(&self, data: &DataDir) -> Result<(Dataset, BTreeMap<String, NavGraph>)> {
+        match self {
+            SplitSource::Split(split) => SplitArg::Split(*split).load(data),
+            SplitSource::File(file) => {
+                let (dataset, graphs) = load_episode_file(data, &file.path)?;
+                if dataset.file().map(|f| f.sha256.as_str()) != Some(file.sha256.as_str()) {
+                    return Err(Error::format(
+                        &file.path,
+                        "episode file changed since the run recorded it (its sha256 differs)",
+                    ));
+                }
+                Ok((dataset, graphs))
+            }
+        }
+    }
+
     /// Whether the episodes hold gold paths: every split but test, and every file (each
     /// is checked to hold whole paths).
     pub fn has_gold(&self) -> bool {
