@@ -9,8 +9,6 @@ use harness::runs::journal::{describe_difference, scan_records, Journal};
 use harness::runs::record::EpisodeRecord;
 use harness::runs::shard::{select, Shard};
 use harness::runs::{finish_run, rescore};
-use r2r::connectivity::load_graphs;
-use r2r::Dataset;
 
 use super::args::{Globals, MetricsJson};
 
