@@ -638,3 +638,67 @@ fn stats_of_the_real_data_match_the_data_readme() {
     assert_eq!(v["unmapped_object_names"], 0);
     assert!(stderr(&out).contains("timing: total:"));
 }
+
+/// A fresh machine: no --data-dir, no $VLN_BENCH_DATA, no ./data. The first command fills
+/// the per-user cache ($XDG_CACHE_HOME/vln-bench/data on Linux) from the mirror, checksummed,
+/// and goes on; the next one uses it as it is; an interrupted fill is resumed.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_first_run_without_data_fills_the_user_cache_and_goes_on() {
+    let (src, entries) = world();
+    let mirror = Mirror::start(src.path().to_path_buf(), true);
+    let tmp = tempfile::tempdir().unwrap();
+    let cwd = tmp.path().join("work");
+    std::fs::create_dir(&cwd).unwrap();
+    let cache = tmp.path().join("cache");
+    let stats = || {
+        bin()
+            .current_dir(&cwd)
+            .env("XDG_CACHE_HOME", &cache)
+            .env("VLN_BENCH_MIRROR", &mirror.url)
+            .args(["data", "stats", "--json"])
+            .output()
+            .unwrap()
+    };
+    let data = cache.join("vln-bench").join("data");
+
+    let out = stats();
+    assert_ok(&out);
+    let printed: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(printed["scans"], 2, "{printed}");
+    assert!(stderr(&out).contains(s(&data)), "{}", stderr(&out));
+    assert_same_files(src.path(), &data, &entries);
+    assert!(mirror.take_log().len() > entries.len());
+    assert!(!cwd.join("data").exists());
+
+    // Filled once: the next command reads the cache without a request.
+    assert_ok(&stats());
+    assert!(mirror.take_log().is_empty());
+
+    // An interrupted fill (no manifest yet, a file missing) is resumed: only what is
+    // missing is fetched.
+    let victim = &entries[entries.len() / 2].path;
+    std::fs::remove_file(data.join(victim)).unwrap();
+    std::fs::remove_file(data.join("MANIFEST.sha256")).unwrap();
+    assert_ok(&stats());
+    let fetched: Vec<String> = mirror
+        .take_log()
+        .into_iter()
+        .map(|l| l.path)
+        .filter(|p| p != "MANIFEST.sha256")
+        .collect();
+    assert_eq!(fetched, vec![victim.clone()]);
+    assert_same_files(src.path(), &data, &entries);
+
+    // A directory named explicitly is never filled behind the user's back.
+    let named = tmp.path().join("named");
+    let out = bin()
+        .current_dir(&cwd)
+        .env("XDG_CACHE_HOME", &cache)
+        .env("VLN_BENCH_MIRROR", &mirror.url)
+        .args(["--data-dir", s(&named), "data", "stats"])
+        .output()
+        .unwrap();
+    assert_one_line_error(&out);
+    assert!(!named.exists());
+}

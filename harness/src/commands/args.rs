@@ -191,9 +191,19 @@ pub fn dropout(s: &str) -> Result<f32, String> {
 /// A count in `min..=max`: sizes the user gives are capped where larger ones would run
 /// unbounded, and the cap is stated in the flag's help.
 pub fn count_in(min: u64, max: u64) -> impl TypedValueParser<Value = usize> {
-    clap::value_parser!(u64)
-        .range(min..=max)
-        .map(|v| usize::try_from(v).unwrap_or(usize::MAX))
+    move |s: &str| -> Result<usize, String> {
+        let v: u64 = s
+            .trim()
+            .parse()
+            .map_err(|_| format!("{s:?} is not a whole number"))?;
+        if v < min {
+            return Err(format!("{v} is less than {min}"));
+        }
+        if v > max {
+            return Err(format!("{v} is more than the cap of {max}"));
+        }
+        usize::try_from(v).map_err(|_| format!("{v} is too large"))
+    }
 }
 
 /// A count of at least 1, with no cap beyond what the data holds.

@@ -18,7 +18,7 @@ use r2r::Split;
 use worldmodel::eval::{random_walk_paths, Row, Sequence};
 use worldmodel::{Stage, WorldModel};
 
-use crate::commands::args::{count_in, Globals, SgCheckpoint};
+use crate::commands::args::{at_least_one, count_in, Globals, SgCheckpoint};
 
 /// Arguments of `vln-bench reproduce worldmodel`.
 #[derive(Debug, clap::Args)]
@@ -38,6 +38,10 @@ pub struct WorldmodelArgs {
     /// Skip the best-of-k diversity measurement
     #[arg(long)]
     skip_diversity: bool,
+    /// Only the first N paths of each split (quick checks; the tables then go elsewhere
+    /// than results/, with --out-dir)
+    #[arg(long, value_name = "N", value_parser = at_least_one())]
+    limit: Option<usize>,
 }
 
 const CONTEXTS: [usize; 3] = [1, 2, 3];
@@ -47,6 +51,14 @@ type Models = Vec<(ModelChoice, Box<dyn WorldModel + Send>)>;
 
 pub fn run(g: &Globals, args: WorldmodelArgs) -> Result<()> {
     let start = Instant::now();
+    if let Some(n) = args.limit {
+        // Tables of the first N paths are not Table 1: never over the committed ones.
+        if args.out_dir == Path::new("results") {
+            anyhow::bail!(
+                "--limit {n} gives tables of the first {n} paths only; write them elsewhere with --out-dir DIR, not over results/"
+            );
+        }
+    }
     let checkpoint = checkpoint_path(&args.checkpoint.checkpoint)?;
     let models = ModelChoice::ALL
         .iter()
@@ -62,7 +74,7 @@ pub fn run(g: &Globals, args: WorldmodelArgs) -> Result<()> {
     let mut summary = Vec::new();
     for &split in &args.splits {
         let t = Instant::now();
-        let rows = split_tables(&world, &models, split, &args.out_dir, &provenance)?;
+        let rows = split_tables(&world, &models, (split, args.limit), &args.out_dir, &provenance)?;
         let secs = t.elapsed().as_secs_f64();
         summary.push(format!("{split}: {rows} rows in {secs:.0} s"));
         eprintln!("reproduce worldmodel: {split} done in {secs:.0} s");
@@ -118,11 +130,12 @@ fn rows_of(
 fn split_tables(
     world: &World,
     models: &Models,
-    split: Split,
+    (split, limit): (Split, Option<usize>),
     out_dir: &Path,
     provenance: &str,
 ) -> Result<usize> {
-    let (seqs, label) = world.sequences(Some(split), None)?;
+    let (mut seqs, label) = world.sequences(Some(split), None)?;
+    seqs.truncate(limit.unwrap_or(usize::MAX));
     let rows = rows_of(world, models, &seqs, &CONTEXTS)?;
     let title = format!(
         "World model on R2R {label}: mIOU of predicted semantic panoramas (the paper's Table 1)"

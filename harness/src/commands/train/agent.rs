@@ -128,6 +128,12 @@ struct ResumeInfo {
     epochs_done: usize,
     elapsed_s: f64,
     history: Vec<EpochLog>,
+    /// The file name (beside --out) of the optimiser state after `epochs_done` epochs. Each
+    /// epoch's state goes to a file of its own before this record names it, so a kill
+    /// between the two writes leaves a record and a state that belong together (absent in
+    /// records written before: the one fixed state file).
+    #[serde(default)]
+    state: Option<String>,
 }
 
 /// The files of a run: the checkpoint (`--out`), its configuration, the log and the resume
@@ -153,6 +159,12 @@ impl Files {
             info: out.with_extension("resume.json"),
             out,
         }
+    }
+
+    /// The optimiser state after `epochs` epochs.
+    fn state_after(&self, epochs: usize) -> PathBuf {
+        self.out
+            .with_extension(format!("resume-epoch{epochs}.safetensors"))
     }
 }
 
@@ -304,7 +316,11 @@ fn resume(
             info_path.display()
         );
     }
-    trainer.load_state(&files.state)?;
+    let state = match &info.state {
+        Some(name) => files.out.with_file_name(name),
+        None => files.state.clone(),
+    };
+    trainer.load_state(&state)?;
     eprintln!("resuming after epoch {}", info.epochs_done);
     Ok((info.epochs_done, info.elapsed_s, info.history))
 }
@@ -411,7 +427,8 @@ fn train(
             trainer.params().save(&files.out)?;
             record.write(&files.json, &history, elapsed, false)?;
         }
-        trainer.save_state(&files.state)?;
+        let state = files.state_after(epoch + 1);
+        trainer.save_state(&state)?;
         let info = ResumeInfo {
             settings,
             net: record.net,
@@ -419,12 +436,19 @@ fn train(
             epochs_done: epoch + 1,
             elapsed_s: elapsed,
             history: history.clone(),
+            state: state
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned()),
         };
         write_json(&files.info, &info)?;
+        // Only now is the previous epoch's state unused.
+        let _ = std::fs::remove_file(files.state_after(epoch));
+        let _ = std::fs::remove_file(&files.state);
     }
     let elapsed = elapsed_before + start.elapsed().as_secs_f64();
     record.write(&files.json, &history, elapsed, true)?;
     // The run is complete: its resume state is no longer needed.
+    let _ = std::fs::remove_file(files.state_after(settings.epochs));
     let _ = std::fs::remove_file(&files.state);
     let _ = std::fs::remove_file(&files.info);
     if let Some(b) = history.iter().rev().find(|h| h.best) {
