@@ -211,7 +211,11 @@ fn tag_nonfinite(text: &str) -> Cow<'_, str> {
         let token_len = if b == b'"' {
             in_string = true;
             None
-        } else if let Some(word) = WORDS.iter().find(|w| text[i..].starts_with(**w)) {
+        } else if let Some(word) = WORDS
+            .iter()
+            // Bytes, not text: `i` may be inside a multi-byte character outside any string.
+            .find(|w| bytes[i..].starts_with(w.as_bytes()))
+        {
             Some(word.len())
         } else if b == b'-' || b.is_ascii_digit() {
             let len = bytes[i..]
@@ -417,4 +421,18 @@ fn check_trajectory(
         ));
     }
     Ok(nodes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_multibyte_character_outside_strings_is_an_error_not_a_panic() {
+        // Found by tests/fuzz_inputs.rs: the scan for NaN and Infinity sliced the text at a
+        // byte inside a character.
+        let text = "[{\"instr_id\": \"1_0\", \"trajectory\": [[\"a\", 0.5, 0.0]]}, \u{FFFD}]";
+        let err = parse_predictions(Path::new("x.json"), text.as_bytes()).unwrap_err();
+        assert!(err.to_string().contains("x.json"), "{err}");
+    }
 }
