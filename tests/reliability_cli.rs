@@ -39,12 +39,13 @@ fn run_blank(cache: &Path, out: &Path, limit: &str, extra: &[&str]) -> Output {
         "1",
         "--limit",
         limit,
-        "--models",
-        s(&m),
         "--out",
         s(out),
         "--json",
     ];
+    if !extra.contains(&"--models") {
+        args.extend(["--models", s(&m)]);
+    }
     args.extend_from_slice(extra);
     vb(cache, &args)
 }
@@ -406,7 +407,7 @@ fn world_model_inputs_renders_and_messages() {
     .unwrap();
     let line = assert_one_line_error(&vb(
         &cache,
-        &["worldmodel", "eval", "--paths", s(&short)],
+        &["worldmodel", "eval", "--model", "guidance", "--paths", s(&short)],
     ));
     assert!(line.contains("nothing to predict"), "{line}");
     let jump = tmp.path().join("jump.json");
@@ -415,9 +416,10 @@ fn world_model_inputs_renders_and_messages() {
         serde_json::json!([{"scan": scan, "path": [path[0], path[2]]}]).to_string(),
     )
     .unwrap();
-    let line = assert_one_line_error(&vb(&cache, &["worldmodel", "eval", "--paths", s(&jump)]));
+    let line = assert_one_line_error(&vb(&cache, &["worldmodel", "eval", "--model", "guidance", "--paths", s(&jump)]));
     assert!(line.contains("not neighbours"), "{line}");
     let dream_out = tmp.path().join("dream");
+    let sg = models().join("structure_gen.safetensors");
     let line = assert_one_line_error(&vb(
         &cache,
         &[
@@ -428,6 +430,8 @@ fn world_model_inputs_renders_and_messages() {
             &format!("{},{}", path[0], path[2]),
             "--out",
             s(&dream_out),
+            "--checkpoint",
+            s(&sg),
         ],
     ));
     assert!(line.contains("not neighbours"), "{line}");
@@ -493,6 +497,8 @@ fn world_model_inputs_renders_and_messages() {
             "0",
             "--out",
             s(&dream_out),
+            "--checkpoint",
+            s(&sg),
         ],
     ));
     assert!(line.contains("--context"), "{line}");

@@ -132,7 +132,16 @@ fn a_killed_run_resumes_to_the_same_result_and_threads_do_not_matter() {
         &["--shard", "2/2"],
     )));
     let merged = tmp.path().join("merged");
-    let out = run(&["merge", s(&a), s(&b), "--out", s(&merged), "--json"]);
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "merge",
+        s(&a),
+        s(&b),
+        "--out",
+        s(&merged),
+        "--json",
+    ]);
     assert_ok(&out);
     assert_eq!(records(&merged), records(&whole));
     assert_eq!(summary(&merged), summary(&whole));
@@ -145,6 +154,8 @@ fn a_killed_run_resumes_to_the_same_result_and_threads_do_not_matter() {
     std::fs::copy(a.join("config.json"), empty.join("config.json")).unwrap();
     std::fs::write(empty.join("episodes.jsonl"), "").unwrap();
     let line = assert_one_line_error(&run(&[
+        "--data-dir",
+        s(&data),
         "merge",
         s(&empty),
         "--out",
