@@ -48,7 +48,14 @@ fn assert_same_files(a: &Path, b: &Path, entries: &[ManifestEntry]) {
 /// reference data's).
 fn verify(dir: &Path) -> Output {
     let manifest = dir.join("MANIFEST.sha256");
-    run(&["--data-dir", s(dir), "data", "verify", "--manifest", s(&manifest)])
+    run(&[
+        "--data-dir",
+        s(dir),
+        "data",
+        "verify",
+        "--manifest",
+        s(&manifest),
+    ])
 }
 
 /// The numbers of the summary line

@@ -54,7 +54,11 @@ fn mutate(base: &[u8], rng: &mut ChaCha8Rng) -> Vec<u8> {
     let mut b = base.to_vec();
     for _ in 0..rng.random_range(1..=3) {
         let len = b.len();
-        let at = if len == 0 { 0 } else { rng.random_range(0..len) };
+        let at = if len == 0 {
+            0
+        } else {
+            rng.random_range(0..len)
+        };
         match rng.random_range(0..7) {
             0 => b.truncate(at),
             1 => {
@@ -226,8 +230,11 @@ fn malformed_inputs_are_errors_or_sound_results_never_panics() {
         put(b);
         if let Ok(lines) = scan_records(&file) {
             assert!(lines.good_len <= b.len() as u64);
-            let records: Vec<(std::path::PathBuf, _)> =
-                lines.records.into_iter().map(|r| (file.clone(), r)).collect();
+            let records: Vec<(std::path::PathBuf, _)> = lines
+                .records
+                .into_iter()
+                .map(|r| (file.clone(), r))
+                .collect();
             let allowed: Vec<_> = dataset.episodes().collect();
             if let Ok(rescored) = harness::runs::rescore(records, &allowed, &dataset, &graphs) {
                 for r in rescored {
@@ -245,9 +252,15 @@ fn malformed_inputs_are_errors_or_sound_results_never_panics() {
         "shard": {"index": 0, "count": 1}, "limit": 5,
         "observations": serde_json::Value::Null, "models": {"a": "b"}
     });
-    fuzz("config", config.to_string().as_bytes(), 7, tmp.path(), &|b| {
-        let _ = serde_json::from_slice::<RunConfig>(b);
-    });
+    fuzz(
+        "config",
+        config.to_string().as_bytes(),
+        7,
+        tmp.path(),
+        &|b| {
+            let _ = serde_json::from_slice::<RunConfig>(b);
+        },
+    );
 
     // A path file for the world model.
     let paths: Vec<serde_json::Value> = dataset

@@ -18,7 +18,6 @@ fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 temp path")
 }
 
-
 /// The binary on the real data with a shared observation cache.
 fn vb(cache: &Path, args: &[String]) -> Command {
     let mut c = bin();
@@ -84,7 +83,10 @@ fn whole_files(dir: &Path) {
         }
         if name.ends_with(".json") {
             let t = text(&p);
-            assert!(serde_json::from_str::<Value>(&t).is_ok(), "{name} is cut: {t:?}");
+            assert!(
+                serde_json::from_str::<Value>(&t).is_ok(),
+                "{name} is cut: {t:?}"
+            );
         }
         if name.ends_with(".png") {
             let b = std::fs::read(&p).unwrap();
@@ -215,7 +217,11 @@ fn kill_9_at_random_moments_never_leaves_what_a_rerun_refuses_or_trusts_wrongly(
     let done = finished.is_file()
         && serde_json::from_str::<Value>(&text(&finished)).unwrap()["finished"] == true;
     if !done {
-        assert_ok(&vb(&cache, &train(&trained, info.is_file())).output().unwrap());
+        assert_ok(
+            &vb(&cache, &train(&trained, info.is_file()))
+                .output()
+                .unwrap(),
+        );
     }
     assert_eq!(
         std::fs::read(&trained).unwrap(),
@@ -268,5 +274,6 @@ fn kill_9_at_random_moments_never_leaves_what_a_rerun_refuses_or_trusts_wrongly(
             assert_eq!(a, b, "{name:?}");
         }
     }
+    eprintln!("{kills} kills landed");
     assert!(kills >= 20, "only {kills} kills landed");
 }

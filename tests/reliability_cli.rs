@@ -14,7 +14,6 @@ fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 temp path")
 }
 
-
 /// The binary on the real data, with an observation cache shared by the runs of one test
 /// (the first run builds it; the rest read it in a fraction of the time).
 fn vb(cache: &Path, args: &[&str]) -> Output {
@@ -317,30 +316,24 @@ fn bad_numbers_are_refused_before_any_work() {
             o,
         ],
         vec![
-            "agent",
-            "eval",
-            "--agent",
-            "stop",
-            "--split",
-            "val_seen",
-            "--limit",
-            "0",
+            "agent", "eval", "--agent", "stop", "--split", "val_seen", "--limit", "0",
         ],
         vec!["reproduce", "vln", "--limit", "0", "--out", o],
         vec![
-            "agent",
-            "eval",
-            "--agent",
-            "follower",
-            "--split",
-            "val_seen",
-            "--decode",
-            "beam",
-            "--beam",
-            "100000",
+            "agent", "eval", "--agent", "follower", "--split", "val_seen", "--decode", "beam",
+            "--beam", "100000",
         ],
         vec!["worldmodel", "diversity", "--samples", "100000"],
-        vec!["worldmodel", "walks", "--split", "test", "--count", "0", "--out", o],
+        vec![
+            "worldmodel",
+            "walks",
+            "--split",
+            "test",
+            "--count",
+            "0",
+            "--out",
+            o,
+        ],
         vec!["train", "tokenizer", "--min-count", "0", "--out", o],
     ];
     for args in &cases {
@@ -363,7 +356,14 @@ fn bad_numbers_are_refused_before_any_work() {
     let tok = tmp.path().join("tok.json");
     let line = assert_one_line_error(&vb(
         &cache,
-        &["train", "tokenizer", "--min-count", "99999999", "--out", s(&tok)],
+        &[
+            "train",
+            "tokenizer",
+            "--min-count",
+            "99999999",
+            "--out",
+            s(&tok),
+        ],
     ));
     assert!(line.contains("--min-count"), "{line}");
     assert!(!tok.exists());
@@ -407,7 +407,14 @@ fn world_model_inputs_renders_and_messages() {
     .unwrap();
     let line = assert_one_line_error(&vb(
         &cache,
-        &["worldmodel", "eval", "--model", "guidance", "--paths", s(&short)],
+        &[
+            "worldmodel",
+            "eval",
+            "--model",
+            "guidance",
+            "--paths",
+            s(&short),
+        ],
     ));
     assert!(line.contains("nothing to predict"), "{line}");
     let jump = tmp.path().join("jump.json");
@@ -416,7 +423,17 @@ fn world_model_inputs_renders_and_messages() {
         serde_json::json!([{"scan": scan, "path": [path[0], path[2]]}]).to_string(),
     )
     .unwrap();
-    let line = assert_one_line_error(&vb(&cache, &["worldmodel", "eval", "--model", "guidance", "--paths", s(&jump)]));
+    let line = assert_one_line_error(&vb(
+        &cache,
+        &[
+            "worldmodel",
+            "eval",
+            "--model",
+            "guidance",
+            "--paths",
+            s(&jump),
+        ],
+    ));
     assert!(line.contains("not neighbours"), "{line}");
     let dream_out = tmp.path().join("dream");
     let sg = models().join("structure_gen.safetensors");
@@ -460,20 +477,46 @@ fn world_model_inputs_renders_and_messages() {
     let jpg = tmp.path().join("x.jpg");
     let line = assert_one_line_error(&vb(
         &cache,
-        &["render", "--scan", &scan, "--viewpoint", &path[0], "--out", s(&jpg)],
+        &[
+            "render",
+            "--scan",
+            &scan,
+            "--viewpoint",
+            &path[0],
+            "--out",
+            s(&jpg),
+        ],
     ));
     assert!(line.contains(".png"), "{line}");
     assert!(!jpg.exists());
     let dir = format!("{}/", tmp.path().display());
     let line = assert_one_line_error(&vb(
         &cache,
-        &["render", "--scan", &scan, "--viewpoint", &path[0], "--out", &dir],
+        &[
+            "render",
+            "--scan",
+            &scan,
+            "--viewpoint",
+            &path[0],
+            "--out",
+            &dir,
+        ],
     ));
     assert!(line.contains("directory"), "{line}");
     let png = tmp.path().join("ok.png");
     assert_ok(&vb(
         &cache,
-        &["render", "--scan", &scan, "--viewpoint", &path[0], "--out", s(&png), "--width", "64"],
+        &[
+            "render",
+            "--scan",
+            &scan,
+            "--viewpoint",
+            &path[0],
+            "--out",
+            s(&png),
+            "--width",
+            "64",
+        ],
     ));
     assert!(png.is_file());
     let leftovers: Vec<_> = std::fs::read_dir(tmp.path())
@@ -510,10 +553,7 @@ fn world_model_inputs_renders_and_messages() {
         .unwrap()
         .to_string();
     let default = widths.split("[default: ").nth(1).unwrap();
-    assert!(
-        default.contains(',') && !default.contains(' '),
-        "{widths}"
-    );
+    assert!(default.contains(',') && !default.contains(' '), "{widths}");
     let line = assert_one_line_error(&vb(
         &cache,
         &[
@@ -545,7 +585,12 @@ fn verify_trusts_only_the_pinned_checksums() {
         std::os::unix::fs::symlink(real.join(&e.path), &to).unwrap();
     }
     std::fs::write(copy.join("MANIFEST.sha256"), &manifest).unwrap();
-    let verify = || bin().args(["--data-dir", s(&copy), "data", "verify"]).output().unwrap();
+    let verify = || {
+        bin()
+            .args(["--data-dir", s(&copy), "data", "verify"])
+            .output()
+            .unwrap()
+    };
     assert_ok(&verify());
 
     // A connectivity file and its manifest line removed.

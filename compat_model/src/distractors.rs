@@ -270,7 +270,9 @@ impl DistractorSet {
         }
         if header.count == 0 {
             // Ranking gold against nothing puts it first every time: AUC and R@1 of 1.
-            return Err(bad("made with --count 0: there are no distractors to rank".into()));
+            return Err(bad(
+                "made with --count 0: there are no distractors to rank".into()
+            ));
         }
         if header.split != dataset.split {
             return Err(bad(format!(

@@ -19,8 +19,8 @@ use std::time::Duration;
 use anyhow::{bail, Context, Result};
 use indicatif::{HumanBytes, ProgressBar, ProgressStyle};
 use r2r::manifest::ManifestEntry;
-use r2r::DataDir;
 use r2r::manifest::{format_manifest, parse_manifest, pinned, sha256_file, upstream_url};
+use r2r::DataDir;
 use rayon::prelude::*;
 
 /// Downloads run on this many threads: the data is ~10,000 small files, so the time goes

@@ -54,7 +54,12 @@ mod tests {
         let nan = Tensor::new(&[1.0f32, f32::NAN], &Device::Cpu).unwrap();
         let inf = Tensor::new(&[f32::INFINITY], &Device::Cpu).unwrap();
         let ints = Tensor::new(&[3u32], &Device::Cpu).unwrap();
-        let (a, b, c, d) = ("a".to_string(), "b".to_string(), "c".to_string(), "d".to_string());
+        let (a, b, c, d) = (
+            "a".to_string(),
+            "b".to_string(),
+            "c".to_string(),
+            "d".to_string(),
+        );
         assert!(check_finite([(&a, &ok), (&d, &ints)]).is_ok());
         let e = check_finite([(&c, &inf), (&b, &nan), (&a, &ok)]).unwrap_err();
         assert!(e.starts_with("tensor b holds NaN"), "{e}");

@@ -13,7 +13,9 @@ pub use pano::{chars_for, horizon_lines, strip, strip_with_captions, upscale, Ro
 /// Checks that `path` names a PNG file, the one image format this program writes; a
 /// command asks before it starts work.
 pub fn check_png_name(path: &Path) -> anyhow::Result<()> {
-    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase());
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase());
     if path.file_name().is_none() || path.as_os_str().to_string_lossy().ends_with('/') {
         anyhow::bail!("{} names a directory, not a .png file", path.display());
     }

@@ -481,8 +481,7 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, WorldModelError> {
         stages.entry(stage).or_default().insert(rest.to_string(), t);
     }
     for (stage, weights) in &stages {
-        agents::nn::check_finite(weights)
-            .map_err(|m| bad(format!("{}: {m}", stage.prefix())))?;
+        agents::nn::check_finite(weights).map_err(|m| bad(format!("{}: {m}", stage.prefix())))?;
     }
     if let Some((stage, o)) = offsets.iter().find(|(_, o)| !o.is_finite()) {
         return Err(bad(format!("the void offset of {} is {o}", stage.prefix())));

@@ -74,7 +74,13 @@ pub fn run(g: &Globals, args: WorldmodelArgs) -> Result<()> {
     let mut summary = Vec::new();
     for &split in &args.splits {
         let t = Instant::now();
-        let rows = split_tables(&world, &models, (split, args.limit), &args.out_dir, &provenance)?;
+        let rows = split_tables(
+            &world,
+            &models,
+            (split, args.limit),
+            &args.out_dir,
+            &provenance,
+        )?;
         let secs = t.elapsed().as_secs_f64();
         summary.push(format!("{split}: {rows} rows in {secs:.0} s"));
         eprintln!("reproduce worldmodel: {split} done in {secs:.0} s");

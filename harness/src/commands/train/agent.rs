@@ -29,7 +29,8 @@ use r2r::{Dataset, NavGraph, Split};
 use serde::{Deserialize, Serialize};
 
 use crate::commands::args::{
-    at_least_one, dropout, non_negative, observation_kind, positive, probability, Globals, Tokenizer,
+    at_least_one, dropout, non_negative, observation_kind, positive, probability, Globals,
+    Tokenizer,
 };
 
 /// How the agent moves after the teacher-forcing epochs.
@@ -436,9 +437,7 @@ fn train(
             epochs_done: epoch + 1,
             elapsed_s: elapsed,
             history: history.clone(),
-            state: state
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned()),
+            state: state.file_name().map(|n| n.to_string_lossy().into_owned()),
         };
         write_json(&files.info, &info)?;
         // Only now is the previous epoch's state unused.
