@@ -9,8 +9,8 @@
 //! - [`trivial`]: the sanity agents — stop, random walk, shortest path (oracle).
 //! - [`trajectory`]: walks as leaderboard trajectories (headings along the direction of
 //!   travel).
-//! - [`observations`]: fixed observations (ground truth or blank everywhere), which the
-//!   compatibility model reads too.
+//! - [`observations`]: fixed observations (ground truth, one layer, or blank everywhere;
+//!   re-exported from `r2r::observation::fixed`), which the compatibility model reads too.
 //! - [`nn`]: the network parts and training plumbing that every crate's networks share
 //!   (seeded initialisation, Linear, LSTM, dropout, the learning-rate schedule, progress
 //!   events).
@@ -35,9 +35,7 @@ pub use follower::{EpisodeStart, Follower};
 
 use r2r::{NavGraph, Node};
 
-/// The observation features of one viewpoint:
-/// [`r2r::observation::features::FEATURE_DIM`] numbers.
-pub type Features = std::sync::Arc<[f32]>;
+pub use r2r::observation::fixed::Features;
 
 /// Observes the viewpoint at the end of a path: the path so far (visited viewpoints, then
 /// imagined ones), ending at the viewpoint to observe.

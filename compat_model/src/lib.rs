@@ -22,8 +22,8 @@ pub mod walks;
 pub use ensemble::Ensemble;
 pub use model::{CompatModel, ModelConfig};
 
-/// The observation features of one viewpoint: `r2r::observation::features::FEATURE_DIM`
-/// floats (36 views x 41), the same type the follower agent passes around.
+/// The observation features of one viewpoint (`r2r::observation::fixed::Features`), the
+/// same type the follower agent passes around.
 pub use agents::Features;
 
 /// Errors of the compatibility model.

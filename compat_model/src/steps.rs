@@ -132,12 +132,14 @@ pub fn write_steps(
     Ok(())
 }
 
-/// Checks that a feature vector has `FEATURE_DIM` numbers.
+/// Checks that a feature vector is one viewpoint's (v2, or the structure block alone: this
+/// model reads the structure block, which both begin with).
 fn check_features(f: &[f32]) -> Result<(), CompatError> {
-    if f.len() != FEATURE_DIM {
+    if !r2r::observation::v2::is_feature_len(f.len()) {
         return Err(CompatError::Input(format!(
-            "observation features have {} numbers, expected {FEATURE_DIM}",
-            f.len()
+            "observation features have {} numbers, expected {} or {FEATURE_DIM}",
+            f.len(),
+            r2r::observation::v2::V2_FEATURE_DIM
         )));
     }
     Ok(())

@@ -46,12 +46,11 @@ pub fn fixed_observations(
     kind: ObservationKind,
     graphs: &BTreeMap<String, NavGraph>,
 ) -> Result<Observations> {
-    Ok(match kind {
-        ObservationKind::Blank => Observations::blank(),
-        ObservationKind::Gt => {
-            Observations::ground_truth(&GroundTruth::load_default(data)?, graphs)?
-        }
-    })
+    if !kind.needs_ground_truth() {
+        return Ok(Observations::blank());
+    }
+    let gt = GroundTruth::load_default(data)?;
+    Ok(Observations::new(kind, Some(&gt), graphs)?)
 }
 
 /// The graph of an episode's scan and its gold path as nodes.

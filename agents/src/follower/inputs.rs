@@ -12,6 +12,7 @@
 
 use r2r::geometry::{nearest_view, view_elevation, view_heading, NUM_VIEWS};
 use r2r::observation::features::{FEATURES_PER_VIEW, FEATURE_DIM};
+use r2r::observation::v2::{is_feature_len, V2_FEATURE_DIM};
 use r2r::{NavGraph, Node};
 
 use crate::error::{AgentError, Result};
@@ -23,11 +24,11 @@ pub const CAND_DIM: usize = FEATURES_PER_VIEW + 5;
 
 /// Checks that `features` are one viewpoint's features.
 pub fn check_features(graph: &NavGraph, node: Node, features: &[f32]) -> Result<()> {
-    if features.len() != FEATURE_DIM {
+    if !is_feature_len(features.len()) {
         return Err(AgentError::Observation {
             viewpoint: format!("{} of scan {}", graph.id(node), graph.scan()),
             msg: format!(
-                "{} numbers, expected {FEATURE_DIM} (36 views x {FEATURES_PER_VIEW})",
+                "{} numbers, expected {V2_FEATURE_DIM} (v2) or {FEATURE_DIM} (36 views x {FEATURES_PER_VIEW}, the structure alone)",
                 features.len()
             ),
         });

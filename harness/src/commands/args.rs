@@ -126,10 +126,8 @@ pub struct Tokenizer {
 
 /// The values of `--obs` where an agent observes fixed observations, with their help.
 pub fn observation_kind() -> impl TypedValueParser<Value = ObservationKind> {
-    PossibleValuesParser::new([
-        PossibleValue::new("gt").help("The ground-truth semantic panoramas"),
-        PossibleValue::new("blank")
-            .help("Blank panoramas everywhere (the ablation: what the agent does without seeing)"),
-    ])
+    PossibleValuesParser::new(
+        ObservationKind::ALL.map(|k| PossibleValue::new(k.name()).help(k.help())),
+    )
     .try_map(|s| s.parse::<ObservationKind>())
 }

@@ -21,6 +21,8 @@
 //!   are placed (`vln-bench obs stats`).
 //! - [`features`]: the per-view class coverage and depth features (v1, the structure block).
 //! - [`v2`]: one [`v2::Observation`] type for every source and the v2 features of all layers.
+//! - [`fixed`]: fixed observations (ground truth, one layer of it, or blank) of every
+//!   viewpoint, the vocabulary of `--obs` for models evaluated without a world model.
 //! - [`store`]: every viewpoint's ground truth, built in parallel and cached on disk.
 //! - [`lexicon`], [`grounding`] and [`word_grounding`]: which words and object classes
 //!   instructions mention, and how much of that the observations along a path show.
@@ -29,6 +31,7 @@ pub mod annotations;
 pub mod coco;
 pub mod detections;
 pub mod features;
+pub mod fixed;
 pub mod grounding;
 pub mod langnav;
 pub mod language;

@@ -36,6 +36,13 @@ pub const DETECTION_DIM: usize = NUM_VIEWS * NUM_COCO;
 /// Numbers per viewpoint.
 pub const V2_FEATURE_DIM: usize = DETECTION_OFFSET + DETECTION_DIM;
 
+/// Whether `n` numbers are one viewpoint's features: the v2 features of all layers, or the
+/// structure block alone (from sources that predict only the structure; the other layers
+/// are then blank).
+pub fn is_feature_len(n: usize) -> bool {
+    n == V2_FEATURE_DIM || n == FEATURE_DIM
+}
+
 /// The structure layer: a semantic panorama.
 #[derive(Debug, Clone, Copy)]
 pub enum Structure<'a> {
