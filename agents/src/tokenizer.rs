@@ -135,6 +135,25 @@ impl InstructionTokenizer {
         Ok(ids)
     }
 
+    /// The token of an id.
+    pub fn token(&self, id: u32) -> Option<String> {
+        self.inner.id_to_token(id)
+    }
+
+    /// For each token id, its word in the caption vocabulary `vocab` plus one (0 for a token
+    /// that is no caption word: punctuation, function words, words the captions never use):
+    /// what the follower's word-match cue reads. Both tokenizers normalise alike, and the
+    /// vocabulary folds plurals, so "chairs" is the captions' "chair".
+    pub fn caption_word_map(&self, vocab: &r2r::observation::language::CaptionVocab) -> Vec<u32> {
+        (0..self.vocab_size() as u32)
+            .map(|id| {
+                self.token(id)
+                    .and_then(|t| vocab.id(&t))
+                    .map_or(0, |w| u32::from(w) + 1)
+            })
+            .collect()
+    }
+
     /// The tokens of `text` as strings (for inspection).
     pub fn tokens(&self, text: &str) -> Result<Vec<String>, TokenizerError> {
         Ok(self

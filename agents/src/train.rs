@@ -472,7 +472,12 @@ fn rollout_loss(
         .iter()
         .map(|e| Walker {
             ep: e,
-            walk: Walk::new(e.graph, e.gold.first().copied().unwrap_or(0), e.heading),
+            walk: Walk::new(
+                cfg.layout(),
+                e.graph,
+                e.gold.first().copied().unwrap_or(0),
+                e.heading,
+            ),
         })
         .collect();
     let mut active: Vec<usize> = (0..eps.len()).collect();
@@ -490,7 +495,7 @@ fn rollout_loss(
             })
             .max()
             .unwrap_or(0);
-        let mut inputs = StepInputs::new(active.len(), max_cands);
+        let mut inputs = StepInputs::new(cfg.layout(), active.len(), max_cands);
         let mut feats: Vec<Features> = Vec::with_capacity(active.len());
         let mut targets: Vec<u32> = Vec::with_capacity(active.len());
         for &i in &active {
@@ -582,6 +587,7 @@ pub fn evaluate(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::follower::net::NetConfig;
     use crate::test_world::World;
     use r2r::Split;
 
@@ -662,6 +668,72 @@ mod tests {
         std::fs::write(&state, b"not a state").unwrap();
         let err = resumed.load_state(&state).unwrap_err().to_string();
         assert!(err.contains("state.safetensors"), "{err}");
+    }
+
+    fn v2_params(w: &World, seed: u64) -> Params {
+        let cfg = NetConfig {
+            lang_dim: 8,
+            det_dim: 4,
+            word_match: true,
+            ..w.config()
+        };
+        Params::init(cfg, seed)
+            .unwrap()
+            .with_caption_words(w.tok.caption_word_map(w.gt.vocab()))
+            .unwrap()
+    }
+
+    fn v2_features(w: &World, g: &NavGraph, n: Node) -> Features {
+        Features::from(w.gt.features_v2(g.scan(), n).unwrap())
+    }
+
+    #[test]
+    fn a_network_reading_every_layer_trains_reproducibly_and_round_trips() {
+        let w = World::get();
+        let map = w.tok.caption_word_map(w.gt.vocab());
+        assert!(map.iter().any(|&x| x > 0), "no token is a caption word");
+        let eps = w.episodes(Split::Train);
+        let run = |seed: u64| {
+            let mut t = Trainer::new(v2_params(w, seed), settings(seed, 2)).unwrap();
+            for epoch in 0..2 {
+                t.train_epoch(epoch, &eps, &|g, n| v2_features(w, g, n), &mut |_| {})
+                    .unwrap();
+            }
+            t
+        };
+        let a = run(3);
+        assert_eq!(values(&a), values(&run(3)));
+        // The cue starts at 0; training moves its weights, so it reads the word match.
+        let (_, cue) = a.params().vars().find(|(n, _)| *n == "word_match").unwrap();
+        assert!(cue
+            .as_tensor()
+            .to_vec1::<f32>()
+            .unwrap()
+            .iter()
+            .any(|&x| x != 0.0));
+        // Saved and loaded (the caption-word map with the weights), it decodes the same.
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join("v2.safetensors");
+        a.params().save(&path).unwrap();
+        let cfg = *a.params().config();
+        let back = Follower::new(Params::load(cfg, &path).unwrap()).unwrap();
+        let features = |g: &NavGraph, n| v2_features(w, g, n);
+        let (wa, _, _) = evaluate(a.follower(), &eps, &features, 8).unwrap();
+        let (wb, _, _) = evaluate(&back, &eps, &features, 8).unwrap();
+        assert_eq!(wa, wb);
+        // A structure-only network's file is not a word-matching one.
+        let v1 = tmp.path().join("v1.safetensors");
+        Params::init(w.config(), 1).unwrap().save(&v1).unwrap();
+        let err = Params::load(cfg, &v1).unwrap_err().to_string();
+        assert!(err.contains("v1.safetensors"), "{err}");
+        // A configuration written before the layers existed reads as the v1 network.
+        let mut old = serde_json::to_value(w.config()).unwrap();
+        for k in ["lang_dim", "det_dim", "word_match"] {
+            old.as_object_mut().unwrap().remove(k);
+        }
+        let old: NetConfig = serde_json::from_value(old).unwrap();
+        assert_eq!(old, w.config());
+        assert!(!old.layout().all_layers);
     }
 
     #[test]

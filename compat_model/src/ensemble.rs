@@ -217,7 +217,7 @@ impl Ensemble {
         if batch.is_empty() {
             return Ok(Vec::new());
         }
-        let steps = PaddedSteps::build(batch)?;
+        let steps = PaddedSteps::build(batch, self.config.step_dim)?;
         // One task per member, whatever the thread count, so that the numbers do not
         // depend on it.
         let parts = self

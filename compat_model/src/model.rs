@@ -23,7 +23,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::steps::{write_steps, STEP_DIM};
+use crate::steps::{is_step_dim, write_steps, STEP_DIM, STEP_DIM_V2};
 use crate::{CompatError, TrajectoryInput};
 
 /// The format tag of the JSON file beside a checkpoint.
@@ -42,7 +42,8 @@ pub struct ModelConfig {
     pub text_hidden: usize,
     /// Self-attention blocks of the text encoder.
     pub text_layers: usize,
-    /// Numbers per trajectory step (must be [`STEP_DIM`]).
+    /// Numbers per trajectory step: [`STEP_DIM`] (the structure alone) or [`STEP_DIM_V2`]
+    /// (every layer of the direction-of-travel view).
     pub step_dim: usize,
     /// Width of the per-step layers.
     pub step_hidden: usize,
@@ -255,7 +256,7 @@ struct PaddedTokens {
     time: usize,
 }
 
-/// Trajectory steps, padded: `[batch, time, STEP_DIM]`, the mask and a one-hot of the last
+/// Trajectory steps, padded: `[batch, time, step_dim]`, the mask and a one-hot of the last
 /// step.
 pub(crate) struct PaddedSteps {
     steps: Tensor,
@@ -265,7 +266,10 @@ pub(crate) struct PaddedSteps {
 
 impl PaddedSteps {
     /// Builds the step features of every trajectory (each with its own graph).
-    pub(crate) fn build(batch: &[(&NavGraph, TrajectoryInput<'_>)]) -> Result<Self, CompatError> {
+    pub(crate) fn build(
+        batch: &[(&NavGraph, TrajectoryInput<'_>)],
+        step_dim: usize,
+    ) -> Result<Self, CompatError> {
         let n = batch.len();
         let time = batch
             .iter()
@@ -273,19 +277,19 @@ impl PaddedSteps {
             .max()
             .unwrap_or(1)
             .max(1);
-        let mut steps = vec![0.0f32; n * time * STEP_DIM];
+        let mut steps = vec![0.0f32; n * time * step_dim];
         let mut mask = vec![0.0f32; n * time];
         let mut last = vec![0.0f32; n * time];
         for (i, (g, traj)) in batch.iter().enumerate() {
             let len = traj.nodes.len();
-            let start = i * time * STEP_DIM;
-            write_steps(g, traj, &mut steps[start..start + len * STEP_DIM])?;
+            let start = i * time * step_dim;
+            write_steps(g, traj, step_dim, &mut steps[start..start + len * step_dim])?;
             mask[i * time..i * time + len].fill(1.0);
             last[i * time + len - 1] = 1.0;
         }
         let dev = Device::Cpu;
         Ok(PaddedSteps {
-            steps: Tensor::from_vec(steps, (n, time, STEP_DIM), &dev)?,
+            steps: Tensor::from_vec(steps, (n, time, step_dim), &dev)?,
             mask: Tensor::from_vec(mask, (n, time), &dev)?,
             last: Tensor::from_vec(last, (n, time, 1), &dev)?,
         })
@@ -399,9 +403,9 @@ impl std::fmt::Debug for CompatModel {
 
 impl CompatModel {
     fn build(config: &ModelConfig, src: &mut Source<'_>) -> Result<Self, CompatError> {
-        if config.step_dim != STEP_DIM {
+        if !is_step_dim(config.step_dim) {
             return Err(CompatError::Input(format!(
-                "the model reads {} numbers per step, this build writes {STEP_DIM}",
+                "the model reads {} numbers per step, this build writes {STEP_DIM} or {STEP_DIM_V2}",
                 config.step_dim
             )));
         }
@@ -716,7 +720,7 @@ pub(crate) mod tests {
                 )
             })
             .collect();
-        let steps = PaddedSteps::build(&batch).unwrap();
+        let steps = PaddedSteps::build(&batch, STEP_DIM).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let trained = model.encode_steps(&steps, Some(&mut rng)).unwrap();
         let scored = model.encode_padded(&steps).unwrap();

@@ -20,10 +20,18 @@
 //! | `211` | 1 | 1 at the last viewpoint (the stop) |
 //! | `212` | 1 | the step's index / 10 |
 //!
-//! With blank observations the first 205 numbers are zero and only the geometry remains.
+//! A model that reads every observation layer (`step_dim` = [`STEP_DIM_V2`]) has, after
+//! these, the language block (512: the caption's bag of words) and the detection block (80)
+//! of the view nearest the direction of travel, as in [`r2r::observation::v2`]; features
+//! holding the structure alone leave them 0.
+//!
+//! With blank observations every observation number is zero and only the geometry remains.
 
 use r2r::geometry::nearest_view;
+use r2r::observation::coco::NUM_COCO;
 use r2r::observation::features::{FEATURES_PER_VIEW, FEATURE_DIM};
+use r2r::observation::language::MAX_WORDS;
+use r2r::observation::v2::{detection_view, language_view};
 use r2r::{NavGraph, Node};
 
 use crate::{CompatError, TrajectoryInput};
@@ -34,8 +42,16 @@ pub const SECTORS: usize = 4;
 pub const OBS_DIM: usize = FEATURES_PER_VIEW * (1 + SECTORS);
 /// Geometry numbers per step.
 pub const GEO_DIM: usize = 8;
-/// Numbers per step.
+/// Numbers per step of a model that reads the structure alone.
 pub const STEP_DIM: usize = OBS_DIM + GEO_DIM;
+/// Numbers per step of a model that reads every layer: the direction-of-travel view's
+/// caption words and detections follow.
+pub const STEP_DIM_V2: usize = STEP_DIM + MAX_WORDS + NUM_COCO;
+
+/// Whether a model can read `step_dim` numbers per step.
+pub fn is_step_dim(step_dim: usize) -> bool {
+    step_dim == STEP_DIM || step_dim == STEP_DIM_V2
+}
 /// Step lengths are divided by this (R2R steps are about 2 m).
 pub const LENGTH_SCALE: f64 = 2.0;
 
@@ -63,13 +79,20 @@ fn directions(graph: &NavGraph, nodes: &[Node]) -> Vec<((f64, f64), (f64, f64))>
         .collect()
 }
 
-/// Writes the `STEP_DIM` numbers of every step of `traj` into `out` (`nodes.len() *
-/// STEP_DIM` numbers). Checks the nodes against the graph and the feature sizes.
+/// Writes the `step_dim` numbers ([`STEP_DIM`] or [`STEP_DIM_V2`]) of every step of `traj`
+/// into `out` (`nodes.len() * step_dim` numbers). Checks the nodes against the graph and the
+/// feature sizes.
 pub fn write_steps(
     graph: &NavGraph,
     traj: &TrajectoryInput<'_>,
+    step_dim: usize,
     out: &mut [f32],
 ) -> Result<(), CompatError> {
+    if !is_step_dim(step_dim) {
+        return Err(CompatError::Input(format!(
+            "{step_dim} numbers per step: expected {STEP_DIM} or {STEP_DIM_V2}"
+        )));
+    }
     let n = traj.nodes.len();
     if n == 0 {
         return Err(CompatError::Input("a trajectory has no viewpoints".into()));
@@ -87,18 +110,32 @@ pub fn write_steps(
             graph.len()
         )));
     }
-    if out.len() != n * STEP_DIM {
+    if out.len() != n * step_dim {
         return Err(CompatError::Input(format!(
             "step buffer of {} numbers for {n} steps",
             out.len()
         )));
     }
     let dirs = directions(graph, traj.nodes);
-    for (t, (row, ((h, e), (h0, e0)))) in out.chunks_exact_mut(STEP_DIM).zip(dirs).enumerate() {
+    for (t, (row, ((h, e), (h0, e0)))) in out.chunks_exact_mut(step_dim).zip(dirs).enumerate() {
         let f = &traj.features[t];
         check_features(f)?;
         let view = |ix: usize| &f[ix * FEATURES_PER_VIEW..(ix + 1) * FEATURES_PER_VIEW];
-        row[..FEATURES_PER_VIEW].copy_from_slice(view(nearest_view(h, e)));
+        let travel = nearest_view(h, e);
+        row[..FEATURES_PER_VIEW].copy_from_slice(view(travel));
+        if step_dim == STEP_DIM_V2 {
+            let (lang, det) = row[STEP_DIM..].split_at_mut(MAX_WORDS);
+            for (dst, src) in [
+                (lang, language_view(f, travel)),
+                (det, detection_view(f, travel)),
+            ] {
+                if src.len() == dst.len() {
+                    dst.copy_from_slice(src);
+                } else {
+                    dst.fill(0.0);
+                }
+            }
+        }
         let h_ix = (h.to_degrees() / 30.0).round().rem_euclid(12.0) as usize;
         for s in 0..SECTORS {
             let dst = &mut row[FEATURES_PER_VIEW * (1 + s)..FEATURES_PER_VIEW * (2 + s)];
@@ -163,15 +200,29 @@ mod tests {
         f[(12 + 3) * FEATURES_PER_VIEW] = 9.0;
         let feats: Vec<crate::Features> = nodes.iter().map(|_| f.clone().into()).collect();
         let mut out = vec![0.0; nodes.len() * STEP_DIM];
-        write_steps(
-            &g,
-            &TrajectoryInput {
-                nodes: &nodes,
-                features: &feats,
-            },
-            &mut out,
-        )
-        .unwrap();
+        let traj = TrajectoryInput {
+            nodes: &nodes,
+            features: &feats,
+        };
+        write_steps(&g, &traj, STEP_DIM, &mut out).unwrap();
+        // The v2 layout begins with the same numbers; structure-only features leave the
+        // language and detection blocks 0, v2 features fill them from the travel view.
+        let mut v2 = vec![1.0; nodes.len() * STEP_DIM_V2];
+        write_steps(&g, &traj, STEP_DIM_V2, &mut v2).unwrap();
+        assert_eq!(&v2[..STEP_DIM], &out[..STEP_DIM]);
+        assert!(v2[STEP_DIM..STEP_DIM_V2].iter().all(|&x| x == 0.0));
+        let mut f2 = vec![0.0f32; r2r::observation::v2::V2_FEATURE_DIM];
+        // Heading 0, elevation 0 is view 12; word 7 of its caption.
+        f2[r2r::observation::v2::LANGUAGE_OFFSET + 12 * MAX_WORDS + 7] = 1.0;
+        let feats2: Vec<crate::Features> = nodes.iter().map(|_| f2.clone().into()).collect();
+        let traj2 = TrajectoryInput {
+            nodes: &nodes,
+            features: &feats2,
+        };
+        write_steps(&g, &traj2, STEP_DIM_V2, &mut v2).unwrap();
+        assert_eq!(v2[STEP_DIM + 7], 1.0);
+        assert_eq!(v2[STEP_DIM..STEP_DIM_V2].iter().sum::<f32>(), 1.0);
+        assert!(write_steps(&g, &traj2, STEP_DIM + 1, &mut v2).is_err());
         let row = &out[..STEP_DIM];
         // The right sector (1) holds it, the others do not.
         assert!((row[FEATURES_PER_VIEW * 2] - 1.0).abs() < 1e-6);

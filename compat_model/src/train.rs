@@ -452,7 +452,7 @@ fn batch_loss(
             },
         ));
     }
-    let steps = PaddedSteps::build(&inputs)?;
+    let steps = PaddedSteps::build(&inputs, model.config().step_dim)?;
     let tokens: Vec<&[u32]> = batch.iter().map(|e| e.tokens.as_slice()).collect();
     let text = model.encode_text(&tokens, Some(rng))?;
     let traj = model.encode_steps(&steps, Some(rng))?;

@@ -214,7 +214,7 @@ impl Experiment {
             .collect::<Result<Vec<_>>>()?;
         let features = |graph: &NavGraph, path: &[r2r::Node]| -> agents::Features {
             path.last()
-                .and_then(|&n| self.truth.features(graph.scan(), n))
+                .and_then(|&n| self.truth.features_v2(graph.scan(), n))
                 .map(agents::Features::from)
                 .unwrap_or_else(|| agents::Features::from(Vec::new()))
         };

@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{AgentError, Result};
 use crate::{Candidate, EpisodeState, Features, Observe, Proposer};
-use inputs::{candidate_input, check_features, push_candidate_input, push_view_inputs, CAND_DIM};
+use inputs::{candidate_input, check_features, push_candidate_input, push_view_inputs, Layout};
 use net::{Encoded, Net, NetConfig, Params, StepInputs};
 
 /// The start of an episode, for the greedy decoders.
@@ -70,6 +70,7 @@ impl std::fmt::Debug for Follower {
 /// A walk being decoded (or rolled out in training): where it has been, its heading, and
 /// the candidate input of its last move.
 pub(crate) struct Walk<'a> {
+    pub(crate) layout: Layout,
     pub(crate) graph: &'a NavGraph,
     pub(crate) path: Vec<Node>,
     pub(crate) heading: f64,
@@ -77,13 +78,14 @@ pub(crate) struct Walk<'a> {
 }
 
 impl<'a> Walk<'a> {
-    /// A walk standing at `start` with `heading`.
-    pub(crate) fn new(graph: &'a NavGraph, start: Node, heading: f64) -> Self {
+    /// A walk standing at `start` with `heading`, for a network reading `layout`.
+    pub(crate) fn new(layout: Layout, graph: &'a NavGraph, start: Node, heading: f64) -> Self {
         Walk {
+            layout,
             graph,
             path: vec![start],
             heading,
-            prev: vec![0.0; CAND_DIM],
+            prev: vec![0.0; layout.cand_dim()],
         }
     }
 
@@ -97,7 +99,7 @@ impl<'a> Walk<'a> {
     /// `features`.
     pub(crate) fn step_to(&mut self, next: Node, features: &[f32]) {
         let node = self.node();
-        self.prev = candidate_input(self.graph, node, next, features, self.heading);
+        self.prev = candidate_input(self.layout, self.graph, node, next, features, self.heading);
         self.heading = self.graph.heading(node, next);
         self.path.push(next);
     }
@@ -153,13 +155,14 @@ pub(crate) fn push_row(
     features: &[f32],
     prev: &[f32],
 ) {
-    push_view_inputs(features, heading, &mut inputs.views);
+    let layout = inputs.layout;
+    push_view_inputs(layout, features, heading, &mut inputs.views);
     inputs.prev.extend_from_slice(prev);
     let nbs = graph.neighbors(node);
     for &n in nbs {
-        push_candidate_input(graph, node, n, features, heading, &mut inputs.cands);
+        push_candidate_input(layout, graph, node, n, features, heading, &mut inputs.cands);
     }
-    let pad = inputs.max_cands.saturating_sub(nbs.len()) * CAND_DIM;
+    let pad = inputs.max_cands.saturating_sub(nbs.len()) * layout.cand_dim();
     inputs.cands.extend(std::iter::repeat_n(0.0, pad));
     inputs.counts.push(nbs.len());
 }
@@ -212,8 +215,10 @@ impl Hyp {
     /// neighbour order (finished as cut at `horizon` moves); `row` is its log-probabilities
     /// over STOP and the moves, `r` its row in the step's tensors, `features` its
     /// viewpoint's observation. Returns the STOP candidate.
+    #[allow(clippy::too_many_arguments)]
     fn expand(
         &self,
+        layout: Layout,
         g: &NavGraph,
         r: usize,
         row: &[f32],
@@ -245,7 +250,7 @@ impl Hyp {
                     steps,
                     node: n,
                     heading: g.heading(self.node, n),
-                    prev: candidate_input(g, self.node, n, features, self.heading),
+                    prev: candidate_input(layout, g, self.node, n, features, self.heading),
                     log_prob,
                     row: r,
                 }));
@@ -319,6 +324,11 @@ impl Follower {
         self.net.config()
     }
 
+    /// The layers of the observations it reads.
+    pub fn layout(&self) -> Layout {
+        self.config().layout()
+    }
+
     fn tokens<'t>(&self, instruction: &'t [u32]) -> &'t [u32] {
         &instruction[..instruction.len().min(self.config().max_tokens)]
     }
@@ -344,7 +354,7 @@ impl Follower {
         let mut state = self.net.encode(&tokens, None)?;
         let mut walks: Vec<Walk<'_>> = episodes
             .iter()
-            .map(|e| Walk::new(e.graph, e.start, e.start_heading))
+            .map(|e| Walk::new(self.layout(), e.graph, e.start, e.start_heading))
             .collect();
         let mut active: Vec<usize> = (0..episodes.len()).collect();
         for _ in 0..self.config().max_steps {
@@ -356,7 +366,7 @@ impl Follower {
                 .map(|&i| walks[i].graph.neighbors(walks[i].node()).len())
                 .max()
                 .unwrap_or(0);
-            let mut inputs = StepInputs::new(active.len(), max_cands);
+            let mut inputs = StepInputs::new(self.layout(), active.len(), max_cands);
             let mut feats = Vec::with_capacity(active.len());
             for &i in &active {
                 let w = &walks[i];
@@ -435,17 +445,18 @@ impl Follower {
         }
         let mut enc = self.net.encode(&[self.tokens(state.instruction)], None)?;
         let mut heading = state.start_heading;
-        let mut prev = vec![0.0; CAND_DIM];
+        let layout = self.layout();
+        let mut prev = vec![0.0; layout.cand_dim()];
         for i in 0..visited.len() - 1 {
             let (node, next) = (visited[i], visited[i + 1]);
             let f = observe(&visited[..=i]);
             check_features(g, node, &f)?;
-            let mut inputs = StepInputs::new(1, g.neighbors(node).len());
+            let mut inputs = StepInputs::new(layout, 1, g.neighbors(node).len());
             push_row(&mut inputs, g, node, heading, &f, &prev);
             let (_, h, c) = self.net.step(&enc, &enc.h, &enc.c, &inputs, None)?;
             enc.h = h;
             enc.c = c;
-            prev = candidate_input(g, node, next, &f, heading);
+            prev = candidate_input(layout, g, node, next, &f, heading);
             heading = g.heading(node, next);
         }
         Ok((enc, heading, prev))
@@ -510,7 +521,7 @@ impl Follower {
                 .map(|h| g.neighbors(h.node).len())
                 .max()
                 .unwrap_or(0);
-            let mut inputs = StepInputs::new(live.len(), max_cands);
+            let mut inputs = StepInputs::new(self.layout(), live.len(), max_cands);
             let mut feats = Vec::with_capacity(live.len());
             for h in &live {
                 path.truncate(state.visited.len());
@@ -534,7 +545,7 @@ impl Follower {
             }
             for (r, e) in expansions.into_iter().enumerate() {
                 let Entry::Live(h) = e else { continue };
-                let stop = h.expand(g, r, &lp[r], &feats[r], horizon, &mut next);
+                let stop = h.expand(self.layout(), g, r, &lp[r], &feats[r], horizon, &mut next);
                 if h.steps.is_empty() && stop_now.is_none() {
                     stop_now = Some(stop);
                 }
@@ -544,12 +555,7 @@ impl Follower {
             next.sort_by(|a, b| b.log_prob().total_cmp(&a.log_prob()));
             next.truncate(beam);
             pool = next;
-            base = Encoded {
-                ctx: st.ctx,
-                word_bias: st.word_bias,
-                h: hs,
-                c: cs,
-            };
+            base = Encoded { h: hs, c: cs, ..st };
         }
         let cands: Vec<Candidate> = pool
             .into_iter()

@@ -12,7 +12,17 @@
 //! h̃ = tanh(W_o [Σ β_j ctx_j; h])
 //! logit_0 = s · W_l h̃                         (s: the learned STOP embedding)
 //! logit_k = tanh(W_c u_k + b) · W_l h̃         over the candidate inputs u_k
+//!           (+ w_1 Σ_j β_j m_jk + w_2 mean_j m_jk, with the word-match cue)
 //! ```
+//!
+//! A network that reads every observation layer ([`NetConfig::layout`]) first embeds each
+//! view's (and candidate's) caption bag of words and detection scores linearly into
+//! [`NetConfig::lang_dim`] and [`NetConfig::det_dim`] numbers, beside the structure block and
+//! the geometry; `v_i` and `u_k` are those embedded inputs. With
+//! [`NetConfig::word_match`], `m_jk` is 1 when instruction token `j` is a word of the
+//! caption of candidate `k`'s view (the map from tokens to caption words is stored with the
+//! weights): the words the decoder attends to are matched against what each direction
+//! shows, a cue that the linear embedding would have to learn word by word.
 //!
 //! Parameters are plain candle `Var`s in a name-sorted map, drawn by the seeded
 //! initialisation of [`crate::nn::init`]; the layers are [`crate::nn`]'s.
@@ -25,10 +35,13 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::inputs::{CAND_DIM, VIEW_DIM};
+use super::inputs::{Layout, CAND_GEOMETRY, VIEW_GEOMETRY};
 use crate::error::{AgentError, Result};
 use crate::nn::{dropout, Init, Linear, Lstm};
 use r2r::geometry::NUM_VIEWS;
+use r2r::observation::coco::NUM_COCO;
+use r2r::observation::features::FEATURES_PER_VIEW;
+use r2r::observation::language::MAX_WORDS;
 
 /// Added to the logits of padding entries: far below any real logit, still finite so that
 /// `0 · bias` stays 0 in the backward pass.
@@ -49,6 +62,16 @@ pub struct NetConfig {
     pub max_steps: usize,
     /// Dropout on word embeddings and on the attended hidden state, in training.
     pub dropout: f32,
+    /// Size of the linear embedding of each view's caption bag of words (0: the language
+    /// layer is not embedded).
+    #[serde(default)]
+    pub lang_dim: usize,
+    /// Size of the linear embedding of each view's detection scores (0: not embedded).
+    #[serde(default)]
+    pub det_dim: usize,
+    /// Whether the candidates' logits get the instruction–caption word-match cue.
+    #[serde(default)]
+    pub word_match: bool,
 }
 
 impl NetConfig {
@@ -61,7 +84,29 @@ impl NetConfig {
             max_tokens: 80,
             max_steps: 15,
             dropout: 0.3,
+            lang_dim: 0,
+            det_dim: 0,
+            word_match: false,
         }
+    }
+
+    /// The layers it reads: every one when it embeds the language or the detections or
+    /// matches words, else the structure alone (the v1 network, whose checkpoints have no
+    /// such fields).
+    pub fn layout(&self) -> Layout {
+        Layout {
+            all_layers: self.lang_dim > 0 || self.det_dim > 0 || self.word_match,
+        }
+    }
+
+    /// Numbers of an embedded view input and of an embedded candidate input.
+    fn embedded_dims(&self) -> (usize, usize) {
+        let seen = if self.layout().all_layers {
+            FEATURES_PER_VIEW + self.lang_dim + self.det_dim
+        } else {
+            FEATURES_PER_VIEW
+        };
+        (seen + VIEW_GEOMETRY, seen + CAND_GEOMETRY)
     }
 
     fn check(&self) -> std::result::Result<(), String> {
@@ -83,6 +128,7 @@ impl NetConfig {
 fn specs(cfg: &NetConfig) -> Vec<(String, Vec<usize>, Init)> {
     let (v, e, h) = (cfg.vocab_size, cfg.embed_dim, cfg.hidden_dim);
     let he = h / 2;
+    let (view_dim, cand_dim) = cfg.embedded_dims();
     let mut s: Vec<(String, Vec<usize>, Init)> = Vec::new();
     let mut lin = |name: &str, out: usize, inp: usize, bias: bool| {
         s.push((format!("{name}.weight"), vec![out, inp], Init::fan_in(inp)));
@@ -92,11 +138,11 @@ fn specs(cfg: &NetConfig) -> Vec<(String, Vec<usize>, Init)> {
     };
     lin("init_h", h, h, true);
     lin("init_c", h, h, true);
-    lin("view_key", h, VIEW_DIM, true);
+    lin("view_key", h, view_dim, true);
     lin("view_query", h, h, false);
     lin("word_query", h, h, false);
     lin("out", h, 2 * h, false);
-    lin("cand", h, CAND_DIM, true);
+    lin("cand", h, cand_dim, true);
     lin("logit_query", h, h, false);
     let mut lstm = |name: &str, inp: usize, hid: usize| {
         s.push((
@@ -117,11 +163,29 @@ fn specs(cfg: &NetConfig) -> Vec<(String, Vec<usize>, Init)> {
     };
     lstm("enc_fw", e, he);
     lstm("enc_bw", e, he);
-    lstm("dec", CAND_DIM + VIEW_DIM, h);
+    lstm("dec", cand_dim + view_dim, h);
     s.push(("embedding".into(), vec![v, e], Init::Normal { std: 0.1 }));
     s.push(("stop".into(), vec![h], Init::Normal { std: 0.1 }));
+    // Drawn after the v1 parameters, so that a v1 network draws exactly what it always did.
+    for (name, out, inp) in [
+        ("lang_proj", cfg.lang_dim, MAX_WORDS),
+        ("det_proj", cfg.det_dim, NUM_COCO),
+    ] {
+        if out > 0 {
+            s.push((format!("{name}.weight"), vec![out, inp], Init::fan_in(inp)));
+            s.push((format!("{name}.bias"), vec![out], Init::Const(0.0)));
+        }
+    }
+    if cfg.word_match {
+        // Starts without the cue; training finds its weight.
+        s.push(("word_match".into(), vec![2], Init::Const(0.0)));
+    }
     s
 }
+
+/// The name of the map from token ids to caption words stored with the weights of a
+/// network with the word-match cue (`u32`; 0: no caption word, `w + 1`: caption word `w`).
+const CAPTION_WORDS: &str = "caption_words";
 
 /// The trainable parameters, by name. Cloning shares the storage (the clone sees every
 /// update).
@@ -129,6 +193,8 @@ fn specs(cfg: &NetConfig) -> Vec<(String, Vec<usize>, Init)> {
 pub struct Params {
     cfg: NetConfig,
     vars: BTreeMap<String, Var>,
+    /// Token id → caption word + 1 (0: none), for the word-match cue; not trained.
+    caption_words: Option<Vec<u32>>,
 }
 
 impl std::fmt::Debug for Params {
@@ -151,7 +217,30 @@ impl Params {
             let var = Var::from_vec(data, shape, &Device::Cpu)?;
             vars.insert(name, var);
         }
-        Ok(Params { cfg, vars })
+        Ok(Params {
+            cfg,
+            vars,
+            caption_words: None,
+        })
+    }
+
+    /// The same parameters with the map from token ids to caption words that the word-match
+    /// cue reads (one entry per token: 0 for none, `w + 1` for caption word `w`).
+    pub fn with_caption_words(mut self, map: Vec<u32>) -> Result<Self> {
+        if map.len() != self.cfg.vocab_size {
+            return Err(AgentError::Other(format!(
+                "the caption-word map has {} entries, the vocabulary {} tokens",
+                map.len(),
+                self.cfg.vocab_size
+            )));
+        }
+        if let Some(&w) = map.iter().find(|&&w| w as usize > MAX_WORDS) {
+            return Err(AgentError::Other(format!(
+                "the caption-word map names word {w}, beyond the {MAX_WORDS} of the language block"
+            )));
+        }
+        self.caption_words = Some(map);
+        Ok(self)
     }
 
     /// The architecture.
@@ -197,7 +286,23 @@ impl Params {
                 get(&format!("{name}.bias"))?,
             )?)
         };
+        let opt_lin = |name: &str, used: bool| -> Result<Option<Linear>> {
+            used.then(|| lin(name, true)).transpose()
+        };
+        let caption_words = match (&self.caption_words, self.cfg.word_match) {
+            (Some(m), true) => Some(m.clone()),
+            (None, true) => {
+                return Err(AgentError::Model(
+                    "the word-match cue needs the map from tokens to caption words".into(),
+                ))
+            }
+            (_, false) => None,
+        };
         Ok(Net {
+            lang_proj: opt_lin("lang_proj", self.cfg.lang_dim > 0)?,
+            det_proj: opt_lin("det_proj", self.cfg.det_dim > 0)?,
+            word_match: self.cfg.word_match.then(|| get("word_match")).transpose()?,
+            caption_words,
             cfg: self.cfg,
             embedding: get("embedding")?,
             enc_fw: lstm("enc_fw")?,
@@ -217,10 +322,17 @@ impl Params {
 
     /// The tensors by name, for saving.
     pub fn tensors(&self) -> HashMap<String, Tensor> {
-        self.vars
+        let mut t: HashMap<String, Tensor> = self
+            .vars
             .iter()
             .map(|(k, v)| (k.clone(), v.as_detached_tensor()))
-            .collect()
+            .collect();
+        if let Some(m) = &self.caption_words {
+            if let Ok(x) = Tensor::from_slice(m, m.len(), &Device::Cpu) {
+                t.insert(CAPTION_WORDS.into(), x);
+            }
+        }
+        t
     }
 
     /// Writes the parameters as safetensors.
@@ -257,6 +369,20 @@ impl Params {
         cfg: NetConfig,
         mut tensors: HashMap<String, Tensor>,
     ) -> std::result::Result<Self, String> {
+        let caption_words = match tensors.remove(CAPTION_WORDS) {
+            Some(t) if cfg.word_match => Some(
+                t.to_dtype(DType::U32)
+                    .and_then(|t| t.to_vec1::<u32>())
+                    .map_err(|e| format!("tensor {CAPTION_WORDS}: {}", first_line(&e)))?,
+            ),
+            Some(_) => {
+                return Err(format!(
+                    "has the tensor {CAPTION_WORDS}, which the architecture does not"
+                ))
+            }
+            None if cfg.word_match => return Err(format!("has no tensor {CAPTION_WORDS}")),
+            None => None,
+        };
         let mut vars = BTreeMap::new();
         for (name, shape, _) in specs(&cfg) {
             let t = tensors
@@ -277,7 +403,15 @@ impl Params {
                 "has the tensor {extra}, which the architecture does not"
             ));
         }
-        Ok(Params { cfg, vars })
+        let params = Params {
+            cfg,
+            vars,
+            caption_words: None,
+        };
+        match caption_words {
+            Some(m) => params.with_caption_words(m).map_err(|e| e.to_string()),
+            None => Ok(params),
+        }
     }
 }
 
@@ -302,6 +436,10 @@ pub struct Net {
     cand: Linear,
     logit_query: Linear,
     stop: Tensor,
+    lang_proj: Option<Linear>,
+    det_proj: Option<Linear>,
+    word_match: Option<Tensor>,
+    caption_words: Option<Vec<u32>>,
 }
 
 /// Dropout masks drawn from a seeded generator (candle's dropout is not seedable).
@@ -329,6 +467,9 @@ pub struct Encoded {
     pub h: Tensor,
     /// Initial decoder cell (B, H).
     pub c: Tensor,
+    /// For the word-match cue: each token's caption word + 1, 0 for none (B, L, `u32`),
+    /// and the number of tokens that are caption words, at least 1 (B, 1).
+    pub words: Option<(Tensor, Tensor)>,
 }
 
 impl Encoded {
@@ -339,6 +480,10 @@ impl Encoded {
             word_bias: self.word_bias.index_select(rows, 0)?,
             h: self.h.index_select(rows, 0)?,
             c: self.c.index_select(rows, 0)?,
+            words: match &self.words {
+                Some((w, n)) => Some((w.index_select(rows, 0)?, n.index_select(rows, 0)?)),
+                None => None,
+            },
         })
     }
 }
@@ -346,29 +491,34 @@ impl Encoded {
 /// The inputs of one decoder step for a batch of `B` rows with at most `K` candidates.
 #[derive(Debug, Clone)]
 pub struct StepInputs {
+    /// What the rows' inputs hold.
+    pub layout: Layout,
     /// Rows.
     pub batch: usize,
     /// Candidates per row (padded).
     pub max_cands: usize,
-    /// View inputs, `B · 36 · VIEW_DIM`.
+    /// View inputs, `B · 36 · layout.view_dim()`.
     pub views: Vec<f32>,
-    /// The previous move's candidate input, `B · CAND_DIM` (zeros at the first step).
+    /// The previous move's candidate input, `B · layout.cand_dim()` (zeros at the first
+    /// step).
     pub prev: Vec<f32>,
-    /// Candidate inputs, `B · K · CAND_DIM` (zeros for padding).
+    /// Candidate inputs, `B · K · layout.cand_dim()` (zeros for padding).
     pub cands: Vec<f32>,
     /// Number of real candidates of each row.
     pub counts: Vec<usize>,
 }
 
 impl StepInputs {
-    /// Empty inputs for `batch` rows with at most `max_cands` candidates.
-    pub fn new(batch: usize, max_cands: usize) -> Self {
+    /// Empty inputs of `layout` for `batch` rows with at most `max_cands` candidates.
+    pub fn new(layout: Layout, batch: usize, max_cands: usize) -> Self {
+        let cand_dim = layout.cand_dim();
         StepInputs {
+            layout,
             batch,
             max_cands,
-            views: Vec::with_capacity(batch * NUM_VIEWS * VIEW_DIM),
-            prev: Vec::with_capacity(batch * CAND_DIM),
-            cands: Vec::with_capacity(batch * max_cands.max(1) * CAND_DIM),
+            views: Vec::with_capacity(batch * NUM_VIEWS * layout.view_dim()),
+            prev: Vec::with_capacity(batch * cand_dim),
+            cands: Vec::with_capacity(batch * max_cands.max(1) * cand_dim),
             counts: Vec::with_capacity(batch),
         }
     }
@@ -433,12 +583,87 @@ impl Net {
             .iter()
             .map(|&m| if m > 0.0 { 0.0 } else { MASKED })
             .collect();
+        let words = match &self.caption_words {
+            Some(map) => {
+                let w: Vec<u32> = ids
+                    .iter()
+                    .zip(&mask)
+                    .map(|(&id, &m)| {
+                        let w = map.get(id as usize).copied().unwrap_or(0);
+                        if m > 0.0 {
+                            w
+                        } else {
+                            0
+                        }
+                    })
+                    .collect();
+                let counts: Vec<f32> = w
+                    .chunks(len)
+                    .map(|r| r.iter().filter(|&&x| x > 0).count().max(1) as f32)
+                    .collect();
+                Some((
+                    Tensor::from_vec(w, (b, len), dev)?,
+                    Tensor::from_vec(counts, (b, 1), dev)?,
+                ))
+            }
+            None => None,
+        };
         Ok(Encoded {
             ctx,
             word_bias: Tensor::from_vec(word_bias, (b, len), dev)?,
             h,
             c,
+            words,
         })
+    }
+
+    /// Embeds view (`geometry` = 4) or candidate (5) inputs, one per row: the structure
+    /// block as it is, the caption words and detection scores projected, the geometry as it
+    /// is. The v1 network reads its inputs unchanged.
+    fn embed(&self, x: &Tensor, geometry: usize) -> Result<Tensor> {
+        let layout = self.cfg.layout();
+        if !layout.all_layers {
+            return Ok(x.clone());
+        }
+        let mut parts = vec![x.narrow(1, 0, FEATURES_PER_VIEW)?];
+        if let Some(p) = &self.lang_proj {
+            parts.push(p.forward(&x.narrow(1, FEATURES_PER_VIEW, MAX_WORDS)?)?);
+        }
+        if let Some(p) = &self.det_proj {
+            parts.push(p.forward(&x.narrow(1, FEATURES_PER_VIEW + MAX_WORDS, NUM_COCO)?)?);
+        }
+        parts.push(x.narrow(1, layout.obs_dim(), geometry)?);
+        Ok(Tensor::cat(&parts, 1)?)
+    }
+
+    /// The word-match cue of each candidate (B, K): `w_1 Σ_j β_j m_jk + w_2 mean_j m_jk`
+    /// where `m_jk` is the candidate view's caption entry of token `j`'s word, from the raw
+    /// candidate inputs (B·K rows) and the word attention `beta` (B, 1, L).
+    fn word_match_cue(
+        &self,
+        enc: &Encoded,
+        cands: &Tensor,
+        beta: &Tensor,
+        (b, k): (usize, usize),
+    ) -> Result<Option<Tensor>> {
+        let (Some(weight), Some((words, counts))) = (&self.word_match, &enc.words) else {
+            return Ok(None);
+        };
+        let dev = &Device::Cpu;
+        let l = words.dim(1)?;
+        let lang = cands
+            .narrow(1, FEATURES_PER_VIEW, MAX_WORDS)?
+            .reshape((b, k, MAX_WORDS))?;
+        // Column 0 is "no caption word", so that index w + 1 is word w.
+        let lang = Tensor::cat(&[Tensor::zeros((b, k, 1), DType::F32, dev)?, lang], 2)?;
+        let idx = words.unsqueeze(1)?.broadcast_as((b, k, l))?.contiguous()?;
+        let m = lang.gather(&idx, 2)?; // (B, K, L)
+        let attended = m.matmul(&beta.transpose(1, 2)?.contiguous()?)?; // (B, K, 1)
+        let share = m.sum_keepdim(2)?.broadcast_div(&counts.unsqueeze(2)?)?; // (B, K, 1)
+        let cue = Tensor::cat(&[attended, share], 2)?
+            .broadcast_mul(&weight.reshape((1, 1, 2))?)?
+            .sum(2)?;
+        Ok(Some(cue))
     }
 
     /// One decoder step: log-probabilities (B, 1 + K) over STOP (column 0) and the
@@ -454,7 +679,17 @@ impl Net {
         let dev = &Device::Cpu;
         let (b, k) = (inputs.batch, inputs.max_cands);
         let hd = self.cfg.hidden_dim;
-        let views = Tensor::from_slice(&inputs.views, (b * NUM_VIEWS, VIEW_DIM), dev)?;
+        let layout = self.cfg.layout();
+        if inputs.layout != layout {
+            return Err(AgentError::Model(format!(
+                "step inputs of layout {:?}, the network reads {layout:?}",
+                inputs.layout
+            )));
+        }
+        let (view_dim, cand_dim) = (layout.view_dim(), layout.cand_dim());
+        let views = Tensor::from_slice(&inputs.views, (b * NUM_VIEWS, view_dim), dev)?;
+        let views = self.embed(&views, VIEW_GEOMETRY)?;
+        let view_dim = views.dim(1)?;
         // Attention over the views, queried by the previous state.
         let keys = self
             .view_key
@@ -466,9 +701,10 @@ impl Net {
         let alpha = (keys.matmul(&q)?.squeeze(2)? * scale)?;
         let alpha = candle_nn::ops::softmax(&alpha, D::Minus1)?.unsqueeze(1)?; // (B, 1, 36)
         let seen = alpha
-            .matmul(&views.reshape((b, NUM_VIEWS, VIEW_DIM))?)?
-            .squeeze(1)?; // (B, VIEW_DIM)
-        let prev = Tensor::from_slice(&inputs.prev, (b, CAND_DIM), dev)?;
+            .matmul(&views.reshape((b, NUM_VIEWS, view_dim))?)?
+            .squeeze(1)?; // (B, embedded view)
+        let prev = Tensor::from_slice(&inputs.prev, (b, cand_dim), dev)?;
+        let prev = self.embed(&prev, CAND_GEOMETRY)?;
         let x = Tensor::cat(&[prev, seen], 1)?;
         let (h, c) = self.dec.step(&self.dec.project(&x)?, h, c)?;
         // Attention over the words, queried by the new state.
@@ -489,8 +725,11 @@ impl Net {
         }
         let q = self.logit_query.forward(&ht)?.unsqueeze(2)?; // (B, H, 1)
         let stop = self.stop.reshape((1, 1, hd))?.broadcast_as((b, 1, hd))?;
+        let mut cue = None;
         let all = if k > 0 {
-            let cands = Tensor::from_slice(&inputs.cands, (b * k, CAND_DIM), dev)?;
+            let raw = Tensor::from_slice(&inputs.cands, (b * k, cand_dim), dev)?;
+            cue = self.word_match_cue(enc, &raw, &beta, (b, k))?;
+            let cands = self.embed(&raw, CAND_GEOMETRY)?;
             let emb = self.cand.forward(&cands)?.tanh()?.reshape((b, k, hd))?;
             Tensor::cat(&[stop, emb], 1)?
         } else {
@@ -502,10 +741,14 @@ impl Net {
                 *slot = MASKED;
             }
         }
-        let logits = all
+        let mut logits = all
             .matmul(&q)?
             .squeeze(2)?
             .broadcast_add(&Tensor::from_vec(bias, (b, k + 1), dev)?)?;
+        if let Some(cue) = cue {
+            let zero = Tensor::zeros((b, 1), DType::F32, dev)?;
+            logits = (logits + Tensor::cat(&[zero, cue], 1)?)?;
+        }
         let logp = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
         Ok((logp, h, c))
     }

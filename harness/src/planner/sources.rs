@@ -116,11 +116,11 @@ impl<'a> Visited<'a> {
             .ok_or_else(|| anyhow!("no panorama for {} in {}", self.graph.id(node), self.scan))
     }
 
-    /// The real features of a visited viewpoint.
+    /// The real features of a visited viewpoint, every layer (v2).
     pub fn features(&self, node: Node) -> Result<Features> {
         self.pano(node)?;
         self.truth
-            .features(self.scan, node)
+            .features_v2(self.scan, node)
             .map(Features::from)
             .ok_or_else(|| anyhow!("no features for {} in {}", self.graph.id(node), self.scan))
     }
@@ -168,7 +168,7 @@ impl ObservationSource for GroundTruthSource<'_> {
         let scan = visited.scan();
         let features = self
             .truth
-            .features(scan, node)
+            .features_v2(scan, node)
             .ok_or_else(|| anyhow!("no features for node {node} of {scan}"))?;
         Ok(Imagined {
             features: Features::from(features),
@@ -269,6 +269,8 @@ impl ObservationSource for PathdreamerSource<'_> {
             .ok_or_else(|| anyhow!("the world model returned no prediction"))?;
         // The agents and the scorer were trained on one-hot ground-truth panoramas, so they
         // see the most likely panorama; the soft one goes into the point cloud for later steps.
+        // The world model predicts the structure alone: these features are its block, and a
+        // model that reads every layer sees blank captions and detections there.
         let features = view_features(&pano.argmax(), self.truth.frusta());
         Ok(Imagined {
             features: Features::from(features),

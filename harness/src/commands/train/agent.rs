@@ -1,7 +1,7 @@
 //! `vln-bench train agent`: imitation learning of the follower on R2R train (teacher forcing,
 //! then student forcing toward the shortest path to the goal), validated on val_seen and
 //! val_unseen after every epoch with the exact metrics; the checkpoint with the best
-//! val_unseen SPL is kept.
+//! val_seen SPL is kept (val_unseen is reported, never chosen on).
 //!
 //! After every epoch the trainer's full state (weights, optimiser moments, history) is
 //! written beside the checkpoint, so `--resume` continues an interrupted run exactly.
@@ -14,17 +14,18 @@ use std::time::Instant;
 use agents::follower::net::{NetConfig, Params};
 use agents::follower::CheckpointConfig;
 use agents::nn::Progress;
-use agents::observations::ObservationKind;
+use agents::observations::{ObservationKind, Observations};
 use agents::tokenizer::InstructionTokenizer;
 use agents::train::{evaluate, Forcing, LabeledEpisode, TrainSettings, Trainer};
 use anyhow::{bail, Context, Result};
-use harness::agent_eval::{fixed_observations, keep_candle_elementwise_serial, with_gold};
+use harness::agent_eval::{keep_candle_elementwise_serial, with_gold};
 use harness::progress::TrainingBar;
 use harness::report::{create_parent, pct, write_json};
 use harness::training::{sha256_of, with_facts, TrainingRun};
 use r2r::connectivity::load_graphs;
 use r2r::manifest::sha256_file;
 use r2r::metrics::Summary;
+use r2r::observation::store::GroundTruth;
 use r2r::{Dataset, NavGraph, Split};
 use serde::{Deserialize, Serialize};
 
@@ -85,6 +86,17 @@ pub struct AgentArgs {
     /// Dropout in training
     #[arg(long, default_value_t = 0.3)]
     dropout: f32,
+    /// Size of the embedding of each view's caption words (0: the language layer is not
+    /// embedded)
+    #[arg(long, default_value_t = 32)]
+    lang_dim: usize,
+    /// Size of the embedding of each view's detection scores (0: not embedded)
+    #[arg(long, default_value_t = 16)]
+    det_dim: usize,
+    /// Leave out the instruction–caption word-match cue of the candidates (with
+    /// --lang-dim 0 --det-dim 0: the v1 network, which reads the structure alone)
+    #[arg(long)]
+    no_word_match: bool,
     /// What the agent observes in training and validation (blank: the ablation)
     #[arg(long, default_value = "gt", value_parser = observation_kind())]
     obs: ObservationKind,
@@ -208,6 +220,9 @@ impl AgentArgs {
             embed_dim: self.embed_dim,
             hidden_dim: self.hidden_dim,
             dropout: self.dropout,
+            lang_dim: self.lang_dim,
+            det_dim: self.det_dim,
+            word_match: !self.no_word_match,
             ..NetConfig::new(vocab_size)
         }
     }
@@ -255,6 +270,7 @@ impl Record<'_> {
             "wall_time_s": (elapsed * 10.0).round() / 10.0,
             "finished": finished,
             "best_epoch": best.map(|b| b.epoch),
+            "selection": "the epoch with the best val_seen SPL",
             "headline": best.map(|b| serde_json::json!({
                 "val_unseen": b.val_unseen,
                 "val_seen": b.val_seen,
@@ -332,15 +348,26 @@ pub fn run(g: &Globals, args: AgentArgs) -> Result<()> {
         seen: labeled(&splits[1], &graphs, &tok, mt, args.val_limit)?,
         unseen: labeled(&splits[2], &graphs, &tok, mt, args.val_limit)?,
     };
-    let obs = fixed_observations(&data, args.obs, &graphs)?;
+    // The ground truth is read for the observations and for the caption vocabulary of the
+    // word-match cue (which --obs blank training still has: the map is the model's own).
+    let gt = (args.obs.needs_ground_truth() || net_cfg.word_match)
+        .then(|| GroundTruth::load_default(&data))
+        .transpose()?;
+    let obs = match args.obs.needs_ground_truth() {
+        true => Observations::new(args.obs, gt.as_ref(), &graphs)?,
+        false => Observations::blank(),
+    };
     let features = |g: &NavGraph, n| obs.get(g.scan(), n);
 
     let files = Files::new(&args);
     create_parent(&files.out)?;
-    let params = match &args.init {
+    let mut params = match &args.init {
         Some(path) => Params::load(net_cfg, path)?,
         None => Params::init(net_cfg, args.seed)?,
     };
+    if let (true, Some(gt)) = (net_cfg.word_match, &gt) {
+        params = params.with_caption_words(tok.caption_word_map(gt.vocab()))?;
+    }
     eprintln!(
         "follower: {} parameters; {} train / {} val_seen / {} val_unseen instructions; obs {}; {} epochs ({} teacher forcing, then {} on {:.0}% of the steps), batch {}, lr {}, seed {}",
         params.num_parameters(),
@@ -392,7 +419,7 @@ fn train(
     let mut best = history
         .iter()
         .filter(|h| h.best)
-        .map(|h| h.val_unseen.spl)
+        .map(|h| h.val_seen.spl)
         .fold(f64::NEG_INFINITY, f64::max);
     for epoch in first_epoch..settings.epochs {
         let entry = train_epoch(trainer, epoch, eps, features, best)?;
@@ -401,7 +428,7 @@ fn train(
         writeln!(log, "{line}").with_context(|| format!("cannot write {}", files.log.display()))?;
         let is_best = entry.best;
         if is_best {
-            best = entry.val_unseen.spl;
+            best = entry.val_seen.spl;
         }
         history.push(entry);
         let elapsed = elapsed_before + start.elapsed().as_secs_f64();
@@ -451,7 +478,8 @@ fn print_best(b: &EpochLog, epochs: usize, files: &Files, elapsed: f64) {
     );
 }
 
-/// One epoch of training and its validation; `best` is the best val_unseen SPL so far.
+/// One epoch of training and its validation; `best` is the best val_seen SPL so far (the
+/// selection is made on val_seen: val_unseen is what the model is reported on).
 fn train_epoch(
     trainer: &mut Trainer,
     epoch: usize,
@@ -480,7 +508,7 @@ fn train_epoch(
         loss: stats.loss,
         train_s,
         val_s: t1.elapsed().as_secs_f64(),
-        best: vu.spl > best,
+        best: vs.spl > best,
         val_seen: vs,
         val_unseen: vu,
     })

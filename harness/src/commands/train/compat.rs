@@ -12,6 +12,7 @@ use agents::tokenizer::InstructionTokenizer;
 use anyhow::{Context, Result};
 use compat_model::distractors::{DistractorSet, DEFAULT_COUNT, DEFAULT_SEED};
 use compat_model::model::{save_checkpoint, CheckpointMeta, FORMAT};
+use compat_model::steps::{STEP_DIM, STEP_DIM_V2};
 use compat_model::train::{train, EpochReport, Event, TrainConfig, TrainData};
 use compat_model::ModelConfig;
 use harness::agent_eval::fixed_observations;
@@ -57,6 +58,10 @@ pub struct CompatArgs {
     /// The per-epoch log [default: <out>.log]
     #[arg(long, value_name = "FILE")]
     log: Option<PathBuf>,
+    /// Read the structure layer alone at every step (the v1 model) instead of every layer
+    /// of the direction-of-travel view
+    #[arg(long)]
+    structure_only: bool,
 }
 
 impl CompatArgs {
@@ -142,7 +147,14 @@ pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
     let graphs = load_graphs(&data, &scans)?;
     let obs = fixed_observations(&data, args.obs, &graphs)?;
     let val_set = DistractorSet::generate(&val, &graphs, DEFAULT_SEED, DEFAULT_COUNT)?;
-    let model_config = ModelConfig::new(tokenizer.vocab_size());
+    let model_config = ModelConfig {
+        step_dim: if args.structure_only {
+            STEP_DIM
+        } else {
+            STEP_DIM_V2
+        },
+        ..ModelConfig::new(tokenizer.vocab_size())
+    };
     let out = args
         .out
         .clone()
