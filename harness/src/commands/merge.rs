@@ -88,10 +88,11 @@ pub fn run(g: &Globals, args: MergeArgs) -> Result<()> {
     for (c, journal, records) in read {
         let allowed = select(&dataset, c.shard, c.limit);
         let own: Vec<_> = records.into_iter().map(|r| (journal.clone(), r)).collect();
-        checked.extend(rescore(own, &allowed, &dataset, &graphs)?);
+        let rescored = rescore(own, &allowed, &dataset, &graphs)?;
+        checked.extend(rescored.into_iter().map(|r| (journal.clone(), r)));
     }
     let records = rescore(
-        checked.into_iter().map(|r| (args.out.clone(), r)).collect(),
+        checked,
         &select(&dataset, Shard::ALL, config.limit),
         &dataset,
         &graphs,
