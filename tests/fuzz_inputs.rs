@@ -275,7 +275,10 @@ fn malformed_inputs_are_errors_or_sound_results_never_panics() {
             for q in seqs {
                 let g = &graphs[&q.scan];
                 assert!(q.nodes.len() >= 2);
-                assert!(q.nodes.windows(2).all(|w| g.is_adjacent(w[0], w[1])));
+                assert!(q
+                    .nodes
+                    .windows(2)
+                    .all(|w| w[0] == w[1] || g.is_adjacent(w[0], w[1])));
             }
         }
     });

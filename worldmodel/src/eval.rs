@@ -97,14 +97,15 @@ pub fn read_paths(
                 })
                 .collect::<Result<Vec<_>, _>>()?;
             // A rollout predicts each viewpoint after the first from the ones before it,
-            // moving along the graph's edges; anything else is no sequence of the task.
+            // moving along the graph's edges (or staying put); anything else is no sequence of
+            // the task.
             if nodes.len() < 2 {
                 return Err(bad(format!(
                     "entry {i}: a path of {} viewpoint(s) has nothing to predict (at least 2 are needed)",
                     nodes.len()
                 )));
             }
-            if let Some(w) = nodes.windows(2).find(|w| !g.is_adjacent(w[0], w[1])) {
+            if let Some(w) = nodes.windows(2).find(|w| w[0] != w[1] && !g.is_adjacent(w[0], w[1])) {
                 return Err(bad(format!(
                     "entry {i}: {} and {} are not neighbours in scan {} (a path moves along the navigation graph)",
                     g.id(w[0]),

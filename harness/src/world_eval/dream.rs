@@ -35,7 +35,10 @@ pub fn path_nodes<'w>(
     let (graph, nodes) = r2r::navgraph::resolve(world.graphs(), scan, path)?;
     // Dreaming between viewpoints that are not neighbours would draw a rollout that no agent
     // can take.
-    if let Some(w) = nodes.windows(2).find(|w| !graph.is_adjacent(w[0], w[1])) {
+    if let Some(w) = nodes
+        .windows(2)
+        .find(|w| w[0] != w[1] && !graph.is_adjacent(w[0], w[1]))
+    {
         anyhow::bail!(
             "--path: {} and {} are not neighbours in scan {scan}",
             graph.id(w[0]),
