@@ -399,41 +399,29 @@ fn world_model_inputs_renders_and_messages() {
     assert!(path.len() >= 3);
 
     // 11: length-1 paths have nothing to predict; non-adjacent paths are no rollout.
-    let short = tmp.path().join("short.json");
-    std::fs::write(
-        &short,
-        serde_json::json!([{"scan": scan, "path": [path[0]]}]).to_string(),
-    )
-    .unwrap();
-    let line = assert_one_line_error(&vb(
-        &cache,
-        &[
-            "worldmodel",
-            "eval",
-            "--model",
-            "guidance",
-            "--paths",
-            s(&short),
-        ],
-    ));
+    // `worldmodel eval --paths` of a file holding one path of these viewpoints: its error.
+    let paths_error = |name: &str, viewpoints: &[&str]| {
+        let file = tmp.path().join(name);
+        std::fs::write(
+            &file,
+            serde_json::json!([{"scan": scan, "path": viewpoints}]).to_string(),
+        )
+        .unwrap();
+        assert_one_line_error(&vb(
+            &cache,
+            &[
+                "worldmodel",
+                "eval",
+                "--model",
+                "guidance",
+                "--paths",
+                s(&file),
+            ],
+        ))
+    };
+    let line = paths_error("short.json", &[&path[0]]);
     assert!(line.contains("nothing to predict"), "{line}");
-    let jump = tmp.path().join("jump.json");
-    std::fs::write(
-        &jump,
-        serde_json::json!([{"scan": scan, "path": [path[0], path[2]]}]).to_string(),
-    )
-    .unwrap();
-    let line = assert_one_line_error(&vb(
-        &cache,
-        &[
-            "worldmodel",
-            "eval",
-            "--model",
-            "guidance",
-            "--paths",
-            s(&jump),
-        ],
-    ));
+    let line = paths_error("jump.json", &[&path[0], &path[2]]);
     assert!(line.contains("not neighbours"), "{line}");
     let dream_out = tmp.path().join("dream");
     let sg = models().join("structure_gen.safetensors");

@@ -73,6 +73,15 @@ impl From<Split> for SplitArg {
 }
 
 impl SplitArg {
+    /// Whether the episodes hold gold paths: every split but test, and every file (each is
+    /// checked to hold whole paths when it is loaded).
+    pub fn has_gold(&self) -> bool {
+        match self {
+            SplitArg::Split(split) => split.has_gold(),
+            SplitArg::File(_) => true,
+        }
+    }
+
     /// Loads the episodes and the navigation graphs of their scans: a split as
     /// [`Dataset::load`] does, a file through [`load_episode_file`].
     pub fn load(&self, data: &DataDir) -> Result<(Dataset, BTreeMap<String, NavGraph>)> {

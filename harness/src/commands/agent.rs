@@ -136,10 +136,7 @@ pub fn run(g: &Globals, cmd: AgentCommand) -> Result<()> {
 fn eval(g: &Globals, args: EvalArgs) -> Result<()> {
     keep_candle_elementwise_serial();
     let mut timer = Timer::new(g.timing);
-    let has_gold = match &args.split.split {
-        SplitArg::Split(split) => split.has_gold(),
-        SplitArg::File(_) => true,
-    };
+    let has_gold = args.split.split.has_gold();
     if !has_gold {
         if args.submit.is_none() {
             bail!("the test split has no gold paths, so it cannot be scored here; pass --submit FILE to write a leaderboard submission");

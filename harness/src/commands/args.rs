@@ -50,10 +50,8 @@ impl GoldSplit {
         data: &DataDir,
         what: &str,
     ) -> Result<(Dataset, BTreeMap<String, NavGraph>)> {
-        if let SplitArg::Split(split) = &self.split {
-            if !split.has_gold() {
-                bail!("the {split} split has no gold paths, so {what}");
-            }
+        if !self.split.has_gold() {
+            bail!("the {} split has no gold paths, so {what}", self.split);
         }
         Ok(self.split.load(data)?)
     }
