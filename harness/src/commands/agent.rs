@@ -15,7 +15,6 @@ use harness::agent_eval::{
 };
 use harness::report::{print_summary, write_per_episode};
 use harness::timing::Timer;
-use r2r::episode_file::SplitArg;
 use r2r::metrics::Summary;
 use r2r::submission::write_predictions;
 use r2r::{DataDir, Node};
