@@ -52,6 +52,10 @@ pub struct Run {
     pub plan_steps: usize,
     /// The episodes' records, in split order (the same episodes in every run).
     pub records: Vec<EpisodeRecord>,
+    /// Wall time of this reproduction's work on the run (a cell resumed from its journal
+    /// counts only what was left); `None` where it was not measured apart (the baselines
+    /// run together).
+    pub wall_seconds: Option<f64>,
 }
 
 /// One cell of the table.
@@ -75,6 +79,9 @@ pub struct Cell {
     pub sdtw: f64,
     /// SR's 95% paired-bootstrap interval.
     pub sr_ci: [f64; 2],
+    /// Wall time of the cell in this reproduction (see [`Run::wall_seconds`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wall_seconds: Option<f64>,
 }
 
 /// The share of the Repeated → Ground-truth SR gap that Pathdreamer closes at a horizon.
@@ -193,6 +200,7 @@ pub fn table(runs: &[Run], baselines: usize, episodes: &[Episode<'_>], setting: 
             ndtw: s.ndtw,
             sdtw: s.sdtw,
             sr_ci: interval95(&col(i)).unwrap_or([s.success_rate; 2]),
+            wall_seconds: r.wall_seconds,
         }
     };
     let index = |obs: SourceKind, h: usize| {

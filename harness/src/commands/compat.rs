@@ -13,7 +13,7 @@ use harness::markdown::{Align, Table};
 use harness::models::sha256_or_note;
 use harness::timing::Timer;
 
-use super::args::{at_least_one, Globals, GoldSplit, Json, Tokenizer};
+use super::args::{at_least_one, observation_kind, Globals, GoldSplit, Json, Tokenizer};
 
 /// Subcommands of `vln-bench compat`.
 #[derive(Debug, clap::Subcommand)]
@@ -54,8 +54,8 @@ pub struct DistractorSeed {
 pub struct EvalArgs {
     #[command(flatten)]
     split: GoldSplit,
-    /// Observations along the trajectories: gt (ground truth) or blank (geometry only)
-    #[arg(long, default_value = "gt")]
+    /// Observations along the trajectories (blank: geometry only; one layer: the ablations)
+    #[arg(long, default_value = "gt", value_parser = observation_kind())]
     obs: ObservationKind,
     /// Read the distractors from FILE (written by `compat distractors`) instead of drawing
     /// them with --seed

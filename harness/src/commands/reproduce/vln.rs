@@ -69,6 +69,7 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
             name,
             plan_steps: 0,
             records,
+            wall_seconds: None,
         })
         .collect();
     let baselines = runs.len();
@@ -77,15 +78,18 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
             let config = exp.config(obs, default_plan(h), Shard::ALL);
             let dir = default_dir(&SplitSource::Split(split), obs, h, Shard::ALL);
             let label = format!("{} h={h}", obs.name());
+            let cell_start = Instant::now();
             let records = exp.run_cell(&config, &episodes, &dir, &label)?;
+            let wall = seconds(cell_start);
             eprintln!(
-                "{label}: SR {:.1}",
+                "{label}: SR {:.1} ({wall:.0} s)",
                 100.0 * summarize(&records).success_rate
             );
             runs.push(Run {
                 name: obs.name().to_string(),
                 plan_steps: h,
                 records,
+                wall_seconds: Some(wall),
             });
         }
     }

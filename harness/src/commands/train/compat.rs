@@ -22,7 +22,9 @@ use harness::training::{sha256_of, with_facts, TrainingRun};
 use r2r::connectivity::load_graphs;
 use r2r::{Dataset, Split};
 
-use crate::commands::args::{at_least_one, non_negative, positive, Globals, Tokenizer};
+use crate::commands::args::{
+    at_least_one, non_negative, observation_kind, positive, Globals, Tokenizer,
+};
 
 /// Arguments of `vln-bench train compat`.
 #[derive(Debug, clap::Args)]
@@ -34,8 +36,8 @@ pub struct CompatArgs {
     out: Option<PathBuf>,
     #[command(flatten)]
     tokenizer: Tokenizer,
-    /// Observations to train with: gt, or blank for a geometry-only model
-    #[arg(long, default_value = "gt")]
+    /// Observations to train with (blank: a geometry-only model)
+    #[arg(long, default_value = "gt", value_parser = observation_kind())]
     obs: ObservationKind,
     /// Seed of the initialisation, batches and negatives
     #[arg(long, default_value_t = 1)]
