@@ -45,7 +45,7 @@ impl ObservationSource for NearestVisited {
         Ok(Imagined {
             // `Visited` is the only door to real panoramas: it refuses unvisited viewpoints.
             features: visited.features(nearest)?,
-            pano: None,
+            prediction: None,
         })
     }
 }

@@ -1,6 +1,7 @@
 //! The shipped checkpoints a planning run uses, loaded once: the tokenizer, the follower
 //! (proposer), the compatibility model (scorer) and, for the `pathdreamer` source, the
-//! Structure Generator.
+//! world model: the Structure Generator and, when the directory has one, the View
+//! Generator.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -10,7 +11,7 @@ use agents::{Follower, Proposer};
 use anyhow::{anyhow, Context, Result};
 use compat_model::{Ensemble, Scorer};
 use r2r::manifest::sha256_file;
-use worldmodel::{StructureGenerator, WorldModel};
+use worldmodel::{Pathdreamer, StructureGenerator, ViewGenerator, WorldModel};
 
 /// Longest instruction passed on; each model cuts it further to its own limit.
 const MAX_TOKENS: usize = 200;
@@ -20,13 +21,14 @@ pub struct Models {
     tokenizer: InstructionTokenizer,
     follower: Follower,
     compat: Ensemble,
-    world: Option<StructureGenerator>,
+    world: Option<Pathdreamer>,
     files: BTreeMap<String, PathBuf>,
 }
 
 impl Models {
     /// Loads `tokenizer.json`, `follower.*`, `compat.*` and (when `world_model`)
-    /// `structure_gen.*` from `dir`.
+    /// `structure_gen.*` and, if present, `view_gen.*` from `dir` (without it the world
+    /// model predicts the structure alone).
     pub fn load(dir: &Path, world_model: bool) -> Result<Self> {
         if !dir.is_dir() {
             return Err(anyhow!(
@@ -50,7 +52,16 @@ impl Models {
         let world = if world_model {
             let sg = file("structure_gen.safetensors");
             file("structure_gen.json");
-            Some(StructureGenerator::load(&sg)?)
+            let structure = StructureGenerator::load(&sg)?;
+            let vg = dir.join("view_gen.safetensors");
+            let views = if vg.is_file() {
+                file("view_gen.safetensors");
+                file("view_gen.json");
+                Some(ViewGenerator::load(&vg, structure.size())?)
+            } else {
+                None
+            };
+            Some(Pathdreamer { structure, views })
         } else {
             None
         };
@@ -68,7 +79,10 @@ impl Models {
     pub fn fingerprints(&self, with_world_model: bool) -> BTreeMap<String, String> {
         self.files
             .iter()
-            .filter(|(name, _)| with_world_model || !name.starts_with("structure_gen"))
+            .filter(|(name, _)| {
+                with_world_model
+                    || !(name.starts_with("structure_gen") || name.starts_with("view_gen"))
+            })
             .map(|(name, path)| (name.clone(), sha256_or_note(path)))
             .collect()
     }
@@ -93,6 +107,11 @@ impl Models {
     /// The compatibility model as the planner's scorer.
     pub fn scorer(&self) -> &dyn Scorer {
         &self.compat
+    }
+
+    /// Whether the world model has its second stage (a View Generator).
+    pub fn has_view_generator(&self) -> bool {
+        self.world.as_ref().is_some_and(|w| w.views.is_some())
     }
 
     /// The world model (loaded only for the `pathdreamer` source).

@@ -1,11 +1,13 @@
 //! The two baselines of the paper's Table 1: the guidance alone, and the guidance with
-//! every hole filled by its nearest guided pixel.
+//! every hole filled by its nearest guided pixel. Each has its language-layer counterpart
+//! ([`crate::language::baselines`]) as its second stage.
 
 use r2r::categories::NUM_CLASSES;
 use r2r::observation::pano::{PanoSize, SoftPano};
 use rayon::prelude::*;
 
 use crate::cloud::Guidance;
+use crate::language::baselines as language;
 use crate::{WorldModel, WorldModelError};
 
 /// The guidance as the prediction: guided pixels keep their class and depth, every other
@@ -42,6 +44,14 @@ impl WorldModel for GuidanceOnly {
             .map(|g| one_hot(g.size, &g.class, &g.depth))
             .collect())
     }
+
+    fn predict_views(
+        &self,
+        guidance: &[Guidance],
+        _structure: &[SoftPano],
+    ) -> Result<Vec<Vec<f32>>, WorldModelError> {
+        Ok(guidance.iter().map(language::guidance_only).collect())
+    }
 }
 
 impl WorldModel for NearestNeighbor {
@@ -53,6 +63,14 @@ impl WorldModel for NearestNeighbor {
                 one_hot(g.size, &class, &depth)
             })
             .collect())
+    }
+
+    fn predict_views(
+        &self,
+        guidance: &[Guidance],
+        _structure: &[SoftPano],
+    ) -> Result<Vec<Vec<f32>>, WorldModelError> {
+        Ok(guidance.iter().map(language::nearest_view_fill).collect())
     }
 }
 

@@ -9,13 +9,23 @@
 //! guidance free of the cracks a one-pixel splat leaves when the camera moves toward a
 //! surface.
 //!
+//! Every point also remembers which of its panorama's 36 views saw it most centrally, and a
+//! panorama may come with its language layer (one bag of caption words per view). The
+//! re-projection then carries language too: each target view gets the mix of the source
+//! views whose points land in its frustum, weighted by how many of its pixels each covers
+//! (the **language guidance** the View Generator starts from).
+//!
 //! The cloud is a list of shared per-panorama chunks, so cloning it per candidate prefix
 //! (as the planner does) copies a few pointers, not the points.
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use r2r::categories::Class;
-use r2r::observation::pano::{PanoSize, SemanticPano, SoftPano};
+use r2r::geometry::{self, NUM_VIEWS};
+use r2r::observation::language::MAX_WORDS;
+use r2r::observation::pano::{Frusta, PanoSize, SemanticPano, SoftPano};
+
+use crate::language::VIEW_BAGS;
 
 /// How much larger than its source pixel a point's footprint is drawn: slightly more than
 /// half a pixel on each side, so that neighbouring points overlap instead of leaving cracks.
@@ -45,14 +55,21 @@ struct Chunk {
     half_h: Vec<f32>,
     /// The point's depth in its source panorama.
     src_depth: Vec<f32>,
+    /// The view of its source panorama that saw it most centrally.
+    view: Vec<u8>,
+    /// The panorama's language layer ([`VIEW_BAGS`] numbers, view-major), if it came with
+    /// one.
+    language: Option<Arc<[f32]>>,
 }
 
-/// Directions of the pixel centres of one panorama size, and the cosine of each row's
-/// elevation.
+/// Directions of the pixel centres of one panorama size, the cosine of each row's
+/// elevation, the view nearest to each pixel and the 36 views' frusta.
 #[derive(Debug)]
 struct PixelTable {
     dirs: Vec<[f32; 3]>,
     row_cos: Vec<f32>,
+    nearest_view: Vec<u8>,
+    frusta: Frusta,
 }
 
 impl PixelTable {
@@ -66,7 +83,31 @@ impl PixelTable {
         let row_cos = (0..size.height)
             .map(|r| size.elevation(r).cos() as f32)
             .collect();
-        PixelTable { dirs, row_cos }
+        let nearest_view = (0..size.pixels())
+            .map(|p| {
+                let (h, e) = geometry::heading_elevation(&size.direction(p));
+                geometry::nearest_view(h, e) as u8
+            })
+            .collect();
+        PixelTable {
+            dirs,
+            row_cos,
+            nearest_view,
+            frusta: Frusta::new(size),
+        }
+    }
+
+    /// The table of `size`; the default size's is built once per process, because every
+    /// planner decision starts a cloud.
+    fn of(size: PanoSize) -> Arc<PixelTable> {
+        static DEFAULT: OnceLock<Arc<PixelTable>> = OnceLock::new();
+        if size == PanoSize::DEFAULT {
+            DEFAULT
+                .get_or_init(|| Arc::new(PixelTable::new(size)))
+                .clone()
+        } else {
+            Arc::new(PixelTable::new(size))
+        }
     }
 }
 
@@ -100,6 +141,19 @@ pub struct Guidance {
     pub source_depth: Vec<f32>,
     /// Whether the winning point comes from an observed (not a predicted) panorama.
     pub observed: Vec<bool>,
+    /// The language guidance: per target view, the bags of the source views whose points
+    /// land in its frustum, weighted by the pixels each covers ([`VIEW_BAGS`] numbers,
+    /// view-major); empty when no panorama of the cloud came with language.
+    pub language: Vec<f32>,
+    /// Per target view, the share of its frustum's pixels that language guidance covers
+    /// (36 numbers, 0 where unguided; empty with `language`).
+    pub language_coverage: Vec<f32>,
+    /// The language layer of the last observed panorama that came with one, view by view
+    /// in world directions (what the "repeated" observation shows; empty without one).
+    pub language_repeated: Vec<f32>,
+    /// Distance in metres from the viewpoint to where that panorama was taken (0 without
+    /// one).
+    pub repeated_distance: f32,
 }
 
 impl Guidance {
@@ -114,7 +168,19 @@ impl Guidance {
             source_distance: vec![0.0; n],
             source_depth: vec![0.0; n],
             observed: vec![false; n],
+            language: Vec::new(),
+            language_coverage: Vec::new(),
+            language_repeated: Vec::new(),
+            repeated_distance: 0.0,
         }
+    }
+
+    /// The language guidance of view `ix` (`MAX_WORDS` numbers) and its coverage, if the
+    /// guidance carries language and covers any of the view.
+    pub fn language_view(&self, ix: usize) -> Option<(&[f32], f32)> {
+        let cov = self.language_coverage.get(ix).copied()?;
+        let bag = self.language.get(ix * MAX_WORDS..(ix + 1) * MAX_WORDS)?;
+        (cov > 0.0).then_some((bag, cov))
     }
 
     /// Number of guided pixels.
@@ -133,6 +199,8 @@ impl Guidance {
     /// Rotates the world about z by `cols` pixel columns (heading increases by
     /// `cols · 2π / width`) and then, if `mirror`, mirrors it (x → −x, heading → −heading).
     /// Guidance is world-aligned, so rotating or mirroring the world only moves its columns.
+    /// The language guidance is dropped: a rotation by pixel columns is not a whole number of
+    /// views (the transform serves the Structure Generator's augmentation, which reads none).
     pub fn transformed(&self, cols: usize, mirror: bool) -> Self {
         Guidance {
             size: self.size,
@@ -142,6 +210,10 @@ impl Guidance {
             source_distance: transform_columns(&self.source_distance, self.size, cols, mirror),
             source_depth: transform_columns(&self.source_depth, self.size, cols, mirror),
             observed: transform_columns(&self.observed, self.size, cols, mirror),
+            language: Vec::new(),
+            language_coverage: Vec::new(),
+            language_repeated: Vec::new(),
+            repeated_distance: 0.0,
         }
     }
 }
@@ -169,7 +241,7 @@ impl PointCloud {
     pub fn new(size: PanoSize) -> Self {
         PointCloud {
             size,
-            table: Arc::new(PixelTable::new(size)),
+            table: PixelTable::of(size),
             chunks: Vec::new(),
         }
     }
@@ -198,6 +270,18 @@ impl PointCloud {
     /// `NavGraph::position`). Void pixels and pixels without a positive depth add nothing.
     /// A panorama of another size than the cloud's is ignored.
     pub fn add_observed(&mut self, position: [f64; 3], pano: &SemanticPano) {
+        self.add_observed_with(position, pano, None);
+    }
+
+    /// [`add_observed`](Self::add_observed) with the panorama's language layer
+    /// ([`VIEW_BAGS`] numbers, e.g. [`crate::language::dense`] of its caption words); a
+    /// layer of another length is ignored.
+    pub fn add_observed_with(
+        &mut self,
+        position: [f64; 3],
+        pano: &SemanticPano,
+        language: Option<Arc<[f32]>>,
+    ) {
         if pano.size != self.size {
             return;
         }
@@ -205,12 +289,24 @@ impl PointCloud {
             position,
             true,
             pano.class.iter().copied().zip(pano.depth.iter().copied()),
+            language,
         );
     }
 
     /// Adds a predicted panorama (its argmax class and depth) so that a rollout stays
     /// consistent. Pixels whose most likely class is void add nothing.
     pub fn add_predicted(&mut self, position: [f64; 3], pano: &SoftPano) {
+        self.add_predicted_with(position, pano, None);
+    }
+
+    /// [`add_predicted`](Self::add_predicted) with a predicted language layer
+    /// ([`VIEW_BAGS`] word probabilities).
+    pub fn add_predicted_with(
+        &mut self,
+        position: [f64; 3],
+        pano: &SoftPano,
+        language: Option<Arc<[f32]>>,
+    ) {
         if pano.size != self.size {
             return;
         }
@@ -219,6 +315,7 @@ impl PointCloud {
             position,
             false,
             hard.class.iter().copied().zip(hard.depth.iter().copied()),
+            language,
         );
     }
 
@@ -227,6 +324,7 @@ impl PointCloud {
         position: [f64; 3],
         observed: bool,
         pixels: impl Iterator<Item = (Class, f32)>,
+        language: Option<Arc<[f32]>>,
     ) {
         let o = [position[0] as f32, position[1] as f32, position[2] as f32];
         let w = self.size.width;
@@ -236,6 +334,7 @@ impl PointCloud {
         let mut chunk = Chunk {
             origin: o,
             observed,
+            language: language.filter(|l| l.len() == VIEW_BAGS),
             ..Chunk::default()
         };
         for (p, (c, d)) in pixels.enumerate() {
@@ -253,6 +352,9 @@ impl PointCloud {
             chunk.half_v.push(FOOTPRINT * d * dv);
             chunk.half_h.push(FOOTPRINT * d * dh * cos);
             chunk.src_depth.push(d);
+            chunk
+                .view
+                .push(self.table.nearest_view.get(p).copied().unwrap_or(0));
         }
         self.chunks.push(Arc::new(chunk));
     }
@@ -266,10 +368,12 @@ impl PointCloud {
             return g;
         }
         let mut zbuf = vec![f32::INFINITY; size.pixels()];
+        // Per pixel, the winning point's chunk and source view (for the language guidance).
+        let mut winner: Vec<Option<(u32, u8)>> = vec![None; size.pixels()];
         let o = [position[0] as f32, position[1] as f32, position[2] as f32];
         let px = std::f32::consts::PI / h as f32; // radians per row (and per column)
         let (wf, hf) = (w as f32, h as f32);
-        for chunk in &self.chunks {
+        for (k, chunk) in self.chunks.iter().enumerate() {
             let carried = ((chunk.origin[0] - o[0]).powi(2)
                 + (chunk.origin[1] - o[1]).powi(2)
                 + (chunk.origin[2] - o[2]).powi(2))
@@ -301,6 +405,7 @@ impl PointCloud {
                 let (r0, r1) = (r0.min(own_r), r1.max(own_r));
                 let (c0, c1) = (c0.min(own_c), c1.max(own_c));
                 let class = chunk.class[i];
+                let view = chunk.view.get(i).copied().unwrap_or(0);
                 for r in r0..=r1 {
                     let base = r as usize * w;
                     for c in c0..=c1 {
@@ -313,12 +418,78 @@ impl PointCloud {
                             g.source_distance[pix] = carried;
                             g.source_depth[pix] = chunk.src_depth[i];
                             g.observed[pix] = chunk.observed;
+                            winner[pix] = Some((k as u32, view));
                         }
                     }
                 }
             }
         }
+        self.fill_language(&mut g, &winner);
+        if let Some(last) = self
+            .chunks
+            .iter()
+            .rev()
+            .find(|c| c.observed && c.language.is_some())
+        {
+            g.language_repeated = last.language.as_deref().unwrap_or_default().to_vec();
+            g.repeated_distance = (0..3)
+                .map(|k| (last.origin[k] - o[k]).powi(2))
+                .sum::<f32>()
+                .sqrt();
+        }
         g
+    }
+
+    /// The language guidance from the winning points: each target view's bag is the mean
+    /// of the source views' bags over its frustum's pixels that a point with language won.
+    fn fill_language(&self, g: &mut Guidance, winner: &[Option<(u32, u8)>]) {
+        if self.chunks.iter().all(|c| c.language.is_none()) {
+            return;
+        }
+        g.language = vec![0.0; VIEW_BAGS];
+        g.language_coverage = vec![0.0; NUM_VIEWS];
+        let mut counts: Vec<((u32, u8), u32)> = Vec::new();
+        for ix in 0..NUM_VIEWS {
+            let frustum = self.table.frusta.view(ix);
+            counts.clear();
+            for fp in frustum {
+                let Some(Some(w)) = winner.get(fp.pixel as usize) else {
+                    continue;
+                };
+                let has_language = self
+                    .chunks
+                    .get(w.0 as usize)
+                    .is_some_and(|c| c.language.is_some());
+                if !has_language {
+                    continue;
+                }
+                match counts.iter_mut().find(|(key, _)| key == w) {
+                    Some((_, n)) => *n += 1,
+                    None => counts.push((*w, 1)),
+                }
+            }
+            let total: u32 = counts.iter().map(|(_, n)| n).sum();
+            if total == 0 || frustum.is_empty() {
+                continue;
+            }
+            g.language_coverage[ix] = total as f32 / frustum.len() as f32;
+            let dst = &mut g.language[ix * MAX_WORDS..(ix + 1) * MAX_WORDS];
+            for &((k, view), n) in &counts {
+                let src = self
+                    .chunks
+                    .get(k as usize)
+                    .and_then(|c| c.language.as_deref())
+                    .and_then(|l| {
+                        l.get(usize::from(view) * MAX_WORDS..(usize::from(view) + 1) * MAX_WORDS)
+                    });
+                if let Some(src) = src {
+                    let w = n as f32 / total as f32;
+                    for (d, s) in dst.iter_mut().zip(src) {
+                        *d += w * s;
+                    }
+                }
+            }
+        }
     }
 }
 
@@ -452,6 +623,51 @@ mod tests {
         assert!(g.observed[hit]);
         assert!((g.source_distance[hit] - 2.0).abs() < 1e-5);
         assert!((g.source_depth[hit] - 3.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn language_guidance_carries_each_views_bag_to_where_its_points_land() {
+        use crate::language::VIEW_BAGS;
+        let pano = hand_made();
+        let pos = [1.0, -2.0, 1.5];
+        // View ix says word ix.
+        let mut language = vec![0.0f32; VIEW_BAGS];
+        for ix in 0..NUM_VIEWS {
+            language[ix * MAX_WORDS + ix] = 1.0;
+        }
+        let mut plain = PointCloud::new(size());
+        plain.add_observed(pos, &pano);
+        assert!(
+            plain.guidance(pos).language.is_empty(),
+            "no language, no language guidance"
+        );
+        let mut cloud = PointCloud::new(size());
+        cloud.add_observed_with(pos, &pano, Some(Arc::from(language.clone())));
+        let g = cloud.guidance(pos);
+        assert_eq!(g.language.len(), VIEW_BAGS);
+        assert_eq!(g.language_repeated, language);
+        assert_eq!(g.repeated_distance, 0.0);
+        let mut guided_views = 0;
+        for ix in 0..NUM_VIEWS {
+            let Some((bag, cov)) = g.language_view(ix) else {
+                continue;
+            };
+            guided_views += 1;
+            assert!(cov > 0.0 && cov <= 1.0);
+            // A mix of bags: the weights sum to one, and the view's own word is among them
+            // whenever one of its most central points landed in its frustum.
+            let total: f32 = bag.iter().sum();
+            assert!((total - 1.0).abs() < 1e-4, "view {ix}: {total}");
+        }
+        assert!(guided_views > 0);
+        // The first object (rows 10..20, columns 5..12) is seen most centrally by one view;
+        // from the same viewpoint that view's bag is carried into that view.
+        let (h, e) = geometry::heading_elevation(&size().direction(15 * size().width + 8));
+        let v = geometry::nearest_view(h, e);
+        let (bag, _) = g.language_view(v).expect("the object's view is guided");
+        assert!(bag[v] > 0.0, "view {v} carries its own word");
+        // A transformed guidance drops the language.
+        assert!(g.transformed(3, false).language.is_empty());
     }
 
     #[test]

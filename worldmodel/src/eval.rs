@@ -197,6 +197,9 @@ pub struct Row {
     pub model: String,
     /// Ground-truth context viewpoints.
     pub context: usize,
+    /// Always `miou` (the rows of the language layer name their own metrics).
+    #[serde(default = "miou")]
+    pub metric: String,
     /// "1 step" mIOU, void excluded.
     pub step1: Option<f64>,
     /// "1–6 steps" mIOU, void excluded.
@@ -209,6 +212,10 @@ pub struct Row {
     pub per_step: Vec<StepRow>,
     /// Sequences evaluated.
     pub sequences: usize,
+}
+
+fn miou() -> String {
+    "miou".to_string()
 }
 
 impl Evaluation {
@@ -237,6 +244,7 @@ impl Evaluation {
         Row {
             model: model.to_string(),
             context: self.context,
+            metric: "miou".to_string(),
             step1: per_step.first().and_then(|s| s.miou),
             steps1to6: mean(|s| s.miou),
             step1_void: per_step.first().and_then(|s| s.miou_void),

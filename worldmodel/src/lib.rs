@@ -1,5 +1,6 @@
-//! Imagination: the Pathdreamer-style world model at the structure level (semantics and
-//! depth).
+//! Imagination: the Pathdreamer-style world model, in two stages — the Structure Generator
+//! predicts semantics and depth at an unvisited viewpoint, the View Generator the language
+//! layer of its 36 views from that structure and the language the point cloud carries.
 //!
 //! - [`cloud`]: the point-cloud memory of an episode ([`PointCloud`]) and its re-projection
 //!   into a target viewpoint ([`Guidance`]).
@@ -8,28 +9,39 @@
 //!   ([`structure_gen::net`]), inference and checkpoints.
 //! - [`train`]: training on random walks over the train scans, teacher forcing then
 //!   recurrent.
+//! - [`checkpoint`]: the staged safetensors format both generators write.
 //! - [`bounds`]: how much of a target the context determines (oracle upper bounds).
 //! - [`eval`]: rollouts along paths and the mIOU of the paper's Table 1 ([`miou`]), and the
 //!   best-of-k diversity measurement.
+//! - [`language`]: the language layer's baselines, metrics (caption-word F1, view
+//!   retrieval) and rollout evaluation.
+//! - [`view_gen`]: the View Generator (candle) — network, inference, checkpoints, training.
+//! - [`pathdreamer`]: both stages as one [`WorldModel`].
 //! - [`walks`]: self-avoiding random walks over a navigation graph (the training and
 //!   `--paths` sequences).
 //!
 //! The planner uses the [`WorldModel`] trait: given the guidance that an episode's point
 //! cloud re-projects into target viewpoints, predict a panorama (class probabilities and
-//! depth) at each.
+//! depth) at each, then the language layer of its views ([`WorldModel::imagine`] gives both).
 
 pub mod baselines;
 pub mod bounds;
+pub mod checkpoint;
 pub mod cloud;
 pub mod eval;
+pub mod language;
 pub mod miou;
+pub mod pathdreamer;
 pub mod structure_gen;
 pub mod train;
+pub mod view_gen;
 pub mod walks;
 
 pub use baselines::{GuidanceOnly, NearestNeighbor};
 pub use cloud::{Guidance, PointCloud};
+pub use pathdreamer::Pathdreamer;
 pub use structure_gen::{Stage, StructureGenerator};
+pub use view_gen::ViewGenerator;
 
 use r2r::observation::pano::SoftPano;
 
@@ -55,22 +67,79 @@ pub enum WorldModelError {
     Data(#[from] r2r::Error),
 }
 
+/// What a world model imagines at one target viewpoint: both stages.
+#[derive(Debug, Clone)]
+pub struct Prediction {
+    /// The structure: class probabilities and depth.
+    pub structure: SoftPano,
+    /// The language layer ([`language::VIEW_BAGS`] word probabilities, view-major); empty
+    /// when the model predicts no language (a blank layer).
+    pub language: Vec<f32>,
+}
+
 /// A world model: predicts the panorama at each target viewpoint from the guidance the
-/// episode's point cloud re-projects there.
+/// episode's point cloud re-projects there, then the language of its views.
 pub trait WorldModel: Sync {
     /// One predicted panorama per guidance, batched; deterministic (the prior mean, for the
     /// Structure Generator) unless the implementation documents sampling.
     fn predict(&self, guidance: &[Guidance]) -> Result<Vec<SoftPano>, WorldModelError>;
+
+    /// The second stage: one language layer per guidance, given the first stage's
+    /// `structure` there. The default predicts none (empty layers): a structure-only model.
+    fn predict_views(
+        &self,
+        guidance: &[Guidance],
+        structure: &[SoftPano],
+    ) -> Result<Vec<Vec<f32>>, WorldModelError> {
+        let _ = structure;
+        Ok(vec![Vec::new(); guidance.len()])
+    }
+
+    /// Both stages, batched.
+    fn imagine(&self, guidance: &[Guidance]) -> Result<Vec<Prediction>, WorldModelError> {
+        let structure = self.predict(guidance)?;
+        let language = self.predict_views(guidance, &structure)?;
+        if structure.len() != guidance.len() || language.len() != guidance.len() {
+            return Err(WorldModelError::Invalid(format!(
+                "the world model returned {} panoramas and {} language layers for {} targets",
+                structure.len(),
+                language.len(),
+                guidance.len()
+            )));
+        }
+        Ok(structure
+            .into_iter()
+            .zip(language)
+            .map(|(structure, language)| Prediction {
+                structure,
+                language,
+            })
+            .collect())
+    }
 }
 
 impl<T: WorldModel + ?Sized> WorldModel for &T {
     fn predict(&self, guidance: &[Guidance]) -> Result<Vec<SoftPano>, WorldModelError> {
         (**self).predict(guidance)
     }
+    fn predict_views(
+        &self,
+        guidance: &[Guidance],
+        structure: &[SoftPano],
+    ) -> Result<Vec<Vec<f32>>, WorldModelError> {
+        (**self).predict_views(guidance, structure)
+    }
 }
 
 impl<T: WorldModel + ?Sized + Send> WorldModel for Box<T> {
     fn predict(&self, guidance: &[Guidance]) -> Result<Vec<SoftPano>, WorldModelError> {
         (**self).predict(guidance)
+    }
+    fn predict_views(
+        &self,
+        guidance: &[Guidance],
+        structure: &[SoftPano],
+    ) -> Result<Vec<Vec<f32>>, WorldModelError> {
+        (**self).predict_views(guidance, structure)
     }
 }

@@ -179,7 +179,14 @@ pub fn calibrate_void_offset(
     };
     let mut rng = step_rng(seed, 3, 0);
     let walks: Vec<Walk> = (0..CALIBRATION_WALKS)
-        .map(|_| draw_walk(world, &cumulative, &walk_cfg, &mut rng))
+        .map(|_| {
+            draw_walk(
+                world,
+                &cumulative,
+                (walk_cfg.min_len, walk_cfg.max_len),
+                &mut rng,
+            )
+        })
         .collect();
     let mut confusions = vec![vec![Confusion::new(); 3]; OFFSETS.len()];
     for chunk in walks.chunks(32) {
@@ -245,7 +252,7 @@ pub fn calibrate_void_offset(
     })
 }
 
-fn cumulative_sizes(world: &TrainWorld) -> Vec<usize> {
+pub(crate) fn cumulative_sizes(world: &TrainWorld) -> Vec<usize> {
     world
         .graphs
         .iter()
@@ -265,7 +272,7 @@ pub struct TrainWorld<'a> {
 }
 
 impl TrainWorld<'_> {
-    fn pano(&self, g: usize, node: Node) -> Result<&SemanticPano, WorldModelError> {
+    pub(crate) fn pano(&self, g: usize, node: Node) -> Result<&SemanticPano, WorldModelError> {
         let graph = self.graphs[g];
         self.gt.pano(graph.scan(), node).ok_or_else(|| {
             WorldModelError::Invalid(format!(
@@ -418,24 +425,24 @@ fn batch_loss(
 }
 
 /// A walk with the index of its graph.
-struct Walk {
-    graph: usize,
-    nodes: Vec<Node>,
+pub(crate) struct Walk {
+    pub(crate) graph: usize,
+    pub(crate) nodes: Vec<Node>,
 }
 
 /// Draws a walk: a train scan with probability proportional to its viewpoints, a length in
 /// `min_len..=max_len`.
-fn draw_walk(
+pub(crate) fn draw_walk(
     world: &TrainWorld,
     cumulative: &[usize],
-    cfg: &TrainConfig,
+    (min_len, max_len): (usize, usize),
     rng: &mut ChaCha8Rng,
 ) -> Walk {
     let total = cumulative.last().copied().unwrap_or(0).max(1);
     loop {
         let pick = rng.random_range(0..total);
         let graph = cumulative.partition_point(|&c| c <= pick);
-        let len = rng.random_range(cfg.min_len..=cfg.max_len);
+        let len = rng.random_range(min_len..=max_len);
         if let Some(nodes) = world
             .graphs
             .get(graph)
@@ -566,7 +573,7 @@ fn teacher_forcing_batch(
 ) -> Result<Vec<Sample>, WorldModelError> {
     let progress = step as f64 / cfg.tf_steps.saturating_sub(1).max(1) as f64;
     let walks: Vec<Walk> = (0..cfg.batch)
-        .map(|_| draw_walk(world, cumulative, cfg, rng))
+        .map(|_| draw_walk(world, cumulative, (cfg.min_len, cfg.max_len), rng))
         .collect();
     let picks: Vec<(usize, usize, u64)> = walks
         .iter()
@@ -671,7 +678,7 @@ impl Rollout<'_> {
     ) -> Result<(), WorldModelError> {
         let (world, cfg) = (self.world, self.cfg);
         let walks: Vec<Walk> = (0..cfg.batch)
-            .map(|_| draw_walk(world, self.cumulative, cfg, rng))
+            .map(|_| draw_walk(world, self.cumulative, (cfg.min_len, cfg.max_len), rng))
             .collect();
         let contexts: Vec<usize> = walks
             .iter()

@@ -1,17 +1,22 @@
 //! `vln-bench dream`: diverse futures along a path — for each predicted step a PNG strip of
 //! the guidance, the prior-mean prediction, several prior samples and the ground truth, like
-//! the paper's room-reveal figures.
+//! the paper's room-reveal figures; with a View Generator, under each prediction the caption
+//! of each horizon view (the train scans' real caption nearest to the predicted bag), and
+//! the real captions under the ground truth.
 
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
-use harness::draw::{save_png, strip, upscale, Row};
+use harness::draw::{chars_for, horizon_lines, save_png, strip_with_captions, upscale, Row};
 use harness::report::pct_or_dash as pct;
 use harness::world_eval::dream::{dream, path_nodes, DreamStep};
-use harness::world_eval::{load_stage, miou_against, World};
+use harness::world_eval::{
+    load_stage, miou_against, optional_view_stage, World, DEFAULT_VIEW_CHECKPOINT,
+};
 use r2r::categories::Categories;
+use r2r::observation::language::{LanguageIndex, MAX_WORDS};
 use r2r::NavGraph;
-use worldmodel::Stage;
+use worldmodel::{Pathdreamer, Stage};
 
 use super::args::{at_least_one, count_in, Globals, SgCheckpoint, MAX_SAMPLES};
 
@@ -36,6 +41,9 @@ pub struct DreamArgs {
     out: PathBuf,
     #[command(flatten)]
     checkpoint: SgCheckpoint,
+    /// The View Generator checkpoint; without the file the strips show the structure only
+    #[arg(long, default_value = DEFAULT_VIEW_CHECKPOINT)]
+    view_checkpoint: PathBuf,
     /// Seed of the samples
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -56,7 +64,19 @@ pub fn run(g: &Globals, args: DreamArgs) -> Result<()> {
         bail!("--width {} must be in 64..=4096", args.width);
     }
     let sg = load_stage(&args.checkpoint.checkpoint, Stage::Recurrent)?;
+    let views = optional_view_stage(&args.view_checkpoint, sg.size())?;
+    if views.is_none() {
+        eprintln!(
+            "dream: no View Generator at {}: the strips show the structure only",
+            args.view_checkpoint.display()
+        );
+    }
+    let model = Pathdreamer {
+        structure: sg,
+        views,
+    };
     let world = World::load(&g.data()?)?;
+    let index = world.gt().train_language_index();
     let categories = Categories::load(world.data())?;
     let (graph, nodes) = path_nodes(&world, &args.scan, &args.path)?;
     std::fs::create_dir_all(&args.out)
@@ -64,13 +84,21 @@ pub fn run(g: &Globals, args: DreamArgs) -> Result<()> {
     let pixels = world.gt().settings().size.pixels() as f64;
     dream(
         &world,
-        &sg,
+        &model,
         (graph, &nodes),
         (args.context, args.samples, args.seed),
         &mut |d| {
             let guided = 100.0 * d.guidance.guided() as f64 / pixels;
             let file = args.out.join(format!("step{}.png", d.step));
-            save_png(&draw_step(&d, graph, &args, guided, &categories), &file)?;
+            let captions = Captions {
+                world: &world,
+                index: &index,
+                scan: graph.scan(),
+            };
+            save_png(
+                &draw_step(&d, graph, &args, guided, &categories, &captions),
+                &file,
+            )?;
             let sample_scores: Vec<String> = d
                 .samples
                 .iter()
@@ -88,6 +116,41 @@ pub fn run(g: &Globals, args: DreamArgs) -> Result<()> {
     )
 }
 
+/// What turns a language layer back into text.
+struct Captions<'a> {
+    world: &'a World,
+    index: &'a LanguageIndex,
+    scan: &'a str,
+}
+
+impl Captions<'_> {
+    /// The horizon lines of a predicted layer (none for an empty one).
+    fn predicted(&self, layer: &[f32], width: usize) -> Vec<String> {
+        if layer.is_empty() {
+            return Vec::new();
+        }
+        let texts: Vec<String> = (0..r2r::geometry::NUM_VIEWS)
+            .map(|ix| {
+                let bag = layer
+                    .get(ix * MAX_WORDS..(ix + 1) * MAX_WORDS)
+                    .unwrap_or(&[]);
+                self.index
+                    .nearest(bag)
+                    .map_or("(nothing)".to_string(), |(c, _)| format!("~ {c}"))
+            })
+            .collect();
+        horizon_lines(|ix| texts[ix].as_str(), chars_for(width))
+    }
+
+    /// The horizon lines of the real captions.
+    fn real(&self, node: r2r::Node, width: usize) -> Vec<String> {
+        horizon_lines(
+            |ix| self.world.gt().caption(self.scan, node, ix).unwrap_or(""),
+            chars_for(width),
+        )
+    }
+}
+
 /// The strip of a step: the guidance, the prior mean, the samples and the ground truth.
 fn draw_step(
     d: &DreamStep,
@@ -95,6 +158,7 @@ fn draw_step(
     args: &DreamArgs,
     guided: f64,
     categories: &Categories,
+    captions: &Captions<'_>,
 ) -> image::RgbImage {
     let mut panos = vec![(
         format!(
@@ -124,5 +188,14 @@ fn draw_step(
             pano,
         })
         .collect();
-    strip(&rows, categories)
+    let mut lines = vec![Vec::new(), captions.predicted(&d.mean_language, args.width)];
+    lines.extend(
+        d.sample_languages
+            .iter()
+            .map(|l| captions.predicted(l, args.width)),
+    );
+    if !d.mean_language.is_empty() {
+        lines.push(captions.real(d.node, args.width));
+    }
+    strip_with_captions(&rows, &lines, categories)
 }

@@ -6,11 +6,15 @@ use std::sync::{Arc, Mutex};
 use agents::Features;
 use anyhow::{anyhow, Result};
 use r2r::observation::features::view_features;
-use r2r::observation::pano::{SemanticPano, SoftPano};
+use r2r::observation::language::MAX_WORDS;
+use r2r::observation::pano::SemanticPano;
 use r2r::observation::store::GroundTruth;
+use r2r::observation::v2::{features_with_structure, Language, Observation};
 use r2r::{NavGraph, Node};
 use serde::{Deserialize, Serialize};
-use worldmodel::{PointCloud, WorldModel};
+use worldmodel::language::metrics::decode;
+use worldmodel::language::{dense, VIEW_BAGS};
+use worldmodel::{PointCloud, Prediction, WorldModel};
 
 /// The four observation sources of the paper's Table 3 (`--obs`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
@@ -124,6 +128,15 @@ impl<'a> Visited<'a> {
             .map(Features::from)
             .ok_or_else(|| anyhow!("no features for {} in {}", self.graph.id(node), self.scan))
     }
+
+    /// The real language layer (dense caption words per view) of a visited viewpoint.
+    pub fn language(&self, node: Node) -> Result<Vec<f32>> {
+        self.pano(node)?;
+        self.truth
+            .words(self.scan, node)
+            .map(|w| dense(&w))
+            .ok_or_else(|| anyhow!("no captions for {} in {}", self.graph.id(node), self.scan))
+    }
 }
 
 /// What a source imagined at the end of a candidate's unvisited steps.
@@ -131,8 +144,9 @@ impl<'a> Visited<'a> {
 pub struct Imagined {
     /// The observation features.
     pub features: Features,
-    /// The predicted panorama, for sources whose later predictions build on it.
-    pub pano: Option<Arc<SoftPano>>,
+    /// The prediction (panorama and language layer), for sources whose later predictions
+    /// build on it.
+    pub prediction: Option<Arc<Prediction>>,
 }
 
 /// A source of observations for unvisited viewpoints.
@@ -172,7 +186,7 @@ impl ObservationSource for GroundTruthSource<'_> {
             .ok_or_else(|| anyhow!("no features for node {node} of {scan}"))?;
         Ok(Imagined {
             features: Features::from(features),
-            pano: None,
+            prediction: None,
         })
     }
 }
@@ -193,7 +207,7 @@ impl ObservationSource for RepeatedSource {
             .ok_or_else(|| anyhow!("no visited viewpoint"))?;
         Ok(Imagined {
             features: visited.features(last)?,
-            pano: None,
+            prediction: None,
         })
     }
 }
@@ -222,13 +236,14 @@ impl ObservationSource for BlankSource {
     ) -> Result<Imagined> {
         Ok(Imagined {
             features: self.features.clone(),
-            pano: None,
+            prediction: None,
         })
     }
 }
 
-/// The world model's prediction from the real panoramas of the visited viewpoints and its own
-/// earlier predictions along the candidate.
+/// The world model's prediction from the real panoramas (and captions) of the visited
+/// viewpoints and its own earlier predictions along the candidate: both stages when the
+/// model has a View Generator, the structure alone otherwise.
 pub struct PathdreamerSource<'a> {
     /// The world model.
     pub model: &'a dyn WorldModel,
@@ -251,30 +266,51 @@ impl ObservationSource for PathdreamerSource<'_> {
         let mut seen = Vec::new();
         for &n in visited.nodes() {
             if !seen.contains(&n) {
-                cloud.add_observed(graph.position(n), visited.pano(n)?);
+                let language: Arc<[f32]> = Arc::from(visited.language(n)?);
+                cloud.add_observed_with(graph.position(n), visited.pano(n)?, Some(language));
                 seen.push(n);
             }
         }
         for (k, &n) in imagined.iter().enumerate().take(imagined.len() - 1) {
-            if let Some(p) = earlier(k + 1)?.pano {
-                cloud.add_predicted(graph.position(n), &p);
+            if let Some(p) = earlier(k + 1)?.prediction {
+                let language =
+                    (p.language.len() == VIEW_BAGS).then(|| Arc::from(p.language.as_slice()));
+                cloud.add_predicted_with(graph.position(n), &p.structure, language);
             }
         }
         let guidance = cloud.guidance(graph.position(target));
-        let pano = self
+        let prediction = self
             .model
-            .predict(std::slice::from_ref(&guidance))?
+            .imagine(std::slice::from_ref(&guidance))?
             .into_iter()
             .next()
             .ok_or_else(|| anyhow!("the world model returned no prediction"))?;
-        // The agents and the scorer were trained on one-hot ground-truth panoramas, so they
-        // see the most likely panorama; the soft one goes into the point cloud for later steps.
-        // The world model predicts the structure alone: these features are its block, and a
-        // model that reads every layer sees blank captions and detections there.
-        let features = view_features(&pano.argmax(), self.truth.frusta());
+        // The agents and the scorer were trained on ground truth: one-hot panoramas and 0/1
+        // caption bags. So they see the most likely panorama and each view's predicted
+        // bag decoded to words (its expected number of most likely words); the soft
+        // prediction goes into the point cloud for later steps. Detections are not
+        // predicted: that block stays blank.
+        let structure = view_features(&prediction.structure.argmax(), self.truth.frusta());
+        let features = if prediction.language.len() == VIEW_BAGS {
+            let mut hard = vec![0.0f32; VIEW_BAGS];
+            for (ix, bag) in prediction.language.chunks_exact(MAX_WORDS).enumerate() {
+                for w in decode(bag) {
+                    if let Some(slot) = hard.get_mut(ix * MAX_WORDS + usize::from(w)) {
+                        *slot = 1.0;
+                    }
+                }
+            }
+            let obs = Observation {
+                language: Language::Probs(&hard),
+                ..Observation::BLANK
+            };
+            features_with_structure(&structure, &obs)
+        } else {
+            structure
+        };
         Ok(Imagined {
             features: Features::from(features),
-            pano: Some(Arc::new(pano)),
+            prediction: Some(Arc::new(prediction)),
         })
     }
 }
@@ -323,7 +359,7 @@ impl<'a> DecisionObservations<'a> {
             match prefix.last() {
                 Some(&n) if self.visited.contains(n) => Ok(Imagined {
                     features: self.visited.features(n)?,
-                    pano: None,
+                    prediction: None,
                 }),
                 _ => self.imagined(prefix),
             }

@@ -8,10 +8,12 @@ use anyhow::{bail, Result};
 use r2r::stats::quantile;
 use r2r::Split;
 use serde::Serialize;
+use std::sync::Arc;
 use worldmodel::structure_gen::net::matmul_peak_gflops;
-use worldmodel::{
-    Guidance, GuidanceOnly, NearestNeighbor, PointCloud, StructureGenerator, WorldModel,
-};
+
+use worldmodel::language::dense;
+use worldmodel::structure_gen::Latent;
+use worldmodel::{Guidance, GuidanceOnly, NearestNeighbor, Pathdreamer, PointCloud, WorldModel};
 
 use super::World;
 
@@ -24,7 +26,7 @@ pub struct Throughput {
     pub batch: usize,
     /// Predictions per second (median call).
     pub predictions_per_s: f64,
-    /// Achieved GFLOP/s (the Structure Generator only).
+    /// Achieved GFLOP/s (the generators only).
     pub gflops: Option<f64>,
 }
 
@@ -37,6 +39,8 @@ pub struct Report {
     pub matmul_peak_gflops: f64,
     /// The Structure Generator's work per prediction.
     pub sg_gflop_per_prediction: f64,
+    /// The View Generator's work per prediction (none without one).
+    pub vg_gflop_per_prediction: Option<f64>,
     /// Views in the re-projected history.
     pub reprojection_history_views: usize,
     /// Points in the history's cloud, on average.
@@ -97,15 +101,22 @@ fn histories(world: &World) -> Result<(Histories, usize)> {
                 .gt()
                 .pano(&s.scan, node)
                 .ok_or_else(|| anyhow::anyhow!("no ground truth for {}", graph.id(node)))?;
-            cloud.add_observed(graph.position(node), pano);
+            let words = world
+                .gt()
+                .words(&s.scan, node)
+                .ok_or_else(|| anyhow::anyhow!("no captions for {}", graph.id(node)))?;
+            cloud.add_observed_with(graph.position(node), pano, Some(Arc::from(dense(&words))));
         }
         clouds.push((cloud, graph.position(s.nodes[history])));
     }
     Ok((clouds, history))
 }
 
-/// Measures for about `seconds` (positive) each.
-pub fn measure(world: &World, sg: &StructureGenerator, seconds: f64) -> Result<Report> {
+/// Measures for about `seconds` (positive) each: the Structure Generator of `model`, its
+/// View Generator alone (over the Structure Generator's predictions) and both stages
+/// together when it has one, and the baselines.
+pub fn measure(world: &World, model: &Pathdreamer, seconds: f64) -> Result<Report> {
+    let sg = &model.structure;
     // Matmul peak, same process, same threads.
     let reps = (seconds * 20.0).ceil() as usize;
     let peak = matmul_peak_gflops(1024, reps)?;
@@ -137,31 +148,53 @@ pub fn measure(world: &World, sg: &StructureGenerator, seconds: f64) -> Result<R
         Ok(())
     })?;
     let flops = sg.net().flops_per_prediction();
+    let vg_flops = model.views.as_ref().map(|v| v.net().flops_per_prediction());
     let mut throughput = Vec::new();
-    let models: [(&'static str, &dyn WorldModel, bool); 3] = [
-        ("Structure Generator", sg, true),
-        ("Nearest Neighbor", &NearestNeighbor, false),
-        ("Guidance only", &GuidanceOnly, false),
-    ];
-    for (name, model, is_sg) in models {
+    let mut time = |name: &'static str, gflop: Option<f64>, f: &dyn Fn(usize) -> Result<()>| {
         for batch in [1usize, 16] {
-            let mut t = repeat(seconds, 2, || {
-                model.predict(&guidance[..batch])?;
-                Ok(())
-            })?;
+            let mut t = repeat(seconds, 2, || f(batch))?;
             let per_s = batch as f64 / at(&mut t, 0.5);
             throughput.push(Throughput {
                 model: name,
                 batch,
                 predictions_per_s: per_s,
-                gflops: is_sg.then(|| per_s * flops / 1e9),
+                gflops: gflop.map(|g| per_s * g / 1e9),
             });
         }
+        anyhow::Ok(())
+    };
+    time("Structure Generator", Some(flops), &|b| {
+        sg.predict(&guidance[..b])?;
+        Ok(())
+    })?;
+    if let Some(views) = &model.views {
+        let structure = sg.predict(&guidance)?;
+        time("View Generator (stage 2 alone)", vg_flops, &|b| {
+            views.predict_with(&guidance[..b], &structure[..b], Latent::Mean)?;
+            Ok(())
+        })?;
+        time(
+            "Pathdreamer (both stages)",
+            vg_flops.map(|v| v + flops),
+            &|b| {
+                model.imagine(&guidance[..b])?;
+                Ok(())
+            },
+        )?;
     }
+    time("Nearest Neighbor", None, &|b| {
+        NearestNeighbor.imagine(&guidance[..b])?;
+        Ok(())
+    })?;
+    time("Guidance only", None, &|b| {
+        GuidanceOnly.imagine(&guidance[..b])?;
+        Ok(())
+    })?;
     Ok(Report {
         threads: rayon::current_num_threads(),
         matmul_peak_gflops: peak,
         sg_gflop_per_prediction: flops / 1e9,
+        vg_gflop_per_prediction: vg_flops.map(|f| f / 1e9),
         reprojection_history_views: history,
         reprojection_points: points,
         reprojection_ms_median: 1e3 * at(&mut rp, 0.5),

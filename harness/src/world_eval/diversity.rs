@@ -1,10 +1,12 @@
-//! Best-of-k mIOU of Structure Generator prior samples at step 1: how much real alternatives
-//! the noise carries (`worldmodel diversity`, `reproduce worldmodel`).
+//! Best-of-k of prior samples at step 1: how much real alternatives the noise carries — the
+//! Structure Generator's mIOU, or the View Generator's caption-word F1 (`worldmodel
+//! diversity`, `reproduce worldmodel`).
 
 use anyhow::Result;
 use serde::Serialize;
 use worldmodel::eval::{best_of_k, Sequence};
-use worldmodel::StructureGenerator;
+use worldmodel::language::eval::best_of_k_language;
+use worldmodel::{Pathdreamer, StructureGenerator};
 
 use super::World;
 use crate::markdown::{Align, Table};
@@ -22,10 +24,51 @@ pub struct Diversity {
     pub sequences: usize,
     /// Seed of the samples.
     pub seed: u64,
-    /// mIOU (void excluded) of the prior mean.
+    /// `miou` (percent, void excluded) or `caption_f1` (a fraction).
+    pub metric: String,
+    /// The metric of the prior mean.
     pub prior_mean: Option<f64>,
-    /// (k, best-of-k mIOU).
+    /// (k, best-of-k metric).
     pub best_of: Vec<(usize, Option<f64>)>,
+}
+
+/// Measures best-of-k caption-word F1 of View Generator samples on `seqs`.
+pub fn measure_language(
+    world: &World,
+    model: &Pathdreamer,
+    seqs: &[Sequence],
+    label: &str,
+    context: usize,
+    ks: &[usize],
+    seed: u64,
+) -> Result<Diversity> {
+    check(ks, context)?;
+    let n = seqs.iter().filter(|s| s.nodes.len() > context).count();
+    let pb = bar(n, "best-of-k");
+    let (best_of, prior_mean) =
+        best_of_k_language(model, &world.eval_world(), seqs, context, ks, seed, &|d| {
+            pb.inc(d as u64)
+        })?;
+    pb.finish_and_clear();
+    Ok(Diversity {
+        paths: label.to_string(),
+        context,
+        sequences: n,
+        seed,
+        metric: "caption_f1".to_string(),
+        prior_mean,
+        best_of,
+    })
+}
+
+fn check(ks: &[usize], context: usize) -> Result<()> {
+    if ks.is_empty() || ks.contains(&0) {
+        anyhow::bail!("--samples needs positive values of k, e.g. 1,4,8");
+    }
+    if context == 0 {
+        anyhow::bail!("--context must be at least 1");
+    }
+    Ok(())
 }
 
 /// Measures best-of-k on `seqs`.
@@ -38,12 +81,7 @@ pub fn measure(
     ks: &[usize],
     seed: u64,
 ) -> Result<Diversity> {
-    if ks.is_empty() || ks.contains(&0) {
-        anyhow::bail!("--samples needs positive values of k, e.g. 1,4,8");
-    }
-    if context == 0 {
-        anyhow::bail!("--context must be at least 1");
-    }
+    check(ks, context)?;
     let n = seqs.iter().filter(|s| s.nodes.len() > context).count();
     let pb = bar(n, "best-of-k");
     let (best_of, prior_mean) =
@@ -56,6 +94,7 @@ pub fn measure(
         context,
         sequences: n,
         seed,
+        metric: "miou".to_string(),
         prior_mean,
         best_of,
     })
@@ -63,13 +102,29 @@ pub fn measure(
 
 /// The Markdown table of a measurement.
 pub fn markdown(d: &Diversity) -> String {
-    let mut t = Table::new(&["k", "best-of-k mIOU"], &[Align::Right, Align::Right]);
+    let language = d.metric == "caption_f1";
+    let (label, what) = if language {
+        ("best-of-k caption F1", "caption-word F1 of View Generator")
+    } else {
+        (
+            "best-of-k mIOU",
+            "mIOU (void excluded) of Structure Generator",
+        )
+    };
+    let number = |v: Option<f64>| {
+        if language {
+            v.map_or("—".to_string(), |v| format!("{v:.3}"))
+        } else {
+            pct_or_dash(v)
+        }
+    };
+    let mut t = Table::new(&["k", label], &[Align::Right, Align::Right]);
     for (k, v) in &d.best_of {
-        t.row(&[k.to_string(), pct_or_dash(*v)]);
+        t.row(&[k.to_string(), number(*v)]);
     }
-    t.row(&["prior mean".to_string(), pct_or_dash(d.prior_mean)]);
+    t.row(&["prior mean".to_string(), number(d.prior_mean)]);
     format!(
-        "Best-of-k step-1 mIOU (void excluded) of Structure Generator prior samples on {}, context {}, {} sequences, seed {}:\n\n{t}",
+        "Best-of-k step-1 {what} prior samples on {}, context {}, {} sequences, seed {}:\n\n{t}",
         d.paths, d.context, d.sequences, d.seed
     )
 }

@@ -1,12 +1,15 @@
 //! Diverse futures along a path (`vln-bench dream`): from the ground truth of the first
-//! viewpoints, the Structure Generator's prior-mean rollout and one rollout per prior
-//! sample, each sample's own predictions joining its own memory.
+//! viewpoints (panoramas and captions), the world model's prior-mean rollout and one rollout
+//! per prior sample, each sample's own predictions (both stages) joining its own memory.
+
+use std::sync::Arc;
 
 use anyhow::{anyhow, Result};
-use r2r::observation::pano::SemanticPano;
+use r2r::observation::pano::{SemanticPano, SoftPano};
 use r2r::{NavGraph, Node};
+use worldmodel::language::{dense, VIEW_BAGS};
 use worldmodel::structure_gen::Latent;
-use worldmodel::{Guidance, PointCloud, StructureGenerator, WorldModel};
+use worldmodel::{Guidance, Pathdreamer, PointCloud};
 
 use super::World;
 
@@ -20,10 +23,40 @@ pub struct DreamStep {
     pub guidance: Guidance,
     /// The prior-mean prediction, most likely class per pixel.
     pub mean: SemanticPano,
+    /// Its language layer (empty without a View Generator).
+    pub mean_language: Vec<f32>,
     /// Each sample rollout's prediction, most likely class per pixel.
     pub samples: Vec<SemanticPano>,
+    /// Each sample's language layer.
+    pub sample_languages: Vec<Vec<f32>>,
     /// The ground truth.
     pub truth: SemanticPano,
+}
+
+/// One prediction of both stages, with `latent` for each.
+fn predict_both(
+    model: &Pathdreamer,
+    guidance: &Guidance,
+    latent: Latent,
+) -> Result<(SoftPano, Vec<f32>)> {
+    let g = std::slice::from_ref(guidance);
+    let structure = model
+        .structure
+        .predict_with(g, latent)?
+        .pop()
+        .ok_or_else(|| anyhow!("no prediction"))?;
+    let language = match &model.views {
+        Some(v) => v
+            .predict_with(g, std::slice::from_ref(&structure), latent)?
+            .pop()
+            .unwrap_or_default(),
+        None => Vec::new(),
+    };
+    Ok((structure, language))
+}
+
+fn shared(language: &[f32]) -> Option<Arc<[f32]>> {
+    (language.len() == VIEW_BAGS).then(|| Arc::from(language))
 }
 
 /// The graph of `scan` and the viewpoints `path` as its nodes.
@@ -48,12 +81,12 @@ pub fn path_nodes<'w>(
     Ok((graph, nodes))
 }
 
-/// Rolls `sg` out along `nodes` of `graph` after the ground truth of the first `context`,
+/// Rolls `model` out along `nodes` of `graph` after the ground truth of the first `context`,
 /// with `samples` prior samples (sample `s` at path index `j` drawn with seed
-/// `seed + (s << 20 | j)`); `on_step` sees each step as it is predicted.
+/// `seed + (s << 20 | j)`, by both stages); `on_step` sees each step as it is predicted.
 pub fn dream(
     world: &World,
-    sg: &StructureGenerator,
+    model: &Pathdreamer,
     (graph, nodes): (&NavGraph, &[Node]),
     (context, samples, seed): (usize, usize, u64),
     on_step: &mut dyn FnMut(DreamStep) -> Result<()>,
@@ -71,35 +104,37 @@ pub fn dream(
         .collect::<Result<Vec<_>>>()?;
     let mut base = PointCloud::new(world.gt().settings().size);
     for (&n, p) in nodes.iter().zip(&truth).take(context) {
-        base.add_observed(graph.position(n), p);
+        let words = world
+            .gt()
+            .words(scan, n)
+            .ok_or_else(|| anyhow!("no captions for {} in {scan}", graph.id(n)))?;
+        base.add_observed_with(graph.position(n), p, Some(Arc::from(dense(&words))));
     }
     let mut mean_cloud = base.clone();
     let mut sample_clouds = vec![base; samples];
     for (j, (&node, gt)) in nodes.iter().zip(truth).enumerate().skip(context) {
         let pos = graph.position(node);
         let guidance = mean_cloud.guidance(pos);
-        let mean = sg
-            .predict(std::slice::from_ref(&guidance))?
-            .pop()
-            .ok_or_else(|| anyhow!("no prediction"))?;
-        mean_cloud.add_predicted(pos, &mean);
+        let (mean, mean_language) = predict_both(model, &guidance, Latent::Mean)?;
+        mean_cloud.add_predicted_with(pos, &mean, shared(&mean_language));
         let mut drawn = Vec::new();
+        let mut languages = Vec::new();
         for (s, cloud) in sample_clouds.iter_mut().enumerate() {
             let gs = cloud.guidance(pos);
             let seed = seed.wrapping_add((s as u64) << 20 | j as u64);
-            let p = sg
-                .predict_with(std::slice::from_ref(&gs), Latent::Sample { seed })?
-                .pop()
-                .ok_or_else(|| anyhow!("no prediction"))?;
-            cloud.add_predicted(pos, &p);
+            let (p, language) = predict_both(model, &gs, Latent::Sample { seed })?;
+            cloud.add_predicted_with(pos, &p, shared(&language));
             drawn.push(p.argmax());
+            languages.push(language);
         }
         on_step(DreamStep {
             step: j - context + 1,
             node,
             guidance,
             mean: mean.argmax(),
+            mean_language,
             samples: drawn,
+            sample_languages: languages,
             truth: gt,
         })?;
     }

@@ -8,6 +8,7 @@ pub mod bench;
 pub mod bounds;
 pub mod diversity;
 pub mod dream;
+pub mod language;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -21,7 +22,10 @@ use r2r::{DataDir, NavGraph, Split};
 use serde::Serialize;
 use worldmodel::eval::{evaluate, EvalWorld, Row, Sequence};
 use worldmodel::miou::Confusion;
-use worldmodel::{GuidanceOnly, NearestNeighbor, Stage, StructureGenerator, WorldModel};
+use worldmodel::{
+    GuidanceOnly, NearestNeighbor, Pathdreamer, Stage, StructureGenerator, ViewGenerator,
+    WorldModel,
+};
 
 use crate::markdown::Table;
 use crate::progress::bar;
@@ -29,18 +33,31 @@ use crate::report::pct_or_dash;
 
 /// Where the shipped Structure Generator lives, relative to the repository root.
 pub const DEFAULT_CHECKPOINT: &str = "models/structure_gen.safetensors";
+/// Where the shipped View Generator lives, relative to the repository root.
+pub const DEFAULT_VIEW_CHECKPOINT: &str = "models/view_gen.safetensors";
 
 /// The world models the harness can evaluate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum ModelChoice {
-    /// Guidance only: unguided pixels stay void
+    /// Guidance only: unguided pixels stay void, unguided views blank
     Guidance,
-    /// Nearest-neighbour fill of the guidance holes
+    /// Nearest-neighbour fill of the guidance holes (pixels, and views from the nearest
+    /// guided view)
     Nn,
-    /// Structure Generator, recurrent-stage weights (the shipped model)
+    /// Structure Generator, recurrent-stage weights (the shipped model; its structure
+    /// stage alone)
     Sg,
     /// Structure Generator, weights after teacher forcing only
     SgTf,
+    /// Both stages: the shipped Structure Generator, then the View Generator's
+    /// recurrent-stage weights (on the structure layer the same as `sg`)
+    Pathdreamer,
+    /// The shipped Structure Generator, then the View Generator's weights after teacher
+    /// forcing only
+    PathdreamerTf,
+    /// Language layer only: each view is the last real viewpoint's view in the same
+    /// direction
+    Repeated,
 }
 
 impl ModelChoice {
@@ -52,14 +69,47 @@ impl ModelChoice {
         ModelChoice::Sg,
     ];
 
+    /// The rows of the language table, in order.
+    pub const LANGUAGE: [ModelChoice; 5] = [
+        ModelChoice::Repeated,
+        ModelChoice::Guidance,
+        ModelChoice::Nn,
+        ModelChoice::PathdreamerTf,
+        ModelChoice::Pathdreamer,
+    ];
+
     /// The name used in tables and JSON.
     pub fn display(self) -> &'static str {
         match self {
             ModelChoice::Guidance => "Guidance only",
             ModelChoice::Nn => "Nearest Neighbor",
             ModelChoice::SgTf => "Structure Generator (teacher forcing)",
-            ModelChoice::Sg => "Structure Generator (recurrent)",
+            ModelChoice::Sg | ModelChoice::Pathdreamer | ModelChoice::PathdreamerTf => {
+                "Structure Generator (recurrent)"
+            }
+            ModelChoice::Repeated => "Repeated",
         }
+    }
+
+    /// The name in the language table and JSON.
+    pub fn language_display(self) -> &'static str {
+        match self {
+            ModelChoice::Pathdreamer => "View Generator (recurrent)",
+            ModelChoice::PathdreamerTf => "View Generator (teacher forcing)",
+            ModelChoice::Sg | ModelChoice::SgTf => "Structure Generator (no language)",
+            other => other.display(),
+        }
+    }
+
+    /// Whether the model reads the Structure Generator's checkpoint.
+    pub fn needs_structure_gen(self) -> bool {
+        matches!(
+            self,
+            ModelChoice::Sg
+                | ModelChoice::SgTf
+                | ModelChoice::Pathdreamer
+                | ModelChoice::PathdreamerTf
+        )
     }
 
     /// The paper's Table 1 numbers (1 step, 1–6 steps) for context 1, 2, 3 on a split.
@@ -68,11 +118,15 @@ impl ModelChoice {
         match (self, unseen) {
             (ModelChoice::Nn, true) => Some([(59.1, 30.6), (56.5, 33.8), (56.1, 37.7)]),
             (ModelChoice::SgTf, true) => Some([(78.3, 50.8), (77.4, 55.5), (77.3, 60.4)]),
-            (ModelChoice::Sg, true) => Some([(77.5, 50.9), (76.6, 55.7), (76.8, 60.8)]),
             (ModelChoice::Nn, false) => Some([(59.5, 32.0), (57.4, 35.2), (57.4, 38.7)]),
             (ModelChoice::SgTf, false) => Some([(84.9, 59.2), (85.4, 64.6), (85.1, 68.5)]),
-            (ModelChoice::Sg, false) => Some([(84.7, 65.9), (85.1, 70.2), (84.6, 72.7)]),
-            (ModelChoice::Guidance, _) => None,
+            (ModelChoice::Sg | ModelChoice::Pathdreamer, true) => {
+                Some([(77.5, 50.9), (76.6, 55.7), (76.8, 60.8)])
+            }
+            (ModelChoice::Sg | ModelChoice::Pathdreamer, false) => {
+                Some([(84.7, 65.9), (85.1, 70.2), (84.6, 72.7)])
+            }
+            _ => None,
         }
     }
 
@@ -86,12 +140,33 @@ impl ModelChoice {
     }
 
     /// Loads the model (the Structure Generator from `checkpoint`, which must exist).
+    /// `repeated` is no world model: it answers an error here (see
+    /// [`language::evaluate_language_rows`]).
     pub fn load(self, checkpoint: &Path) -> Result<Box<dyn WorldModel + Send>> {
+        self.load_with(checkpoint, Path::new(DEFAULT_VIEW_CHECKPOINT))
+    }
+
+    /// [`load`](Self::load) with the View Generator from `views` (for `pathdreamer` and
+    /// `pathdreamer-tf`, which need it to exist).
+    pub fn load_with(self, checkpoint: &Path, views: &Path) -> Result<Box<dyn WorldModel + Send>> {
+        let view_stage = |stage: Stage| -> Result<Box<dyn WorldModel + Send>> {
+            let structure = load_stage(checkpoint, Stage::Recurrent)?;
+            let size = structure.size();
+            Ok(Box::new(Pathdreamer {
+                structure,
+                views: Some(load_view_stage(views, stage, size)?),
+            }))
+        };
         Ok(match self {
             ModelChoice::Guidance => Box::new(GuidanceOnly),
             ModelChoice::Nn => Box::new(NearestNeighbor),
             ModelChoice::Sg => Box::new(load_stage(checkpoint, Stage::Recurrent)?),
             ModelChoice::SgTf => Box::new(load_stage(checkpoint, Stage::TeacherForcing)?),
+            ModelChoice::Pathdreamer => view_stage(Stage::Recurrent)?,
+            ModelChoice::PathdreamerTf => view_stage(Stage::TeacherForcing)?,
+            ModelChoice::Repeated => {
+                anyhow::bail!("`repeated` predicts the language layer only (use --layer language)")
+            }
         })
     }
 }
@@ -102,6 +177,35 @@ pub fn load_stage(checkpoint: &Path, stage: Stage) -> Result<StructureGenerator>
         &checkpoint_path(checkpoint)?,
         stage,
     )?)
+}
+
+/// One stage of a View Generator checkpoint, which must exist.
+pub fn load_view_stage(
+    checkpoint: &Path,
+    stage: Stage,
+    size: r2r::observation::pano::PanoSize,
+) -> Result<ViewGenerator> {
+    if !checkpoint.is_file() {
+        anyhow::bail!(
+            "checkpoint {} not found (train one with `vln-bench train view-gen`, or pass --view-checkpoint)",
+            checkpoint.display()
+        );
+    }
+    Ok(ViewGenerator::load_stage(checkpoint, stage, size)?)
+}
+
+/// The recurrent stage of the View Generator at `checkpoint` if the file exists (a tool
+/// that can do without one, such as `dream` or `worldmodel bench`, then shows the structure
+/// alone); a file that exists but cannot be read is an error.
+pub fn optional_view_stage(
+    checkpoint: &Path,
+    size: r2r::observation::pano::PanoSize,
+) -> Result<Option<ViewGenerator>> {
+    if checkpoint.is_file() {
+        Ok(Some(load_view_stage(checkpoint, Stage::Recurrent, size)?))
+    } else {
+        Ok(None)
+    }
 }
 
 /// Every scan's graph and ground truth.

@@ -17,7 +17,6 @@ use r2r::observation::pano::{PanoSize, SemanticPano, SoftPano};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
 
 pub mod conv;
@@ -342,14 +341,14 @@ impl WorldModel for StructureGenerator {
     }
 }
 
-/// Weights by tensor name.
-pub type Weights = HashMap<String, Tensor>;
+pub use crate::checkpoint::Weights;
+use crate::checkpoint::{read_staged, setting, write_staged};
 
 /// A checkpoint's configuration, weights and void offsets by stage.
 pub type Checkpoint = (NetConfig, HashMap<Stage, Weights>, HashMap<Stage, f32>);
 
-/// Writes a checkpoint: each stage's weights (tensor name → tensor) under its prefix, and
-/// the configuration in the metadata. Written whole, then renamed.
+/// Writes a checkpoint: each stage's weights under its prefix, and the configuration and
+/// the void offsets in the metadata ([`crate::checkpoint`]).
 pub fn write_checkpoint(
     path: &Path,
     cfg: &NetConfig,
@@ -359,29 +358,6 @@ pub fn write_checkpoint(
         path: path.to_path_buf(),
         msg,
     };
-    let mut named: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
-    for (stage, weights, _) in stages {
-        let mut names: Vec<&String> = weights.keys().collect();
-        names.sort();
-        for name in names {
-            let t = &weights[name];
-            let data = t.flatten_all()?.to_vec1::<f32>()?;
-            let bytes = data.iter().flat_map(|v| v.to_le_bytes()).collect();
-            named.push((
-                format!("{}/{name}", stage.prefix()),
-                t.dims().to_vec(),
-                bytes,
-            ));
-        }
-    }
-    let views = named
-        .iter()
-        .map(|(n, shape, bytes)| {
-            TensorView::new(Dtype::F32, shape.clone(), bytes)
-                .map(|v| (n.clone(), v))
-                .map_err(|e| bad(e.to_string()))
-        })
-        .collect::<Result<Vec<_>, _>>()?;
     let mut meta = HashMap::new();
     meta.insert(
         CONFIG_KEY.to_string(),
@@ -392,42 +368,8 @@ pub fn write_checkpoint(
     // same bytes.
     let offsets = serde_json::to_value(&offsets).map_err(|e| bad(e.to_string()))?;
     meta.insert(OFFSETS_KEY.to_string(), offsets.to_string());
-    let bytes =
-        safetensors::tensor::serialize(views, Some(meta)).map_err(|e| bad(e.to_string()))?;
-    let bytes = sorted_header(bytes).map_err(bad)?;
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| bad(format!("cannot create {}: {e}", dir.display())))?;
-    }
-    r2r::fs::write_atomic(path, &bytes).map_err(|e| bad(format!("cannot write: {e}")))
-}
-
-/// Rewrites a safetensors file's header with its keys (and the metadata's) in sorted
-/// order: the crate writes its metadata map in hash order, which differs between runs. The
-/// tensor offsets are relative to the data, so only the header's length changes.
-fn sorted_header(bytes: Vec<u8>) -> Result<Vec<u8>, String> {
-    let len_bytes: [u8; 8] = bytes
-        .get(..8)
-        .and_then(|b| b.try_into().ok())
-        .ok_or("a serialized checkpoint without a header")?;
-    let len = usize::try_from(u64::from_le_bytes(len_bytes)).map_err(|e| e.to_string())?;
-    let end = 8usize
-        .checked_add(len)
-        .ok_or("a header length out of range")?;
-    let header: serde_json::Value = bytes
-        .get(8..end)
-        .ok_or("a header longer than the file")
-        .and_then(|h| serde_json::from_slice(h).map_err(|_| "a header that is not JSON"))?;
-    let mut text = header.to_string().into_bytes();
-    // Safetensors pads the header with spaces so that the data stays 8-byte aligned.
-    while !text.len().is_multiple_of(8) {
-        text.push(b' ');
-    }
-    let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - end);
-    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
-    out.extend_from_slice(&text);
-    out.extend_from_slice(bytes.get(end..).unwrap_or_default());
-    Ok(out)
+    let weights: Vec<(Stage, &Weights)> = stages.iter().map(|(s, w, _)| (*s, *w)).collect();
+    write_staged(path, meta, &weights)
 }
 
 /// Reads a checkpoint: its configuration, each stage's weights and void offset.
@@ -436,57 +378,23 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, WorldModelError> {
         path: path.to_path_buf(),
         msg,
     };
-    let bytes = std::fs::read(path).map_err(|e| bad(format!("cannot read: {e}")))?;
-    let (_, header) = SafeTensors::read_metadata(&bytes)
-        .map_err(|e| bad(format!("not a safetensors file or truncated ({e})")))?;
-    let cfg: NetConfig = header
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get(CONFIG_KEY))
-        .ok_or_else(|| bad("no Structure Generator configuration in its metadata".into()))
-        .and_then(|s| {
-            serde_json::from_str(s).map_err(|e| bad(format!("bad configuration: {e}")))
-        })?;
+    let staged = read_staged(path)?;
+    let cfg: NetConfig = setting(
+        path,
+        &staged.metadata,
+        CONFIG_KEY,
+        "Structure Generator configuration",
+    )?;
     cfg.validate().map_err(bad)?;
-    let offsets: HashMap<Stage, f32> =
-        match header.metadata().as_ref().and_then(|m| m.get(OFFSETS_KEY)) {
-            Some(s) => {
-                serde_json::from_str(s).map_err(|e| bad(format!("bad void offsets: {e}")))?
-            }
-            None => HashMap::new(),
-        };
-    let st = SafeTensors::deserialize(&bytes)
-        .map_err(|e| bad(format!("not a safetensors file or truncated ({e})")))?;
-    let mut stages: HashMap<Stage, Weights> = HashMap::new();
-    for (name, view) in st.tensors() {
-        let Some((prefix, rest)) = name.split_once('/') else {
-            return Err(bad(format!("unexpected tensor {name}")));
-        };
-        let Some(stage) = Stage::ALL.into_iter().find(|s| s.prefix() == prefix) else {
-            return Err(bad(format!("unexpected tensor {name}")));
-        };
-        if view.dtype() != Dtype::F32 {
-            return Err(bad(format!(
-                "tensor {name} is {:?}, expected F32",
-                view.dtype()
-            )));
-        }
-        let data: Vec<f32> = view
-            .data()
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
-        let t = Tensor::from_vec(data, view.shape(), &Device::Cpu)
-            .map_err(|e| bad(format!("tensor {name}: {e}")))?;
-        stages.entry(stage).or_default().insert(rest.to_string(), t);
-    }
-    for (stage, weights) in &stages {
-        agents::nn::check_finite(weights).map_err(|m| bad(format!("{}: {m}", stage.prefix())))?;
-    }
+    let offsets: HashMap<Stage, f32> = if staged.metadata.contains_key(OFFSETS_KEY) {
+        setting(path, &staged.metadata, OFFSETS_KEY, "void offsets")?
+    } else {
+        HashMap::new()
+    };
     if let Some((stage, o)) = offsets.iter().find(|(_, o)| !o.is_finite()) {
         return Err(bad(format!("the void offset of {} is {o}", stage.prefix())));
     }
-    Ok((cfg, stages, offsets))
+    Ok((cfg, staged.stages, offsets))
 }
 
 #[cfg(test)]

@@ -3,6 +3,7 @@
 
 mod vln;
 mod worldmodel;
+mod worldmodel_language;
 
 use anyhow::Result;
 

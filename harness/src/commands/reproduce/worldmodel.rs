@@ -1,7 +1,8 @@
 //! `vln-bench reproduce worldmodel`: the paper's Table 1 on val_seen and val_unseen, a plot
 //! of mIOU against step, the upper bounds of what the context determines on each split,
 //! best-of-k diversity, and rollouts along random walks over the 18 test scans (never
-//! trained on, no gold paths) through the `--paths` machinery.
+//! trained on, no gold paths) through the `--paths` machinery; and the same for the language
+//! layer ([`super::worldmodel_language`]).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -18,7 +19,18 @@ use r2r::Split;
 use worldmodel::eval::{random_walk_paths, Row, Sequence};
 use worldmodel::{Stage, WorldModel};
 
+use super::worldmodel_language::{language_tables, Checkpoints};
 use crate::commands::args::{at_least_one, count_in, Globals, SgCheckpoint};
+use harness::world_eval::DEFAULT_VIEW_CHECKPOINT;
+
+/// The layers `reproduce worldmodel` writes tables of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Layer {
+    /// Table 1 (mIOU), bounds, diversity and test walks of the structure
+    Structure,
+    /// Caption-word F1 and view R@1 of the language layer, its test walks and diversity
+    Language,
+}
 
 /// Arguments of `vln-bench reproduce worldmodel`.
 #[derive(Debug, clap::Args)]
@@ -26,6 +38,17 @@ use crate::commands::args::{at_least_one, count_in, Globals, SgCheckpoint};
 pub struct WorldmodelArgs {
     #[command(flatten)]
     checkpoint: SgCheckpoint,
+    /// The View Generator checkpoint (both stages)
+    #[arg(long, default_value = DEFAULT_VIEW_CHECKPOINT)]
+    view_checkpoint: PathBuf,
+    /// The layers to write tables of
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "structure,language"
+    )]
+    layers: Vec<Layer>,
     /// Folder for the tables and plots
     #[arg(long, default_value = "results")]
     out_dir: PathBuf,
@@ -60,12 +83,46 @@ pub fn run(g: &Globals, args: WorldmodelArgs) -> Result<()> {
         }
     }
     let checkpoint = checkpoint_path(&args.checkpoint.checkpoint)?;
+    let world = World::load(&g.data()?)?;
+    let mut summary = Vec::new();
+    if args.layers.contains(&Layer::Structure) {
+        summary.extend(structure_tables(&world, &checkpoint, &args)?);
+    }
+    if args.layers.contains(&Layer::Language) {
+        let ck = Checkpoints {
+            structure: &checkpoint,
+            views: &args.view_checkpoint,
+        };
+        summary.extend(language_tables(
+            &world,
+            &ck,
+            (&args.splits, args.limit),
+            &args.out_dir,
+            !args.skip_diversity,
+        )?);
+    }
+    for s in &summary {
+        println!("{s}");
+    }
+    println!(
+        "reproduce worldmodel: wrote {} in {:.0} s",
+        args.out_dir.display(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// The structure layer's tables; returns summary lines.
+fn structure_tables(
+    world: &World,
+    checkpoint: &Path,
+    args: &WorldmodelArgs,
+) -> Result<Vec<String>> {
     let models = ModelChoice::ALL
         .iter()
-        .map(|&m| Ok((m, m.load(&checkpoint)?)))
+        .map(|&m| Ok((m, m.load(checkpoint)?)))
         .collect::<Result<Models>>()?;
-    let world = World::load(&g.data()?)?;
-    let sha = r2r::manifest::sha256_file(&checkpoint).unwrap_or_default();
+    let sha = r2r::manifest::sha256_file(checkpoint).unwrap_or_default();
     let provenance = format!(
         "Produced by `vln-bench reproduce worldmodel` with `{}` (sha256 {}…).",
         checkpoint.display(),
@@ -75,7 +132,7 @@ pub fn run(g: &Globals, args: WorldmodelArgs) -> Result<()> {
     for &split in &args.splits {
         let t = Instant::now();
         let rows = split_tables(
-            &world,
+            world,
             &models,
             (split, args.limit),
             &args.out_dir,
@@ -87,7 +144,7 @@ pub fn run(g: &Globals, args: WorldmodelArgs) -> Result<()> {
     }
     if args.test_walks > 0 {
         let t = Instant::now();
-        let rows = test_walks(&world, &models, args.test_walks, &args.out_dir, &provenance)?;
+        let rows = test_walks(world, &models, args.test_walks, &args.out_dir, &provenance)?;
         summary.push(format!(
             "test walks: {rows} rows in {:.0} s",
             t.elapsed().as_secs_f64()
@@ -95,7 +152,7 @@ pub fn run(g: &Globals, args: WorldmodelArgs) -> Result<()> {
     }
     if !args.skip_diversity {
         let t = Instant::now();
-        let d = diversity_tables(&world, &checkpoint, &args.out_dir, &provenance)?;
+        let d = diversity_tables(world, checkpoint, &args.out_dir, &provenance)?;
         let best: Vec<String> = d
             .best_of
             .iter()
@@ -107,15 +164,7 @@ pub fn run(g: &Globals, args: WorldmodelArgs) -> Result<()> {
             t.elapsed().as_secs_f64()
         ));
     }
-    for s in &summary {
-        println!("{s}");
-    }
-    println!(
-        "reproduce worldmodel: wrote {} in {:.0} s",
-        args.out_dir.display(),
-        start.elapsed().as_secs_f64()
-    );
-    Ok(())
+    Ok(summary)
 }
 
 /// Every model at contexts 1–3 on `seqs`.

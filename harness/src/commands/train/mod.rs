@@ -4,6 +4,7 @@ mod agent;
 mod compat;
 mod structure_gen;
 mod tokenizer;
+mod view_gen;
 
 use anyhow::Result;
 
@@ -23,6 +24,9 @@ pub enum TrainCommand {
     /// Train the world model's Structure Generator on random walks over the train scans
     /// (teacher forcing, then recurrent)
     StructureGen(structure_gen::StructureGenArgs),
+    /// Train the world model's View Generator (the language of each view) on random walks
+    /// over the train scans, over the shipped Structure Generator
+    ViewGen(view_gen::ViewGenArgs),
 }
 
 pub fn run(g: &Globals, cmd: TrainCommand) -> Result<()> {
@@ -31,5 +35,6 @@ pub fn run(g: &Globals, cmd: TrainCommand) -> Result<()> {
         TrainCommand::Agent(args) => agent::run(g, args),
         TrainCommand::Compat(args) => compat::run(g, args),
         TrainCommand::StructureGen(args) => structure_gen::run(g, args),
+        TrainCommand::ViewGen(args) => view_gen::run(g, args),
     }
 }

@@ -3,8 +3,10 @@
 use anyhow::{bail, Result};
 use harness::markdown::Table;
 use harness::world_eval::bench::measure;
-use harness::world_eval::{load_stage, World};
-use worldmodel::Stage;
+use std::path::PathBuf;
+
+use harness::world_eval::{load_stage, optional_view_stage, World, DEFAULT_VIEW_CHECKPOINT};
+use worldmodel::{Pathdreamer, Stage};
 
 use crate::commands::args::{positive, Globals, Json, SgCheckpoint};
 
@@ -13,6 +15,9 @@ use crate::commands::args::{positive, Globals, Json, SgCheckpoint};
 pub struct BenchArgs {
     #[command(flatten)]
     checkpoint: SgCheckpoint,
+    /// The View Generator checkpoint (timed when the file exists)
+    #[arg(long, default_value = DEFAULT_VIEW_CHECKPOINT)]
+    view_checkpoint: PathBuf,
     /// Seconds to spend on each measurement (at least one repetition each)
     #[arg(long, default_value_t = 2.0, value_parser = positive)]
     seconds: f64,
@@ -25,8 +30,13 @@ pub fn run(g: &Globals, args: BenchArgs) -> Result<()> {
         bail!("--seconds {} must be positive", args.seconds);
     }
     let sg = load_stage(&args.checkpoint.checkpoint, Stage::Recurrent)?;
+    let views = optional_view_stage(&args.view_checkpoint, sg.size())?;
+    let model = Pathdreamer {
+        structure: sg,
+        views,
+    };
     let world = World::load(&g.data()?)?;
-    let report = measure(&world, &sg, args.seconds)?;
+    let report = measure(&world, &model, args.seconds)?;
     if args.json.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
@@ -49,6 +59,9 @@ pub fn run(g: &Globals, args: BenchArgs) -> Result<()> {
         "Structure Generator: {:.3} GFLOP per prediction (encoder, prior, decoder)",
         report.sg_gflop_per_prediction
     );
+    if let Some(v) = report.vg_gflop_per_prediction {
+        println!("View Generator: {v:.3} GFLOP per prediction (36 views: encoder, prior, decoder)");
+    }
     let mut t = Table::labelled(&[
         "model",
         "batch",

@@ -1,12 +1,15 @@
-//! `vln-bench worldmodel diversity`: best-of-k mIOU of prior samples at step 1.
+//! `vln-bench worldmodel diversity`: best-of-k of prior samples at step 1 (mIOU of the
+//! structure, or caption-word F1 of the language layer).
 
 use std::path::PathBuf;
 
 use anyhow::Result;
-use harness::world_eval::diversity::{markdown, measure};
-use harness::world_eval::{load_stage, World};
+use harness::world_eval::diversity::{markdown, measure, measure_language};
+use harness::world_eval::{load_stage, load_view_stage, World, DEFAULT_VIEW_CHECKPOINT};
 use r2r::Split;
-use worldmodel::Stage;
+use worldmodel::{Pathdreamer, Stage};
+
+use super::eval::Layer;
 
 use crate::commands::args::{at_least_one, count_in, Globals, Json, SgCheckpoint, MAX_SAMPLES};
 
@@ -29,8 +32,15 @@ pub struct DiversityArgs {
     /// Seed of the prior samples
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// The layer: the Structure Generator's samples (mIOU) or the View Generator's over
+    /// the Structure Generator's prior mean (caption-word F1)
+    #[arg(long, value_enum, default_value = "structure")]
+    layer: Layer,
     #[command(flatten)]
     checkpoint: SgCheckpoint,
+    /// The View Generator checkpoint (for --layer language)
+    #[arg(long, default_value = DEFAULT_VIEW_CHECKPOINT)]
+    view_checkpoint: PathBuf,
     #[command(flatten)]
     json: Json,
 }
@@ -39,15 +49,36 @@ pub fn run(g: &Globals, args: DiversityArgs) -> Result<()> {
     let sg = load_stage(&args.checkpoint.checkpoint, Stage::Recurrent)?;
     let world = World::load(&g.data()?)?;
     let (seqs, label) = world.sequences(Some(args.split), args.paths.as_deref())?;
-    let d = measure(
-        &world,
-        &sg,
-        &seqs,
-        &label,
-        args.context,
-        &args.samples,
-        args.seed,
-    )?;
+    let d = if args.layer == Layer::Language {
+        let size = sg.size();
+        let model = Pathdreamer {
+            structure: sg,
+            views: Some(load_view_stage(
+                &args.view_checkpoint,
+                Stage::Recurrent,
+                size,
+            )?),
+        };
+        measure_language(
+            &world,
+            &model,
+            &seqs,
+            &label,
+            args.context,
+            &args.samples,
+            args.seed,
+        )?
+    } else {
+        measure(
+            &world,
+            &sg,
+            &seqs,
+            &label,
+            args.context,
+            &args.samples,
+            args.seed,
+        )?
+    };
     if args.json.json {
         println!("{}", serde_json::to_string_pretty(&d)?);
     } else {

@@ -1,14 +1,30 @@
-//! `vln-bench worldmodel eval`: mIOU per step along R2R paths (or any R2R-format file), for
-//! one model and several context lengths.
+//! `vln-bench worldmodel eval`: a world model's predictions along R2R paths (or any
+//! R2R-format file), per step, for one model and several context lengths — the structure
+//! layer's mIOU (the paper's Table 1) or the language layer's caption-word F1 and view
+//! retrieval R@1.
+
+use std::path::PathBuf;
 
 use anyhow::Result;
 use harness::timing::Timer;
+use harness::world_eval::language::{
+    evaluate_language_rows, language_per_step_table, language_table,
+};
 use harness::world_eval::{
     checkpoint_path, evaluate_rows, markdown_table, parse_contexts, per_step_table, ModelChoice,
-    Rows, World,
+    Rows, World, DEFAULT_VIEW_CHECKPOINT,
 };
 
 use crate::commands::args::{Globals, Json, Sequences, SgCheckpoint};
+
+/// Which layer of the predictions is scored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Layer {
+    /// Semantics: mIOU per step (void excluded, and included)
+    Structure,
+    /// Captions: caption-word F1 and view retrieval R@1 per step
+    Language,
+}
 
 /// Arguments of `vln-bench worldmodel eval`.
 #[derive(Debug, clap::Args)]
@@ -19,11 +35,17 @@ pub struct EvalArgs {
     /// The world model
     #[arg(long, value_enum)]
     model: ModelChoice,
+    /// The layer to score
+    #[arg(long, value_enum, default_value = "structure")]
+    layer: Layer,
     /// Ground-truth viewpoints given as context before predicting
     #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
     context: Vec<usize>,
     #[command(flatten)]
     checkpoint: SgCheckpoint,
+    /// The View Generator checkpoint (for pathdreamer and pathdreamer-tf)
+    #[arg(long, default_value = DEFAULT_VIEW_CHECKPOINT)]
+    view_checkpoint: PathBuf,
     #[command(flatten)]
     json: Json,
 }
@@ -31,11 +53,44 @@ pub struct EvalArgs {
 pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
     let mut timer = Timer::new(g.timing);
     let contexts = parse_contexts(&args.context)?;
-    let checkpoint = match args.model {
-        ModelChoice::Sg | ModelChoice::SgTf => checkpoint_path(&args.checkpoint.checkpoint)?,
-        _ => args.checkpoint.checkpoint.clone(),
+    let checkpoint = if args.model.needs_structure_gen() {
+        checkpoint_path(&args.checkpoint.checkpoint)?
+    } else {
+        args.checkpoint.checkpoint.clone()
     };
-    let model = args.model.load(&checkpoint)?;
+    if args.layer == Layer::Language {
+        let world = World::load(&g.data()?)?;
+        let (seqs, label) =
+            world.sequences(args.sequences.split, args.sequences.paths.as_deref())?;
+        timer.phase("load");
+        let rows = evaluate_language_rows(
+            &world,
+            args.model,
+            &checkpoint,
+            &args.view_checkpoint,
+            &seqs,
+            &contexts,
+        )?;
+        timer.phase("evaluate");
+        if args.json.json {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&serde_json::json!({ "rows": rows }))?
+            );
+        } else {
+            println!(
+                "world model language layer on {label} ({} paths; caption-word F1 and view retrieval R@1 over every view)",
+                seqs.len()
+            );
+            println!();
+            print!("{}", language_table(&rows));
+            println!();
+            print!("{}", language_per_step_table(&rows));
+        }
+        timer.total();
+        return Ok(());
+    }
+    let model = args.model.load_with(&checkpoint, &args.view_checkpoint)?;
     let world = World::load(&g.data()?)?;
     let (seqs, label) = world.sequences(args.sequences.split, args.sequences.paths.as_deref())?;
     timer.phase("load");

@@ -1,0 +1,106 @@
+//! The world model's language layer seen from the harness: the rows of `worldmodel eval
+//! --layer language` (caption-word F1 and view retrieval R@1 per step) and their tables.
+
+use std::path::Path;
+
+use anyhow::Result;
+use worldmodel::eval::Sequence;
+use worldmodel::language::eval::{evaluate_language, LanguageModel, MetricRow};
+
+use super::{ModelChoice, World};
+use crate::markdown::Table;
+use crate::progress::bar;
+
+/// Evaluates one model's language layer at each context length, with a progress bar:
+/// two rows (`caption_f1`, `view_r_at_1`) per context.
+pub fn evaluate_language_rows(
+    world: &World,
+    choice: ModelChoice,
+    structure: &Path,
+    views: &Path,
+    seqs: &[Sequence],
+    contexts: &[usize],
+) -> Result<Vec<MetricRow>> {
+    if matches!(choice, ModelChoice::Sg | ModelChoice::SgTf) {
+        anyhow::bail!(
+            "--model {} is the structure stage alone and predicts no language; use pathdreamer (both stages)",
+            if choice == ModelChoice::Sg { "sg" } else { "sg-tf" }
+        );
+    }
+    let loaded = match choice {
+        ModelChoice::Repeated => None,
+        other => Some(other.load_with(structure, views)?),
+    };
+    let model = match &loaded {
+        Some(m) => LanguageModel::World(&**m),
+        None => LanguageModel::Repeated,
+    };
+    let ew = world.eval_world();
+    let mut rows = Vec::new();
+    for &k in contexts {
+        let n = seqs.iter().filter(|s| s.nodes.len() > k).count();
+        let pb = bar(n, &format!("{} context {k}", choice.language_display()));
+        let e = evaluate_language(model, &ew, seqs, k, &|d| pb.inc(d as u64))?;
+        pb.finish_and_clear();
+        rows.extend(e.rows(choice.language_display()));
+    }
+    Ok(rows)
+}
+
+fn fraction(v: Option<f64>) -> String {
+    v.map_or("—".to_string(), |v| format!("{v:.3}"))
+}
+
+/// The Markdown table of language rows: per model and context, caption F1 and view R@1
+/// at 1 step and over 1–6 steps.
+pub fn language_table(rows: &[MetricRow]) -> String {
+    let mut t = Table::labelled(&[
+        "Model",
+        "Context",
+        "Caption F1, 1 step",
+        "Caption F1, 1–6 steps",
+        "View R@1, 1 step",
+        "View R@1, 1–6 steps",
+        "Sequences",
+    ]);
+    let mut keys: Vec<(&str, usize)> = Vec::new();
+    for r in rows {
+        if !keys.contains(&(r.model.as_str(), r.context)) {
+            keys.push((r.model.as_str(), r.context));
+        }
+    }
+    for (model, context) in keys {
+        let find = |metric: &str| {
+            rows.iter()
+                .find(|r| r.model == model && r.context == context && r.metric == metric)
+        };
+        let (f, v) = (find("caption_f1"), find("view_r_at_1"));
+        t.row(&[
+            model.to_string(),
+            context.to_string(),
+            fraction(f.and_then(|r| r.step1)),
+            fraction(f.and_then(|r| r.steps1to6)),
+            fraction(v.and_then(|r| r.step1)),
+            fraction(v.and_then(|r| r.steps1to6)),
+            f.or(v).map_or(0, |r| r.sequences).to_string(),
+        ]);
+    }
+    t.finish()
+}
+
+/// Each language row's per-step values as a Markdown table.
+pub fn language_per_step_table(rows: &[MetricRow]) -> String {
+    let steps = rows.iter().map(|r| r.per_step.len()).max().unwrap_or(0);
+    let mut t = Table::labelled(&super::step_header(&["Model", "Context", "Metric"], steps));
+    for r in rows {
+        let mut cells = vec![r.model.clone(), r.context.to_string(), r.metric.clone()];
+        cells.extend((0..steps).map(|k| {
+            r.per_step
+                .get(k)
+                .map(|p| format!("{} ({})", fraction(p.value), p.sequences))
+                .unwrap_or_default()
+        }));
+        t.row(&cells);
+    }
+    t.finish()
+}
