@@ -21,7 +21,6 @@ use worldmodel::{Stage, WorldModel};
 
 use super::worldmodel_language::{language_tables, Checkpoints};
 use crate::commands::args::{at_least_one, count_in, Globals, SgCheckpoint};
-use harness::world_eval::DEFAULT_VIEW_CHECKPOINT;
 
 /// The layers `reproduce worldmodel` writes tables of.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -38,17 +37,14 @@ pub enum Layer {
 pub struct WorldmodelArgs {
     #[command(flatten)]
     checkpoint: SgCheckpoint,
-    /// The View Generator checkpoint (both stages)
-    #[arg(long, default_value = DEFAULT_VIEW_CHECKPOINT)]
-    view_checkpoint: PathBuf,
-    /// The layers to write tables of
-    #[arg(
-        long,
-        value_enum,
-        value_delimiter = ',',
-        default_value = "structure,language"
-    )]
-    layers: Vec<Layer>,
+    /// The View Generator checkpoint (both stages) [default: view_gen.safetensors beside
+    /// --checkpoint]
+    #[arg(long)]
+    view_checkpoint: Option<PathBuf>,
+    /// The layers to write tables of [default: structure, and language when the View
+    /// Generator checkpoint exists]
+    #[arg(long, value_enum, value_delimiter = ',')]
+    layers: Option<Vec<Layer>>,
     /// Folder for the tables and plots
     #[arg(long, default_value = "results")]
     out_dir: PathBuf,
@@ -83,15 +79,30 @@ pub fn run(g: &Globals, args: WorldmodelArgs) -> Result<()> {
         }
     }
     let checkpoint = checkpoint_path(&args.checkpoint.checkpoint)?;
+    let views = args
+        .view_checkpoint
+        .clone()
+        .unwrap_or_else(|| checkpoint.with_file_name("view_gen.safetensors"));
+    let layers = match &args.layers {
+        Some(l) => l.clone(),
+        None if views.is_file() => vec![Layer::Structure, Layer::Language],
+        None => {
+            eprintln!(
+                "reproduce worldmodel: no View Generator at {}: the language tables are skipped",
+                views.display()
+            );
+            vec![Layer::Structure]
+        }
+    };
     let world = World::load(&g.data()?)?;
     let mut summary = Vec::new();
-    if args.layers.contains(&Layer::Structure) {
+    if layers.contains(&Layer::Structure) {
         summary.extend(structure_tables(&world, &checkpoint, &args)?);
     }
-    if args.layers.contains(&Layer::Language) {
+    if layers.contains(&Layer::Language) {
         let ck = Checkpoints {
             structure: &checkpoint,
-            views: &args.view_checkpoint,
+            views: &views,
         };
         summary.extend(language_tables(
             &world,
