@@ -65,12 +65,7 @@ pub fn run(g: &Globals, args: DreamArgs) -> Result<()> {
     }
     let sg = load_stage(&args.checkpoint.checkpoint, Stage::Recurrent)?;
     let views = optional_view_stage(&args.view_checkpoint, sg.size())?;
-    if views.is_none() {
-        eprintln!(
-            "dream: no View Generator at {}: the strips show the structure only",
-            args.view_checkpoint.display()
-        );
-    }
+    let structure_only = views.is_none();
     let model = Pathdreamer {
         structure: sg,
         views,
@@ -79,6 +74,13 @@ pub fn run(g: &Globals, args: DreamArgs) -> Result<()> {
     let index = world.gt().train_language_index();
     let categories = Categories::load(world.data())?;
     let (graph, nodes) = path_nodes(&world, &args.scan, &args.path)?;
+    // Said only once the input is known to be good: a bad input gets one line, the error.
+    if structure_only {
+        eprintln!(
+            "dream: no View Generator at {}: the strips show the structure only",
+            args.view_checkpoint.display()
+        );
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let pixels = world.gt().settings().size.pixels() as f64;
