@@ -313,3 +313,59 @@ fn nonsense_flags_are_one_line_errors() {
         );
     }
 }
+
+/// `reproduce vln` on a few episodes: all five sources at 1–3 plan steps, the re-projection
+/// ablation's difference computed from its own cells, and every cell's wall time.
+#[test]
+fn reproduce_vln_has_fifteen_cells_and_pathdreamer_minus_guidance() {
+    let data = real_data();
+    let models = models();
+    let tmp = tempfile::tempdir().unwrap();
+    let out_dir = tmp.path().join("tables");
+    // The journals go to runs/ under the working directory: a scratch one.
+    let out = bin()
+        .current_dir(tmp.path())
+        .args([
+            "--data-dir",
+            s(&data),
+            "reproduce",
+            "vln",
+            "--limit",
+            "3",
+            "--models",
+            &models,
+            "--out",
+            s(&out_dir),
+        ])
+        .output()
+        .unwrap();
+    assert_ok(&out);
+    let t: Value = serde_json::from_str(
+        &std::fs::read_to_string(out_dir.join("vln_val_unseen.json")).unwrap(),
+    )
+    .unwrap();
+    let cells = t["cells"].as_array().unwrap();
+    assert_eq!(cells.len(), 15);
+    let sr = |obs: &str, h: u64| -> f64 {
+        let c = cells
+            .iter()
+            .find(|c| c["obs"] == obs && c["plan_steps"] == h)
+            .unwrap_or_else(|| panic!("no {obs} h{h} cell"));
+        assert_eq!(c["episodes"], 3);
+        assert!(c["wall_seconds"].as_f64().unwrap() > 0.0);
+        c["success_rate"].as_f64().unwrap()
+    };
+    let learned = t["pathdreamer_minus_guidance"].as_array().unwrap();
+    assert_eq!(learned.len(), 3);
+    for (d, h) in learned.iter().zip(1u64..) {
+        assert_eq!(d["plan_steps"], h);
+        assert_eq!(d["minus"], "guidance");
+        let value = d["value"].as_f64().unwrap();
+        assert!((value - (sr("pathdreamer", h) - sr("guidance", h))).abs() < 1e-12);
+        let ci = d["ci"].as_array().unwrap();
+        assert!(ci[0].as_f64().unwrap() <= ci[1].as_f64().unwrap());
+    }
+    let md = std::fs::read_to_string(out_dir.join("vln_val_unseen.md")).unwrap();
+    assert!(md.contains("Re-projection only"), "{md}");
+    assert!(md.contains("Pathdreamer minus re-projection only"), "{md}");
+}

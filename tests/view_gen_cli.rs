@@ -119,25 +119,27 @@ fn synthetic_with_models(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
 fn the_language_layer_on_the_synthetic_world() {
     let dir = tempfile::tempdir().unwrap();
     let (data, sg, vg) = synthetic_with_models(dir.path());
-    let eval = |model: &str, extra: &[&str]| {
+    // `worldmodel eval` of one layer and model, with the View Generator at `views`.
+    let eval_with = |layer: &str, model: &str, views: &Path, extra: &[&str]| {
         let mut args = vec![
             "--data-dir",
             s(&data),
             "worldmodel",
             "eval",
             "--layer",
-            "language",
+            layer,
             "--model",
             model,
             "--checkpoint",
             s(&sg),
             "--view-checkpoint",
-            s(&vg),
+            s(views),
             "--json",
         ];
         args.extend_from_slice(extra);
         run(&args)
     };
+    let eval = |model: &str, extra: &[&str]| eval_with("language", model, &vg, extra);
     for model in [
         "repeated",
         "guidance",
@@ -171,47 +173,26 @@ fn the_language_layer_on_the_synthetic_world() {
     let e = assert_one_line_error(&out);
     assert!(e.contains("predicts no language"), "{e}");
     let missing = dir.path().join("none.safetensors");
-    let out = run(&[
-        "--data-dir",
-        s(&data),
-        "worldmodel",
-        "eval",
-        "--layer",
-        "language",
-        "--model",
-        "pathdreamer",
-        "--split",
-        "val_unseen",
-        "--checkpoint",
-        s(&sg),
-        "--view-checkpoint",
-        s(&missing),
-    ]);
+    let val_unseen = ["--split", "val_unseen"];
+    let out = eval_with("language", "pathdreamer", &missing, &val_unseen);
     let e = assert_one_line_error(&out);
     assert!(
         e.contains("none.safetensors") && e.contains("train view-gen"),
         "{e}"
     );
+    // The structure layer reads no View Generator: Pathdreamer's structure rows are the
+    // Structure Generator's, with or without one.
+    let structure = |model: &str| {
+        let out = eval_with("structure", model, &missing, &val_unseen);
+        assert_ok(&out);
+        rows(&out)
+    };
+    assert_eq!(structure("pathdreamer"), structure("sg"));
     // A truncated View Generator is named too.
     let bytes = std::fs::read(&vg).unwrap();
     let cut = dir.path().join("cut.safetensors");
     std::fs::write(&cut, &bytes[..bytes.len() / 3]).unwrap();
-    let out = run(&[
-        "--data-dir",
-        s(&data),
-        "worldmodel",
-        "eval",
-        "--layer",
-        "language",
-        "--model",
-        "pathdreamer",
-        "--split",
-        "val_unseen",
-        "--checkpoint",
-        s(&sg),
-        "--view-checkpoint",
-        s(&cut),
-    ]);
+    let out = eval_with("language", "pathdreamer", &cut, &val_unseen);
     let e = assert_one_line_error(&out);
     assert!(e.contains("cut.safetensors"), "{e}");
 

@@ -11,11 +11,12 @@ use r2r::observation::store::{GroundTruth, ObsSettings};
 use r2r::{DataDir, Dataset, Episode, NavGraph};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use worldmodel::GuidanceOnly;
 
 use crate::agent_eval::{follower_walks, Decoding};
 use crate::models::Models;
 use crate::planner::sources::{
-    BlankSource, GroundTruthSource, ObservationSource, PathdreamerSource, RepeatedSource,
+    BlankSource, GroundTruthSource, ObservationSource, RepeatedSource, WorldModelSource,
 };
 use crate::planner::{plan_episode, PlanSettings, SourceKind};
 use crate::progress::episodes as progress;
@@ -30,7 +31,7 @@ pub const RUN_FORMAT_VERSION: u32 = 2;
 /// The default beam width of the follower's proposals: wide enough that look-ahead has
 /// alternatives to choose from (on the first 150 val_unseen instructions, 3 plan steps, the
 /// ground-truth–repeated gap grew from 2.5 SR points at width 5 to 8 at width 8), narrow
-/// enough that the 12 cells of `reproduce vln` fit in 90 minutes on two cores.
+/// enough that the cells of `reproduce vln` fit in about an hour on two cores.
 pub const DEFAULT_BEAM: usize = 8;
 
 /// R2R's usual move limit.
@@ -128,7 +129,7 @@ impl Experiment {
             shard,
             limit: None,
             observations: self.truth.settings(),
-            models: self.models.fingerprints(obs == SourceKind::Pathdreamer),
+            models: self.models.fingerprints(obs.needs_world_model()),
         }
     }
 
@@ -142,7 +143,7 @@ impl Experiment {
         label: &str,
     ) -> Result<Vec<EpisodeRecord>> {
         let journal = Journal::open(dir, config)?;
-        let source = self.source(config.obs)?;
+        let source = self.source(config.obs, &self.truth)?;
         let todo: Vec<&Episode<'_>> = episodes
             .iter()
             .filter(|e| !journal.is_done(&e.instr_id()))
@@ -267,14 +268,24 @@ impl Experiment {
         ])
     }
 
-    fn source(&self, kind: SourceKind) -> Result<Box<dyn ObservationSource + '_>> {
+    /// The observation source `kind` over `truth` (the experiment's own, or — for the
+    /// no-leak test — one with the unvisited viewpoints replaced).
+    pub fn source<'a>(
+        &'a self,
+        kind: SourceKind,
+        truth: &'a GroundTruth,
+    ) -> Result<Box<dyn ObservationSource + 'a>> {
         Ok(match kind {
-            SourceKind::Gt => Box::new(GroundTruthSource { truth: &self.truth }),
+            SourceKind::Gt => Box::new(GroundTruthSource { truth }),
             SourceKind::Repeated => Box::new(RepeatedSource),
-            SourceKind::Blank => Box::new(BlankSource::new(&self.truth)),
-            SourceKind::Pathdreamer => Box::new(PathdreamerSource {
+            SourceKind::Blank => Box::new(BlankSource::new(truth)),
+            SourceKind::Guidance => Box::new(WorldModelSource {
+                model: &GuidanceOnly,
+                truth,
+            }),
+            SourceKind::Pathdreamer => Box::new(WorldModelSource {
                 model: self.models.world_model()?,
-                truth: &self.truth,
+                truth,
             }),
         })
     }

@@ -5,7 +5,7 @@
 //! The planner and what it runs on:
 //! - [`planner`]: one episode's planning loop ([`planner::plan_episode`]) and the
 //!   observation sources of unvisited viewpoints — the [`planner::ObservationSource`] plug
-//!   point and its four implementations, with [`planner::sources::Visited`] the only door
+//!   point and its implementations, with [`planner::sources::Visited`] the only door
 //!   to real panoramas.
 //! - [`models`]: the shipped checkpoints a run loads (tokenizer, follower, compatibility
 //!   model, Structure Generator).

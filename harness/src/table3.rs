@@ -1,7 +1,8 @@
 //! The paper's Table 3 (look-ahead planning on R2R val_unseen) beside ours: the cells'
 //! metrics with paired-bootstrap intervals over R2R paths, the share of the Repeated →
-//! Ground-truth success-rate gap that Pathdreamer closes, and Ground truth minus Repeated
-//! (`reproduce vln`; the paper's numbers are in `PAPER` below).
+//! Ground-truth success-rate gap that Pathdreamer closes, Ground truth minus Repeated, and
+//! Pathdreamer minus its re-projection alone (`reproduce vln`; the paper's numbers are in
+//! `PAPER` below).
 
 use std::collections::BTreeMap;
 
@@ -97,12 +98,13 @@ pub struct Gap {
     pub undefined_resamples: usize,
 }
 
-/// A difference of SR between two sources at a horizon.
+/// A difference of SR between two sources at a horizon (the field of [`Table3`] that holds
+/// it names both).
 #[derive(Debug, Serialize)]
 pub struct Difference {
     /// Plan steps.
     pub plan_steps: usize,
-    /// The source subtracted from Ground truth.
+    /// The source subtracted.
     pub minus: String,
     /// The difference.
     pub value: f64,
@@ -123,6 +125,9 @@ pub struct Table3 {
     pub baselines: Vec<Cell>,
     /// Ground truth minus Repeated, per horizon.
     pub gt_minus_repeated: Vec<Difference>,
+    /// Pathdreamer minus re-projection only (`guidance`), per horizon: what the learned
+    /// generators add to the point cloud's geometry.
+    pub pathdreamer_minus_guidance: Vec<Difference>,
     /// The split.
     pub split: String,
     /// Bootstrap resamples.
@@ -211,6 +216,7 @@ pub fn table(runs: &[Run], baselines: usize, episodes: &[Episode<'_>], setting: 
     let sr = |i: usize| summarize(&runs[i].records).success_rate;
     let mut gaps = Vec::new();
     let mut diffs = Vec::new();
+    let mut learned = Vec::new();
     for h in 1..=3 {
         let (rep, pd, gt) = (
             index(SourceKind::Repeated, h),
@@ -225,19 +231,24 @@ pub fn table(runs: &[Run], baselines: usize, episodes: &[Episode<'_>], setting: 
             ci: interval95(&defined).unwrap_or([f64::NAN; 2]),
             undefined_resamples: shares.len() - defined.len(),
         });
-        let d: Vec<f64> = draws.iter().map(|x| x[gt] - x[rep]).collect();
-        diffs.push(Difference {
-            plan_steps: h,
-            minus: "repeated".into(),
-            value: sr(gt) - sr(rep),
-            ci: interval95(&d).unwrap_or([f64::NAN; 2]),
-        });
+        let difference = |a: usize, b: usize| {
+            let d: Vec<f64> = draws.iter().map(|x| x[a] - x[b]).collect();
+            Difference {
+                plan_steps: h,
+                minus: runs[b].name.clone(),
+                value: sr(a) - sr(b),
+                ci: interval95(&d).unwrap_or([f64::NAN; 2]),
+            }
+        };
+        diffs.push(difference(gt, rep));
+        learned.push(difference(pd, index(SourceKind::Guidance, h)));
     }
     Table3 {
         baselines: (0..baselines).map(cell).collect(),
         cells: (baselines..runs.len()).map(cell).collect(),
         gap_closed: gaps,
         gt_minus_repeated: diffs,
+        pathdreamer_minus_guidance: learned,
         wall_seconds: setting.wall_seconds,
         split: setting.split,
         resamples: RESAMPLES,

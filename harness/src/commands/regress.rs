@@ -85,9 +85,10 @@ pub fn run(g: &Globals, args: RegressArgs) -> Result<()> {
         );
     }
     println!(
-        "regress: {} cells x {} episodes match {}",
+        "regress: {} cells x {} episodes {} {}",
         cells().len(),
         episodes.len(),
+        if args.update { "written to" } else { "match" },
         args.dir.display()
     );
     Ok(())

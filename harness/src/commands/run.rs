@@ -61,7 +61,7 @@ pub fn run(g: &Globals, args: RunArgs) -> Result<()> {
         &data,
         &args.split.split,
         &args.models.models,
-        args.obs == SourceKind::Pathdreamer,
+        args.obs.needs_world_model(),
     )?;
     let plan = PlanSettings {
         plan_steps: usize::from(args.plan_steps),

@@ -9,9 +9,6 @@ use std::path::{Path, PathBuf};
 use r2r::observation::store::GroundTruth;
 use r2r::{DataDir, Node, Split};
 
-use super::sources::{
-    BlankSource, GroundTruthSource, ObservationSource, PathdreamerSource, RepeatedSource,
-};
 use super::{plan_episode, PlanSettings, SourceKind};
 use crate::experiment::Experiment;
 use crate::runs::record::EpisodeRecord;
@@ -24,22 +21,6 @@ fn data_dir() -> DataDir {
     DataDir::open(root).expect("the real data (set VLN_BENCH_DATA)")
 }
 
-fn source<'a>(
-    exp: &'a Experiment,
-    truth: &'a GroundTruth,
-    kind: SourceKind,
-) -> Box<dyn ObservationSource + 'a> {
-    match kind {
-        SourceKind::Gt => Box::new(GroundTruthSource { truth }),
-        SourceKind::Repeated => Box::new(RepeatedSource),
-        SourceKind::Blank => Box::new(BlankSource::new(truth)),
-        SourceKind::Pathdreamer => Box::new(PathdreamerSource {
-            model: exp.models.world_model().expect("the shipped world model"),
-            truth,
-        }),
-    }
-}
-
 fn plan(exp: &Experiment, truth: &GroundTruth, kind: SourceKind, index: usize) -> EpisodeRecord {
     let episode = exp.dataset.episodes().nth(index).expect("episode");
     let graph = &exp.graphs[&episode.path.scan];
@@ -50,7 +31,7 @@ fn plan(exp: &Experiment, truth: &GroundTruth, kind: SourceKind, index: usize) -
         max_moves: 15,
         follower_weight: 1.0,
     };
-    let src = source(exp, truth, kind);
+    let src = exp.source(kind, truth).expect("the source");
     plan_episode(
         &episode,
         graph,
@@ -82,13 +63,11 @@ fn replacing_unvisited_panoramas_changes_no_decision_except_under_ground_truth()
                 .iter()
                 .filter_map(|s| graph.node(&s.viewpoint))
                 .collect();
-            // Every unvisited viewpoint of the scan shows another viewpoint's real panorama.
+            // Every unvisited viewpoint of the scan shows another viewpoint's real panorama
+            // and captions.
             let count = graph.len() as Node;
-            let replaced = exp.truth.with_replaced(|s, n, _| {
-                if s != scan || visited.contains(&n) {
-                    return None;
-                }
-                exp.truth.pano(s, (n + 1) % count).cloned()
+            let replaced = exp.truth.with_replaced(|s, n| {
+                (s == scan && !visited.contains(&n)).then_some((n + 1) % count)
             });
             let after = plan(&exp, &replaced, kind, index);
             if kind == SourceKind::Gt {

@@ -16,7 +16,8 @@ use worldmodel::language::metrics::decode;
 use worldmodel::language::{dense, VIEW_BAGS};
 use worldmodel::{PointCloud, Prediction, WorldModel};
 
-/// The four observation sources of the paper's Table 3 (`--obs`).
+/// The observation sources (`--obs`): the paper's four of Table 3, and the re-projection
+/// ablation that separates what Pathdreamer's learned generators add to plain geometry.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum SourceKind {
@@ -25,6 +26,10 @@ pub enum SourceKind {
     /// The world model's prediction from the episode's real observations so far plus its own
     /// earlier predictions along the candidate.
     Pathdreamer,
+    /// The world model's re-projection alone, no learned generator: the structure and
+    /// language guidance of the real observations and of earlier guidance along the
+    /// candidate (unseen pixels void, unseen views blank).
+    Guidance,
     /// The last real panorama, repeated.
     Repeated,
     /// A blank panorama.
@@ -32,10 +37,11 @@ pub enum SourceKind {
 }
 
 impl SourceKind {
-    /// All four, in the order of the paper's table.
-    pub const ALL: [SourceKind; 4] = [
+    /// All five, in the order of the paper's table, the ablation before Pathdreamer.
+    pub const ALL: [SourceKind; 5] = [
         SourceKind::Repeated,
         SourceKind::Blank,
+        SourceKind::Guidance,
         SourceKind::Pathdreamer,
         SourceKind::Gt,
     ];
@@ -45,19 +51,26 @@ impl SourceKind {
         match self {
             SourceKind::Gt => "gt",
             SourceKind::Pathdreamer => "pathdreamer",
+            SourceKind::Guidance => "guidance",
             SourceKind::Repeated => "repeated",
             SourceKind::Blank => "blank",
         }
     }
 
-    /// The name in the paper's table.
+    /// The name in the paper's table (the ablation, not in the paper, says what it is).
     pub fn paper_name(self) -> &'static str {
         match self {
             SourceKind::Gt => "Ground truth",
             SourceKind::Pathdreamer => "Pathdreamer",
+            SourceKind::Guidance => "Re-projection only",
             SourceKind::Repeated => "Repeated pano",
             SourceKind::Blank => "Blank pano",
         }
+    }
+
+    /// Whether the source needs the shipped world model's checkpoints.
+    pub fn needs_world_model(self) -> bool {
+        self == SourceKind::Pathdreamer
     }
 }
 
@@ -241,17 +254,18 @@ impl ObservationSource for BlankSource {
     }
 }
 
-/// The world model's prediction from the real panoramas (and captions) of the visited
+/// A world model's prediction from the real panoramas (and captions) of the visited
 /// viewpoints and its own earlier predictions along the candidate: both stages when the
-/// model has a View Generator, the structure alone otherwise.
-pub struct PathdreamerSource<'a> {
+/// model has a language stage, the structure alone otherwise. With Pathdreamer this is the
+/// `pathdreamer` source, with [`worldmodel::GuidanceOnly`] the `guidance` one.
+pub struct WorldModelSource<'a> {
     /// The world model.
     pub model: &'a dyn WorldModel,
     /// The frustum tables of the panorama size, for the features of predictions.
     pub truth: &'a GroundTruth,
 }
 
-impl ObservationSource for PathdreamerSource<'_> {
+impl ObservationSource for WorldModelSource<'_> {
     fn imagine(
         &self,
         visited: &Visited<'_>,

@@ -4,7 +4,7 @@
 
 use anyhow::Result;
 use serde::Serialize;
-use worldmodel::eval::{best_of_k, Sequence};
+use worldmodel::eval::{best_of_k, BestOfK, Sequence};
 use worldmodel::language::eval::best_of_k_language;
 use worldmodel::{Pathdreamer, StructureGenerator};
 
@@ -42,33 +42,24 @@ pub fn measure_language(
     ks: &[usize],
     seed: u64,
 ) -> Result<Diversity> {
-    check(ks, context)?;
-    let n = seqs.iter().filter(|s| s.nodes.len() > context).count();
-    let pb = bar(n, "best-of-k");
-    let (best_of, prior_mean) =
-        best_of_k_language(model, &world.eval_world(), seqs, context, ks, seed, &|d| {
-            pb.inc(d as u64)
-        })?;
-    pb.finish_and_clear();
-    Ok(Diversity {
-        paths: label.to_string(),
+    let spec = Spec {
+        seqs,
+        label,
         context,
-        sequences: n,
         seed,
-        metric: "caption_f1".to_string(),
-        prior_mean,
-        best_of,
+        metric: "caption_f1",
+    };
+    spec.run(ks, |progress| {
+        best_of_k_language(
+            model,
+            &world.eval_world(),
+            seqs,
+            context,
+            ks,
+            seed,
+            progress,
+        )
     })
-}
-
-fn check(ks: &[usize], context: usize) -> Result<()> {
-    if ks.is_empty() || ks.contains(&0) {
-        anyhow::bail!("--samples needs positive values of k, e.g. 1,4,8");
-    }
-    if context == 0 {
-        anyhow::bail!("--context must be at least 1");
-    }
-    Ok(())
 }
 
 /// Measures best-of-k on `seqs`.
@@ -81,23 +72,60 @@ pub fn measure(
     ks: &[usize],
     seed: u64,
 ) -> Result<Diversity> {
-    check(ks, context)?;
-    let n = seqs.iter().filter(|s| s.nodes.len() > context).count();
-    let pb = bar(n, "best-of-k");
-    let (best_of, prior_mean) =
-        best_of_k(sg, &world.eval_world(), seqs, context, ks, seed, &|d| {
-            pb.inc(d as u64)
-        })?;
-    pb.finish_and_clear();
-    Ok(Diversity {
-        paths: label.to_string(),
+    let spec = Spec {
+        seqs,
+        label,
         context,
-        sequences: n,
         seed,
-        metric: "miou".to_string(),
-        prior_mean,
-        best_of,
+        metric: "miou",
+    };
+    spec.run(ks, |progress| {
+        best_of_k(sg, &world.eval_world(), seqs, context, ks, seed, progress)
     })
+}
+
+/// What both measurements share: the checks, the progress bar, the record.
+struct Spec<'a> {
+    seqs: &'a [Sequence],
+    label: &'a str,
+    context: usize,
+    seed: u64,
+    metric: &'static str,
+}
+
+impl Spec<'_> {
+    fn run<E>(
+        &self,
+        ks: &[usize],
+        evaluate: impl FnOnce(&(dyn Fn(usize) + Sync)) -> Result<BestOfK, E>,
+    ) -> Result<Diversity>
+    where
+        anyhow::Error: From<E>,
+    {
+        if ks.is_empty() || ks.contains(&0) {
+            anyhow::bail!("--samples needs positive values of k, e.g. 1,4,8");
+        }
+        if self.context == 0 {
+            anyhow::bail!("--context must be at least 1");
+        }
+        let n = self
+            .seqs
+            .iter()
+            .filter(|s| s.nodes.len() > self.context)
+            .count();
+        let pb = bar(n, "best-of-k");
+        let (best_of, prior_mean) = evaluate(&|d| pb.inc(d as u64))?;
+        pb.finish_and_clear();
+        Ok(Diversity {
+            paths: self.label.to_string(),
+            context: self.context,
+            sequences: n,
+            seed: self.seed,
+            metric: self.metric.to_string(),
+            prior_mean,
+            best_of,
+        })
+    }
 }
 
 /// The Markdown table of a measurement.

@@ -101,6 +101,15 @@ impl ModelChoice {
         }
     }
 
+    /// The model's structure stage: what it predicts of the structure layer (Pathdreamer's
+    /// is the recurrent Structure Generator, whichever View Generator stage follows it).
+    pub fn structure_stage(self) -> Self {
+        match self {
+            ModelChoice::Pathdreamer | ModelChoice::PathdreamerTf => ModelChoice::Sg,
+            other => other,
+        }
+    }
+
     /// Whether the model reads the Structure Generator's checkpoint.
     pub fn needs_structure_gen(self) -> bool {
         matches!(

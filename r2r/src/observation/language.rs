@@ -281,6 +281,26 @@ impl ScanWords {
         })
     }
 
+    /// The bags with viewpoint `n`'s replaced by viewpoint `source(n)`'s (where that is a
+    /// viewpoint of the scan), for tests that change what an agent must not see.
+    pub fn remapped(&self, source: impl Fn(usize) -> usize) -> Self {
+        let mut out = ScanWords {
+            ids: Vec::with_capacity(self.ids.len()),
+            starts: vec![0],
+        };
+        for n in 0..self.len() {
+            let from = Some(source(n)).filter(|&m| m < self.len()).unwrap_or(n);
+            if let Some(words) = self.viewpoint(from) {
+                for v in 0..NUM_VIEWS {
+                    out.ids.extend_from_slice(words.view(v));
+                    out.starts
+                        .push(u32::try_from(out.ids.len()).unwrap_or(u32::MAX));
+                }
+            }
+        }
+        out
+    }
+
     /// All ids and the bag starts, for the cache.
     pub(crate) fn parts(&self) -> (&[WordId], &[u32]) {
         (&self.ids, &self.starts)
@@ -426,6 +446,14 @@ mod tests {
         let (ids, starts) = words.parts();
         assert!(ScanWords::from_parts(ids.to_vec(), starts.to_vec()).is_some());
         assert!(ScanWords::from_parts(ids.to_vec(), starts[1..].to_vec()).is_none());
+        // Viewpoint 0 shows viewpoint 1's bags; 1 keeps its own; a source outside the scan
+        // leaves the viewpoint as it was.
+        let swapped = words.remapped(|n| if n == 0 { 1 } else { 5 });
+        let (a2, b2) = (swapped.viewpoint(0).unwrap(), swapped.viewpoint(1).unwrap());
+        assert_eq!(a2.view(7), [0, 1]);
+        assert!(a2.view(3).is_empty());
+        assert_eq!(b2.view(7), [0, 1]);
+        assert_eq!(swapped.len(), 2);
         let index = LanguageIndex::new(
             (0..NUM_VIEWS)
                 .map(|ix| (a.view(ix), caps[ix]))

@@ -183,26 +183,31 @@ impl GroundTruth {
         Ok((gt, Origin::Built(Some(file))))
     }
 
-    /// A copy with the panorama of every viewpoint where `replace` says so swapped (and its
-    /// features recomputed): for tests that change what an agent must not see.
-    pub fn with_replaced(
-        &self,
-        replace: impl Fn(&str, Node, &SemanticPano) -> Option<SemanticPano> + Sync,
-    ) -> Self {
+    /// A copy in which every viewpoint `n` for which `replace(scan, n)` names another
+    /// viewpoint of the scan shows that one's panorama (its features recomputed) and
+    /// captions: for tests that change what an agent must not see. The detections stay.
+    pub fn with_replaced(&self, replace: impl Fn(&str, Node) -> Option<Node> + Sync) -> Self {
         let scans = self
             .scans
             .iter()
             .map(|(scan, t)| {
-                let panos: Vec<SemanticPano> = t
-                    .panos
-                    .par_iter()
-                    .enumerate()
-                    .map(|(n, p)| replace(scan, n as Node, p).unwrap_or_else(|| p.clone()))
+                let source = |n: usize| -> usize {
+                    Node::try_from(n)
+                        .ok()
+                        .and_then(|node| replace(scan, node))
+                        .map(|m| m as usize)
+                        .filter(|&m| m < t.panos.len())
+                        .unwrap_or(n)
+                };
+                let panos: Vec<SemanticPano> = (0..t.panos.len())
+                    .into_par_iter()
+                    .filter_map(|n| t.panos.get(source(n)).cloned())
                     .collect();
                 let features = features_of(&panos, &self.frusta);
                 let truth = ScanTruth {
                     panos,
                     features,
+                    words: Arc::new(t.words.remapped(source)),
                     ..t.clone_layers()
                 };
                 (scan.clone(), truth)

@@ -10,7 +10,7 @@
 
 use r2r::observation::language::MAX_WORDS;
 
-use super::{views_by_distance, VIEW_BAGS};
+use super::{view_bag, views_by_distance, VIEW_BAGS};
 use crate::cloud::Guidance;
 
 /// The guidance's language layer; blank (all zero) where nothing reached a view.
@@ -27,15 +27,17 @@ pub fn guidance_only(g: &Guidance) -> Vec<f32> {
 pub fn nearest_view_fill(g: &Guidance) -> Vec<f32> {
     let mut out = guidance_only(g);
     let guided = |ix: usize| g.language_coverage.get(ix).is_some_and(|&c| c > 0.0);
-    let order = views_by_distance();
-    for (ix, others) in order.iter().enumerate() {
+    for (ix, others) in views_by_distance().iter().enumerate() {
         if guided(ix) {
             continue;
         }
         if let Some(&src) = others.iter().find(|&&o| guided(o)) {
-            let (a, b) = (src * MAX_WORDS, ix * MAX_WORDS);
-            let bag: Vec<f32> = g.language[a..a + MAX_WORDS].to_vec();
-            out[b..b + MAX_WORDS].copy_from_slice(&bag);
+            let bag = view_bag(&g.language, src);
+            if let Some(slot) = out.get_mut(ix * MAX_WORDS..(ix + 1) * MAX_WORDS) {
+                if bag.len() == slot.len() {
+                    slot.copy_from_slice(bag);
+                }
+            }
         }
     }
     out

@@ -9,13 +9,13 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 use r2r::geometry::NUM_VIEWS;
-use r2r::observation::language::{ViewWords, MAX_WORDS};
+use r2r::observation::language::{ViewWords, WordId};
 use r2r::Node;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::metrics::{decode, f1, ScanBags};
-use super::{dense, VIEW_BAGS};
+use super::{dense, view_bag, VIEW_BAGS};
 use crate::cloud::{Guidance, PointCloud};
 use crate::eval::{usable_sequences, EvalWorld, Sequence, MAX_REPORTED_STEP};
 use crate::{Prediction, WorldModel, WorldModelError};
@@ -163,16 +163,20 @@ pub(crate) fn words<'w>(
         .ok_or_else(|| WorldModelError::Invalid(format!("no captions for node {node} of {scan}")))
 }
 
+/// The views a prediction is scored on, those whose real caption has words: each view's
+/// predicted bag beside its real words.
+pub fn scored_views<'a>(
+    pred: &'a [f32],
+    truth: &'a ViewWords<'a>,
+) -> impl Iterator<Item = (&'a [f32], &'a [WordId])> + 'a {
+    (0..NUM_VIEWS)
+        .map(move |ix| (view_bag(pred, ix), truth.view(ix)))
+        .filter(|(_, real)| !real.is_empty())
+}
+
 /// Adds one predicted layer's scores against the real words to `sums`.
 pub fn score_layer(pred: &[f32], truth: &ViewWords<'_>, bags: &ScanBags, sums: &mut StepSums) {
-    for ix in 0..NUM_VIEWS {
-        let real = truth.view(ix);
-        if real.is_empty() {
-            continue;
-        }
-        let bag = pred
-            .get(ix * MAX_WORDS..(ix + 1) * MAX_WORDS)
-            .unwrap_or(&[]);
+    for (bag, real) in scored_views(pred, truth) {
         sums.views += 1;
         sums.f1 += f1(&decode(bag), real);
         sums.hits += u64::from(bags.hit(bag, real));
@@ -293,19 +297,9 @@ pub fn best_of_k_language(
     let mut best = vec![(0.0f64, 0u64); ks.len()];
     let mut mean = (0.0f64, 0u64);
     let chunk_f1 = |pred: &[f32], truth: &ViewWords<'_>| -> (f64, u64) {
-        let mut sum = (0.0, 0u64);
-        for ix in 0..NUM_VIEWS {
-            let real = truth.view(ix);
-            if real.is_empty() {
-                continue;
-            }
-            let bag = pred
-                .get(ix * MAX_WORDS..(ix + 1) * MAX_WORDS)
-                .unwrap_or(&[]);
-            sum.0 += f1(&decode(bag), real);
-            sum.1 += 1;
-        }
-        sum
+        scored_views(pred, truth).fold((0.0, 0u64), |(f, n), (bag, real)| {
+            (f + f1(&decode(bag), real), n + 1)
+        })
     };
     for chunk in usable.chunks(CHUNK) {
         let mut guidance = Vec::with_capacity(chunk.len());

@@ -43,18 +43,23 @@ pub fn view_bag(layer: &[f32], ix: usize) -> &[f32] {
 
 /// For each view, the other views from the nearest to the farthest (angle between the
 /// views' centres; ties to the lower index).
-pub fn views_by_distance() -> Vec<Vec<usize>> {
-    let dirs: Vec<_> = (0..NUM_VIEWS)
-        .map(|ix| geometry::direction(geometry::view_heading(ix), geometry::view_elevation(ix)))
-        .collect();
-    (0..NUM_VIEWS)
-        .map(|a| {
-            let mut others: Vec<usize> = (0..NUM_VIEWS).filter(|&b| b != a).collect();
-            // Larger dot product = smaller angle; the sort is stable, so ties keep index order.
-            others.sort_by(|&x, &y| dirs[a].dot(&dirs[y]).total_cmp(&dirs[a].dot(&dirs[x])));
-            others
-        })
-        .collect()
+/// Computed once: the planner asks for it at every imagined viewpoint.
+pub fn views_by_distance() -> &'static [Vec<usize>] {
+    static ORDER: std::sync::OnceLock<Vec<Vec<usize>>> = std::sync::OnceLock::new();
+    ORDER.get_or_init(|| {
+        let dirs: Vec<_> = (0..NUM_VIEWS)
+            .map(|ix| geometry::direction(geometry::view_heading(ix), geometry::view_elevation(ix)))
+            .collect();
+        (0..NUM_VIEWS)
+            .map(|a| {
+                let mut others: Vec<usize> = (0..NUM_VIEWS).filter(|&b| b != a).collect();
+                // Larger dot product = smaller angle; the sort is stable, so ties keep index
+                // order.
+                others.sort_by(|&x, &y| dirs[a].dot(&dirs[y]).total_cmp(&dirs[a].dot(&dirs[x])));
+                others
+            })
+            .collect()
+    })
 }
 
 #[cfg(test)]

@@ -28,7 +28,7 @@ pub use net::{Net, NetConfig, BASE_INPUT, CANDIDATES, INPUT, PAIR};
 use crate::checkpoint::{read_staged, setting, write_staged, Weights};
 use crate::cloud::Guidance;
 use crate::language::baselines::{guidance_only, nearest_view_fill};
-use crate::language::VIEW_BAGS;
+use crate::language::{view_bag, VIEW_BAGS};
 use crate::structure_gen::{normal_noise, Latent, Stage};
 use crate::WorldModelError;
 
@@ -63,6 +63,11 @@ pub fn encode_inputs(g: &Guidance, structure: &SoftPano, frusta: &Frusta) -> Vec
     }
     let feats = view_features(structure, frusta);
     let candidates = candidates(g);
+    let pointer = Candidates::new(&candidates);
+    let norms = |layer: &[f32]| -> Vec<f32> {
+        (0..NUM_VIEWS).map(|ix| norm(view_bag(layer, ix))).collect()
+    };
+    let (guided_norms, filled_norms) = (norms(&guided), norms(&filled));
     let mut out = vec![0.0f32; NUM_VIEWS * INPUT];
     for (ix, row) in out.chunks_exact_mut(INPUT).enumerate() {
         let bag = ix * MAX_WORDS..(ix + 1) * MAX_WORDS;
@@ -82,11 +87,14 @@ pub fn encode_inputs(g: &Guidance, structure: &SoftPano, frusta: &Frusta) -> Vec
             row[s..s + FEATURES_PER_VIEW].copy_from_slice(f);
         }
         row[s + FEATURES_PER_VIEW + ix / 12] = 1.0;
+        let target = [
+            (view_bag(&guided, ix), guided_norms[ix]),
+            (view_bag(&filled, ix), filled_norms[ix]),
+        ];
         pair_features(
             ix,
-            &guided,
-            &filled,
-            &candidates,
+            target,
+            &pointer,
             coverage[ix],
             g.repeated_distance,
             &mut row[BASE_INPUT..],
@@ -105,44 +113,78 @@ pub fn candidates(g: &Guidance) -> Vec<f32> {
     }
 }
 
-fn cosine(a: &[f32], b: &[f32]) -> f32 {
-    let dot: f32 = a.iter().zip(b).map(|(x, y)| x * y).sum();
-    let na: f32 = a.iter().map(|x| x * x).sum::<f32>().sqrt();
-    let nb: f32 = b.iter().map(|x| x * x).sum::<f32>().sqrt();
-    if na > 0.0 && nb > 0.0 {
-        dot / (na * nb)
-    } else {
-        0.0
+fn norm(a: &[f32]) -> f32 {
+    a.iter().map(|x| x * x).sum::<f32>().sqrt()
+}
+
+/// The pointer's candidate bags as their non-zero entries, in index order. Caption bags are
+/// sparse (a dozen words of 512), and a dot product over the non-zero entries of one side,
+/// summed in the same order, is the same number as the dense one to the last bit: every
+/// skipped term is an exact zero.
+struct Candidates {
+    entries: Vec<Vec<(usize, f32)>>,
+    norms: Vec<f32>,
+}
+
+impl Candidates {
+    fn new(bags: &[f32]) -> Self {
+        let entries: Vec<Vec<(usize, f32)>> = bags
+            .chunks_exact(MAX_WORDS)
+            .take(CANDIDATES)
+            .map(|bag| {
+                bag.iter()
+                    .enumerate()
+                    .filter(|(_, &x)| x != 0.0)
+                    .map(|(i, &x)| (i, x))
+                    .collect()
+            })
+            .collect();
+        let norms = entries
+            .iter()
+            .map(|e| e.iter().map(|(_, x)| x * x).sum::<f32>().sqrt())
+            .collect();
+        Candidates { entries, norms }
+    }
+
+    /// The cosine of `bag` (with its norm) and candidate `c`; 0 when either is all zero.
+    fn cosine(&self, (bag, bag_norm): (&[f32], f32), c: usize) -> f32 {
+        let (Some(entries), Some(&norm)) = (self.entries.get(c), self.norms.get(c)) else {
+            return 0.0;
+        };
+        let dot: f32 = entries
+            .iter()
+            .map(|&(i, x)| bag.get(i).map_or(0.0, |&y| y * x))
+            .sum();
+        if bag_norm > 0.0 && norm > 0.0 {
+            dot / (bag_norm * norm)
+        } else {
+            0.0
+        }
+    }
+
+    fn is_empty(&self, c: usize) -> bool {
+        self.entries.get(c).is_none_or(Vec::is_empty)
     }
 }
 
-/// The features of target view `v` against each candidate (`CANDIDATES × PAIR` into `out`).
+/// The features of target view `v` (its guided and its filled bag, each with its norm)
+/// against each candidate (`CANDIDATES × PAIR` into `out`).
 fn pair_features(
     v: usize,
-    guided: &[f32],
-    filled: &[f32],
-    candidates: &[f32],
+    [guided, filled]: [(&[f32], f32); 2],
+    candidates: &Candidates,
     coverage: f32,
     distance: f32,
     out: &mut [f32],
 ) {
-    let bag = |layer: &[f32], ix: usize| -> Vec<f32> {
-        layer
-            .get(ix * MAX_WORDS..(ix + 1) * MAX_WORDS)
-            .map(<[f32]>::to_vec)
-            .unwrap_or_default()
-    };
-    let (gv, nv) = (bag(guided, v), bag(filled, v));
     for (c, f) in out.chunks_exact_mut(PAIR).take(CANDIDATES).enumerate() {
-        let cand = bag(candidates, c);
-        let empty = cand.iter().all(|&x| x == 0.0);
-        f[0] = cosine(&gv, &cand);
-        f[1] = cosine(&nv, &cand);
+        f[0] = candidates.cosine(guided, c);
+        f[1] = candidates.cosine(filled, c);
         f[2 + (c % 12 + 12 - v % 12) % 12] = 1.0;
         f[14 + 3 * (v / 12) + c / 12] = 1.0;
         f[23] = coverage;
         f[24] = distance / DISTANCE_SCALE;
-        f[net::PAIR_EMPTY] = f32::from(u8::from(empty));
+        f[net::PAIR_EMPTY] = f32::from(u8::from(candidates.is_empty(c)));
     }
 }
 

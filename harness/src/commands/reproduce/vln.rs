@@ -16,7 +16,7 @@ use harness::markdown::{Align, Table};
 use harness::planner::SourceKind;
 use harness::report::pct;
 use harness::runs::shard::Shard;
-use harness::table3::{paper, table, Cell, Run, Setting, Table3};
+use harness::table3::{paper, table, Cell, Difference, Run, Setting, Table3};
 use r2r::episode_file::SplitSource;
 use r2r::Split;
 
@@ -286,16 +286,43 @@ fn markdown(split: Split, t: &Table3) -> String {
     }
     md.push_str(&gaps.finish());
     md.push_str("\n## Ground truth minus Repeated (SR points, paired 95% CI)\n\n");
-    let mut diffs = Table::new(&["Plan steps", "difference"], &[Align::Right, Align::Left]);
-    for d in &t.gt_minus_repeated {
-        diffs.row(&[
+    md.push_str(&differences(&t.gt_minus_repeated));
+    md.push_str(
+        "\n## Pathdreamer minus re-projection only (SR points, paired 95% CI)\n\n\
+         What the learned generators add to the point cloud's geometry: the `guidance` source \
+         feeds the agents the same re-projection of the real observations (and of its own \
+         earlier guidance along the candidate) that Pathdreamer starts from, with no Structure \
+         or View Generator (unseen pixels void, unseen views blank). Not in the paper.\n\n",
+    );
+    md.push_str(&differences(&t.pathdreamer_minus_guidance));
+    md.push_str("\n## Wall time per cell\n\n");
+    let mut walls = Table::new(
+        &["Observations", "Plan steps", "seconds"],
+        &[Align::Left, Align::Right, Align::Right],
+    );
+    for c in &t.cells {
+        if let Some(w) = c.wall_seconds {
+            walls.row(&[c.obs.clone(), c.plan_steps.to_string(), format!("{w:.0}")]);
+        }
+    }
+    md.push_str(&walls.finish());
+    md.push_str(&format!(
+        "\nWall time of the whole reproduction: {:.0} s (a cell resumed from its journal counts only what was left).\n",
+        t.wall_seconds
+    ));
+    md
+}
+
+/// A table of SR differences per horizon, each with its interval.
+fn differences(ds: &[Difference]) -> String {
+    let mut table = Table::new(&["Plan steps", "difference"], &[Align::Right, Align::Left]);
+    for d in ds {
+        table.row(&[
             d.plan_steps.to_string(),
             format!("{} ({}–{})", pct(d.value), pct(d.ci[0]), pct(d.ci[1])),
         ]);
     }
-    md.push_str(&diffs.finish());
-    md.push_str(&format!("\nWall time: {:.0} s.\n", t.wall_seconds));
-    md
+    table.finish()
 }
 
 /// SR against plan steps, one line per source with its intervals.

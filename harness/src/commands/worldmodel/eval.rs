@@ -90,7 +90,8 @@ pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
         timer.total();
         return Ok(());
     }
-    let model = args.model.load_with(&checkpoint, &args.view_checkpoint)?;
+    // The structure layer needs no View Generator, so none is read.
+    let model = args.model.structure_stage().load(&checkpoint)?;
     let world = World::load(&g.data()?)?;
     let (seqs, label) = world.sequences(args.sequences.split, args.sequences.paths.as_deref())?;
     timer.phase("load");
