@@ -178,8 +178,14 @@ fn share(r: f64, p: f64, t: f64) -> Option<f64> {
     (t - r > 0.0).then(|| (p - r) / (t - r))
 }
 
-/// The table of `runs` (the first `baselines` of them without look-ahead) over `episodes`.
-pub fn table(runs: &[Run], baselines: usize, episodes: &[Episode<'_>], setting: Setting) -> Table3 {
+/// The table of `runs` (the first `baselines` of them without look-ahead) over `episodes`;
+/// an error if a source of the gaps and differences has no run at some horizon.
+pub fn table(
+    runs: &[Run],
+    baselines: usize,
+    episodes: &[Episode<'_>],
+    setting: Setting,
+) -> anyhow::Result<Table3> {
     let (path_of, paths) = path_indices(episodes);
     let success: Vec<Vec<f64>> = runs
         .iter()
@@ -208,10 +214,10 @@ pub fn table(runs: &[Run], baselines: usize, episodes: &[Episode<'_>], setting: 
             wall_seconds: r.wall_seconds,
         }
     };
-    let index = |obs: SourceKind, h: usize| {
+    let index = |obs: SourceKind, h: usize| -> anyhow::Result<usize> {
         runs.iter()
             .position(|r| r.name == obs.name() && r.plan_steps == h)
-            .unwrap_or(0)
+            .ok_or_else(|| anyhow::anyhow!("Table 3 has no {} run at {h} plan steps", obs.name()))
     };
     let sr = |i: usize| summarize(&runs[i].records).success_rate;
     let mut gaps = Vec::new();
@@ -219,9 +225,9 @@ pub fn table(runs: &[Run], baselines: usize, episodes: &[Episode<'_>], setting: 
     let mut learned = Vec::new();
     for h in 1..=3 {
         let (rep, pd, gt) = (
-            index(SourceKind::Repeated, h),
-            index(SourceKind::Pathdreamer, h),
-            index(SourceKind::Gt, h),
+            index(SourceKind::Repeated, h)?,
+            index(SourceKind::Pathdreamer, h)?,
+            index(SourceKind::Gt, h)?,
         );
         let shares: Vec<Option<f64>> = draws.iter().map(|d| share(d[rep], d[pd], d[gt])).collect();
         let defined: Vec<f64> = shares.iter().flatten().copied().collect();
@@ -241,9 +247,9 @@ pub fn table(runs: &[Run], baselines: usize, episodes: &[Episode<'_>], setting: 
             }
         };
         diffs.push(difference(gt, rep));
-        learned.push(difference(pd, index(SourceKind::Guidance, h)));
+        learned.push(difference(pd, index(SourceKind::Guidance, h)?));
     }
-    Table3 {
+    Ok(Table3 {
         baselines: (0..baselines).map(cell).collect(),
         cells: (baselines..runs.len()).map(cell).collect(),
         gap_closed: gaps,
@@ -256,5 +262,5 @@ pub fn table(runs: &[Run], baselines: usize, episodes: &[Episode<'_>], setting: 
         max_moves: setting.max_moves,
         follower_weight: setting.follower_weight,
         models: setting.models,
-    }
+    })
 }

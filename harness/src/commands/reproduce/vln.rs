@@ -101,7 +101,7 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
         models: exp.models.fingerprints(true),
         wall_seconds: seconds(start),
     };
-    let t = table(&runs, baselines, &episodes, setting);
+    let t = table(&runs, baselines, &episodes, setting)?;
     write_tables(&args.out, split, &t)?;
     println!(
         "reproduce vln: {} cells on {} episodes in {:.1} s (wall)",
