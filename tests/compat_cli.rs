@@ -156,6 +156,54 @@ fn train_eval_distractors_and_bench_on_the_synthetic_world() {
     assert_eq!(together["model"], e.as_str());
     let line = assert_one_line_error(&run(&["compat", "ensemble", "--out", &e, &m]));
     assert!(line.contains("MEMBER"), "{line}");
+
+    // The word-match head of the ensemble, chosen on val_seen: its record names the weights
+    // and the members' numbers beside the chosen ones, and the result evaluates; a single
+    // model is refused.
+    let with_head = tmp.path().join("ens/with_head.safetensors");
+    let h = with_head.to_string_lossy().into_owned();
+    let fit = run(&[
+        "--data-dir",
+        &w,
+        "train",
+        "compat-match",
+        "--ensemble",
+        &e,
+        "--out",
+        &h,
+        "--tokenizer",
+        &t,
+    ]);
+    assert_ok(&fit);
+    assert!(
+        stdout(&fit).contains("word-match weights (route "),
+        "{}",
+        stdout(&fit)
+    );
+    let meta: Value =
+        serde_json::from_str(&std::fs::read_to_string(with_head.with_extension("json")).unwrap())
+            .unwrap();
+    let record = &meta["word_match"];
+    assert_eq!(record["weights"].as_array().unwrap().len(), 4, "{record}");
+    assert_eq!(record["trials"], 2401);
+    assert!(
+        record["val_seen"]["r_at_1"].as_f64().unwrap()
+            >= record["val_seen_members_alone"]["r_at_1"].as_f64().unwrap() - 1.0
+    );
+    assert_eq!(eval(&h, &[])["instructions"], 15);
+    let line = assert_one_line_error(&run(&[
+        "--data-dir",
+        &w,
+        "train",
+        "compat-match",
+        "--ensemble",
+        &m,
+        "--out",
+        &h,
+        "--tokenizer",
+        &t,
+    ]));
+    assert!(line.contains("single model"), "{line}");
     let line = assert_one_line_error(&run(&["compat", "ensemble", "--out", &m, &m, &m2]));
     assert!(line.contains("also a member"), "{line}");
 
@@ -302,5 +350,12 @@ fn shipped_checkpoint_meets_the_val_unseen_thresholds_and_observations_help() {
     assert!(
         num(&gt, "r_at_1") > num(&blank, "r_at_1"),
         "gt {gt} blank {blank}"
+    );
+    // The word-match head reads the captions: with them alone (structure blank) the model
+    // ranks better than with nothing.
+    let language = eval("language");
+    assert!(
+        num(&language, "r_at_1") > num(&blank, "r_at_1"),
+        "language {language} blank {blank}"
     );
 }

@@ -29,6 +29,7 @@ use crate::model::{
     checkpoint_format, no_extra_tensors, read_checkpoint, CheckpointMeta, CompatModel, ModelConfig,
     PaddedSteps, FORMAT,
 };
+use crate::word_match::{InstructionWords, WordMatch, NUM_FEATURES};
 use crate::{CompatError, Scorer, TextEmbedding, TrajectoryInput};
 
 /// The format tag of an ensemble's JSON file.
@@ -41,7 +42,16 @@ pub struct EnsembleMeta {
     pub format: String,
     /// The members, in the order of their `member<i>.` tensors.
     pub members: Vec<MemberMeta>,
+    /// How the [word-match head](crate::word_match) was chosen, when the weights hold one
+    /// (its tensors are `word_match.caption_words` and `word_match.weights`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub word_match: Option<serde_json::Value>,
 }
+
+/// The tensor of the word-match head's token → caption-word map.
+const WORD_MATCH_MAP: &str = "word_match.caption_words";
+/// The tensor of the word-match head's feature weights.
+const WORD_MATCH_WEIGHTS: &str = "word_match.weights";
 
 /// One member of an ensemble: the checkpoint it was packed from.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -64,6 +74,8 @@ pub struct Ensemble {
     config: ModelConfig,
     /// Each member's scale over the number of members.
     weights: Vec<f32>,
+    /// Added to the members' score when present.
+    word_match: Option<WordMatch>,
     id: u64,
 }
 
@@ -87,6 +99,7 @@ impl Ensemble {
             config: first.config().clone(),
             members,
             weights,
+            word_match: None,
             id: NEXT_ID.fetch_add(1, Ordering::Relaxed),
         })
     }
@@ -99,7 +112,8 @@ impl Ensemble {
             let (model, _) = CompatModel::load(weights)?;
             return Self::new(vec![model]);
         }
-        let (meta, tensors) = read_checkpoint::<EnsembleMeta>(weights, ENSEMBLE_FORMAT)?;
+        let (meta, mut tensors) = read_checkpoint::<EnsembleMeta>(weights, ENSEMBLE_FORMAT)?;
+        let word_match = take_word_match(&mut tensors, meta.word_match.is_some(), weights)?;
         if meta.members.is_empty() {
             return Err(CompatError::Checkpoint {
                 path: weights.with_extension("json").display().to_string(),
@@ -131,7 +145,57 @@ impl Ensemble {
             no_extra_tensors(&rest, weights)?;
             members.push(model);
         }
-        Self::new(members)
+        Ok(Self::new(members)?.with_word_match(word_match))
+    }
+
+    /// The same members with `head` (or none) added to their score. The ensemble gets a
+    /// new identity: embeddings of the old one are refused.
+    pub fn with_word_match(mut self, head: Option<WordMatch>) -> Self {
+        self.word_match = head;
+        self.id = NEXT_ID.fetch_add(1, Ordering::Relaxed);
+        self
+    }
+
+    /// The word-match head, if the checkpoint has one.
+    pub fn word_match(&self) -> Option<&WordMatch> {
+        self.word_match.as_ref()
+    }
+
+    /// Writes the ensemble checkpoint `source` again at `out` with `head` as its word-match
+    /// head (replacing any it had) and `record` (how the head was chosen) in its JSON. The
+    /// members' tensors are copied as they are.
+    pub fn save_with_word_match(
+        source: &Path,
+        head: &WordMatch,
+        record: serde_json::Value,
+        out: &Path,
+    ) -> Result<EnsembleMeta, CompatError> {
+        let (mut meta, mut tensors) = if checkpoint_format(source)? == FORMAT {
+            return Err(CompatError::Input(format!(
+                "{} is a single model: pack it with `vln-bench compat ensemble` first",
+                source.display()
+            )));
+        } else {
+            read_checkpoint::<EnsembleMeta>(source, ENSEMBLE_FORMAT)?
+        };
+        let dev = candle_core::Device::Cpu;
+        let map = head.caption_words().to_vec();
+        let n = map.len();
+        tensors.insert(WORD_MATCH_MAP.into(), Tensor::from_vec(map, n, &dev)?);
+        tensors.insert(
+            WORD_MATCH_WEIGHTS.into(),
+            Tensor::from_vec(head.weights().to_vec(), NUM_FEATURES, &dev)?,
+        );
+        // A null record would read back as no record at all.
+        meta.word_match = Some(if record.is_null() {
+            serde_json::json!({})
+        } else {
+            record
+        });
+        crate::model::write_checkpoint_files(out, &meta, |tmp| {
+            candle_core::safetensors::save(&tensors, tmp)
+        })?;
+        Ok(meta)
     }
 
     /// Packs the single checkpoints `members` into one ensemble checkpoint at `out` (and
@@ -174,6 +238,7 @@ impl Ensemble {
         let meta = EnsembleMeta {
             format: ENSEMBLE_FORMAT.into(),
             members: metas,
+            word_match: None,
         };
         crate::model::write_checkpoint_files(out, &meta, |tmp| {
             candle_core::safetensors::save(&tensors, tmp)
@@ -229,6 +294,48 @@ impl Ensemble {
     }
 }
 
+/// Takes the word-match head's tensors out of `tensors`: both or neither, and present
+/// exactly when the JSON records a head (`recorded`).
+fn take_word_match(
+    tensors: &mut HashMap<String, Tensor>,
+    recorded: bool,
+    file: &Path,
+) -> Result<Option<WordMatch>, CompatError> {
+    let bad = |msg: String| CompatError::Checkpoint {
+        path: file.display().to_string(),
+        msg,
+    };
+    match (
+        tensors.remove(WORD_MATCH_MAP),
+        tensors.remove(WORD_MATCH_WEIGHTS),
+    ) {
+        (None, None) if !recorded => Ok(None),
+        (Some(map), Some(w)) if recorded => {
+            let map = map
+                .to_vec1::<u32>()
+                .map_err(|e| bad(format!("tensor {WORD_MATCH_MAP}: {e}")))?;
+            let w = w
+                .to_vec1::<f32>()
+                .map_err(|e| bad(format!("tensor {WORD_MATCH_WEIGHTS}: {e}")))?;
+            let w: [f32; NUM_FEATURES] = w.try_into().map_err(|w: Vec<f32>| {
+                bad(format!(
+                    "tensor {WORD_MATCH_WEIGHTS} has {} numbers, expected {NUM_FEATURES}",
+                    w.len()
+                ))
+            })?;
+            WordMatch::new(map, w)
+                .map(Some)
+                .map_err(|e| bad(e.to_string()))
+        }
+        _ if recorded => Err(bad(format!(
+            "the JSON records a word-match head but the tensors {WORD_MATCH_MAP} and {WORD_MATCH_WEIGHTS} are not both there"
+        ))),
+        _ => Err(bad(
+            "word-match tensors without a word-match record in the JSON".into(),
+        )),
+    }
+}
+
 /// `member<i>.<rest>` as `(i, rest)`.
 fn member_of(name: &str) -> Option<(usize, &str)> {
     let (head, rest) = name.strip_prefix("member")?.split_once('.')?;
@@ -247,6 +354,23 @@ fn concat_rows(parts: Vec<Vec<Vec<f32>>>, rows: usize) -> Vec<Vec<f32>> {
         .collect()
 }
 
+impl Ensemble {
+    /// The score of a pair from the members' dot product: plus the word-match head's, if
+    /// there is one.
+    pub(crate) fn pair_score(
+        &self,
+        members: f32,
+        words: &InstructionWords,
+        graph: &NavGraph,
+        traj: &TrajectoryInput<'_>,
+    ) -> Result<f32, CompatError> {
+        Ok(match &self.word_match {
+            Some(h) => members + h.score(words, graph, traj)?,
+            None => members,
+        })
+    }
+}
+
 /// The dot product of an instruction's and a trajectory's ensemble embeddings.
 pub(crate) fn dot(text: &[f32], traj: &[f32]) -> f32 {
     text.iter().zip(traj).map(|(a, b)| a * b).sum()
@@ -259,8 +383,14 @@ impl Scorer for Ensemble {
             .into_iter()
             .next()
             .unwrap_or_default();
+        let words = self
+            .word_match
+            .as_ref()
+            .map(|h| h.instruction_words(tokens))
+            .unwrap_or_default();
         Ok(TextEmbedding {
             unit,
+            words,
             model_id: self.id,
         })
     }
@@ -281,11 +411,11 @@ impl Scorer for Ensemble {
             trajectories.iter().map(|t| (graph, *t)).collect();
         // The dot products are taken row by row, so that a trajectory's score cannot depend
         // on the shape of a batched product.
-        Ok(self
-            .embed_trajectories(&batch)?
+        self.embed_trajectories(&batch)?
             .iter()
-            .map(|row| dot(&text.unit, row))
-            .collect())
+            .zip(trajectories)
+            .map(|(row, traj)| self.pair_score(dot(&text.unit, row), &text.words, graph, traj))
+            .collect()
     }
 }
 
@@ -423,6 +553,75 @@ mod tests {
         let again = tmp.path().join("again.safetensors");
         Ensemble::pack(&[&files[0], &files[1]], &again).unwrap();
         assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&again).unwrap());
+    }
+
+    #[test]
+    fn a_word_match_head_adds_its_score_and_survives_saving() {
+        use crate::word_match::WordMatch;
+        use r2r::observation::language::MAX_WORDS;
+        use r2r::observation::v2::{LANGUAGE_OFFSET, V2_FEATURE_DIM};
+        let (_dir, g) = graph();
+        let tmp = tempfile::tempdir().unwrap();
+        let files = [member(tmp.path(), 1), member(tmp.path(), 2)];
+        let packed = tmp.path().join("ens.safetensors");
+        Ensemble::pack(&[&files[0], &files[1]], &packed).unwrap();
+        // Token 3 is caption word 5; the second path's last viewpoint shows it.
+        let mut map = vec![0u32; 10];
+        map[3] = 6;
+        let head = WordMatch::new(map, [0.0, 2.0, 0.0, 0.0]).unwrap();
+        let out = tmp.path().join("head.safetensors");
+        let record = serde_json::json!({"chosen_on": "test"});
+        Ensemble::save_with_word_match(&packed, &head, record, &out).unwrap();
+        let plain = Ensemble::load(&packed).unwrap();
+        let with = Ensemble::load(&out).unwrap();
+        assert_eq!(with.word_match(), Some(&head));
+        let nodes = [[0u32, 1], [0, 4]];
+        let mut shows = vec![0.0f32; V2_FEATURE_DIM];
+        shows[LANGUAGE_OFFSET + 7 * MAX_WORDS + 5] = 1.0;
+        let f: Vec<Features> = vec![vec![0.0f32; V2_FEATURE_DIM].into(), shows.into()];
+        let blank: Vec<Features> = vec![f[0].clone(), f[0].clone()];
+        let trajs = [
+            TrajectoryInput {
+                nodes: &nodes[0],
+                features: &blank,
+            },
+            TrajectoryInput {
+                nodes: &nodes[1],
+                features: &f,
+            },
+        ];
+        let tokens = [3u32, 4, 5];
+        let a = plain
+            .score(&plain.embed_instruction(&tokens).unwrap(), &g, &trajs)
+            .unwrap();
+        let b = with
+            .score(&with.embed_instruction(&tokens).unwrap(), &g, &trajs)
+            .unwrap();
+        assert_eq!(a[0], b[0], "nothing in view, nothing added");
+        assert!((b[1] - a[1] - 2.0).abs() < 1e-5, "{} vs {}", b[1], a[1]);
+        // Saving again replaces the head; a single model cannot take one.
+        let other = head.with_weights([1.0; 4]).unwrap();
+        Ensemble::save_with_word_match(&out, &other, serde_json::json!({}), &out).unwrap();
+        assert_eq!(Ensemble::load(&out).unwrap().word_match(), Some(&other));
+        let e = Ensemble::save_with_word_match(&files[0], &head, serde_json::json!({}), &out)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("single model"), "{e}");
+        // The JSON and the tensors must agree on whether there is a head.
+        let json = out.with_extension("json");
+        let mut meta: EnsembleMeta =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        meta.word_match = None;
+        std::fs::write(&json, serde_json::to_string(&meta).unwrap()).unwrap();
+        let e = Ensemble::load(&out).unwrap_err().to_string();
+        assert!(e.contains("word-match"), "{e}");
+        let json = packed.with_extension("json");
+        let mut meta: EnsembleMeta =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        meta.word_match = Some(serde_json::json!({}));
+        std::fs::write(&json, serde_json::to_string(&meta).unwrap()).unwrap();
+        let e = Ensemble::load(&packed).unwrap_err().to_string();
+        assert!(e.contains("word-match"), "{e}");
     }
 
     #[test]

@@ -10,6 +10,7 @@ use rayon::prelude::*;
 use crate::distractors::{DistractorSet, PathDistractors};
 use crate::ensemble::{dot, Ensemble};
 use crate::metrics::{InstructionScores, Summary};
+use crate::word_match::{combine, WordMatch, NUM_FEATURES};
 use crate::{CompatError, Features, TrajectoryInput};
 use agents::observations::Observations;
 
@@ -23,6 +24,39 @@ pub struct EpisodeScores {
     pub instr_id: String,
     /// Its scores.
     pub scores: InstructionScores,
+}
+
+/// One instruction's scores in parts: per trajectory (gold, minus one, minus two,
+/// overshoot, then the distractors) the members' score and the word-match features.
+#[derive(Debug, Clone)]
+pub struct ScoreParts {
+    /// `"<path_id>_<k>"`.
+    pub instr_id: String,
+    /// The members' score of each trajectory.
+    pub members: Vec<f32>,
+    /// The word-match features of each trajectory (empty without a head).
+    pub features: Vec<[f32; NUM_FEATURES]>,
+}
+
+impl ScoreParts {
+    /// The scores with the word-match `weights` (none: the members' alone), added as the
+    /// planner adds them.
+    pub fn scores(&self, weights: Option<&[f32; NUM_FEATURES]>) -> InstructionScores {
+        let at = |i: usize| {
+            let m = self.members.get(i).copied().unwrap_or(f32::NEG_INFINITY);
+            match (weights, self.features.get(i)) {
+                (Some(w), Some(f)) => m + combine(f, w),
+                _ => m,
+            }
+        };
+        InstructionScores {
+            gold: at(0),
+            minus_one: at(1),
+            minus_two: at(2),
+            overshoot: at(3),
+            distractors: (4..self.members.len()).map(at).collect(),
+        }
+    }
 }
 
 /// The evaluation's result.
@@ -48,16 +82,61 @@ fn trajectories_of(d: &PathDistractors) -> Vec<Vec<Node>> {
     out
 }
 
-/// Scores every instruction of `dataset` (the split of `set`).
+/// What an evaluation scores: a split's instructions, their distractors and the
+/// observations along every trajectory.
+#[derive(Clone, Copy)]
+pub struct EvalData<'a> {
+    /// Turns the instructions into tokens.
+    pub tokenizer: &'a InstructionTokenizer,
+    /// The split (the one of `set`).
+    pub dataset: &'a Dataset,
+    /// The graphs of its scans.
+    pub graphs: &'a BTreeMap<String, NavGraph>,
+    /// The observations along the trajectories.
+    pub obs: &'a Observations,
+    /// The distractors of every gold path.
+    pub set: &'a DistractorSet,
+}
+
+/// Scores every instruction of `data`, the word-match head included when the model has
+/// one.
 pub fn evaluate(
     model: &Ensemble,
-    tokenizer: &InstructionTokenizer,
-    dataset: &Dataset,
-    graphs: &BTreeMap<String, NavGraph>,
-    obs: &Observations,
-    set: &DistractorSet,
+    data: EvalData<'_>,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<Evaluation, CompatError> {
+    let head = model.word_match();
+    let parts = evaluate_parts(model, head, data, progress)?;
+    let weights = head.map(WordMatch::weights);
+    let episodes: Vec<EpisodeScores> = parts
+        .into_iter()
+        .map(|p| EpisodeScores {
+            scores: p.scores(weights.as_ref()),
+            instr_id: p.instr_id,
+        })
+        .collect();
+    let scores: Vec<InstructionScores> = episodes.iter().map(|e| e.scores.clone()).collect();
+    Ok(Evaluation {
+        summary: Summary::of(&scores),
+        episodes,
+    })
+}
+
+/// The members' scores of every instruction of `data` against its trajectories, and with
+/// `head` (whose weights are not used) the word-match features of each pair.
+pub fn evaluate_parts(
+    model: &Ensemble,
+    head: Option<&WordMatch>,
+    data: EvalData<'_>,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<Vec<ScoreParts>, CompatError> {
+    let EvalData {
+        tokenizer,
+        dataset,
+        graphs,
+        obs,
+        set,
+    } = data;
     if set.paths.len() != dataset.paths.len() {
         return Err(CompatError::Input(format!(
             "the distractor set has {} paths, the split {}",
@@ -84,7 +163,7 @@ pub fn evaluate(
     let max_tokens = model.max_tokens();
     let per_chunk = chunks
         .par_iter()
-        .map(|range| -> Result<Vec<EpisodeScores>, CompatError> {
+        .map(|range| -> Result<Vec<ScoreParts>, CompatError> {
             let paths = &set.paths[range.clone()];
             let trajs: Vec<Vec<Vec<Node>>> = paths.iter().map(trajectories_of).collect();
             let feats: Vec<Vec<Vec<Features>>> = paths
@@ -93,10 +172,12 @@ pub fn evaluate(
                 .map(|(d, ts)| ts.iter().map(|t| obs.along(&d.scan, t)).collect())
                 .collect();
             let mut batch: Vec<(&NavGraph, TrajectoryInput<'_>)> = Vec::new();
+            let mut graph_of = Vec::with_capacity(paths.len());
             for ((d, ts), fs) in paths.iter().zip(&trajs).zip(&feats) {
                 let g = graphs.get(&d.scan).ok_or_else(|| {
                     CompatError::Input(format!("no navigation graph for scan {}", d.scan))
                 })?;
+                graph_of.push(g);
                 for (t, f) in ts.iter().zip(fs) {
                     batch.push((
                         g,
@@ -137,29 +218,30 @@ pub fn evaluate(
             let out = ids
                 .into_iter()
                 .zip(&text)
-                .zip(&owner)
-                .map(|((instr_id, t), &k)| {
-                    let score = |i: usize| dot(t, &emb[offsets[k] + i]);
-                    EpisodeScores {
+                .zip(tokens.iter().zip(&owner))
+                .map(|((instr_id, t), (toks, &k))| {
+                    let n = trajs[k].len();
+                    let members = (0..n).map(|i| dot(t, &emb[offsets[k] + i])).collect();
+                    let features = match head {
+                        Some(h) => {
+                            let words = h.instruction_words(toks);
+                            batch[offsets[k]..offsets[k] + n]
+                                .iter()
+                                .map(|(_, traj)| WordMatch::features(&words, graph_of[k], traj))
+                                .collect::<Result<Vec<_>, _>>()?
+                        }
+                        None => Vec::new(),
+                    };
+                    Ok(ScoreParts {
                         instr_id,
-                        scores: InstructionScores {
-                            gold: score(0),
-                            minus_one: score(1),
-                            minus_two: score(2),
-                            overshoot: score(3),
-                            distractors: (4..trajs[k].len()).map(score).collect(),
-                        },
-                    }
+                        members,
+                        features,
+                    })
                 })
-                .collect();
+                .collect::<Result<Vec<_>, CompatError>>()?;
             progress(range.len());
             Ok(out)
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let episodes: Vec<EpisodeScores> = per_chunk.into_iter().flatten().collect();
-    let scores: Vec<InstructionScores> = episodes.iter().map(|e| e.scores.clone()).collect();
-    Ok(Evaluation {
-        summary: Summary::of(&scores),
-        episodes,
-    })
+    Ok(per_chunk.into_iter().flatten().collect())
 }

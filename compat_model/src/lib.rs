@@ -8,6 +8,7 @@
 //! - [`walks`]: random walks and the hard negatives of training.
 //! - [`distractors`]: the fixed-seed distractor sets of the evaluation, written and read back.
 //! - [`metrics`]: ranks, AUC and progress consistency from score lists.
+//! - [`word_match`]: the word-match head added to the dual encoder's score.
 //! - [`eval`]: the evaluation of a model on a split; [`train`]: contrastive training.
 
 pub mod distractors;
@@ -18,6 +19,7 @@ pub mod model;
 pub mod steps;
 pub mod train;
 pub mod walks;
+pub mod word_match;
 
 pub use ensemble::Ensemble;
 pub use model::{CompatModel, ModelConfig};
@@ -81,6 +83,8 @@ pub struct TextEmbedding {
     /// The members' unit-length embeddings, each times its weight, concatenated (see
     /// [`ensemble`]).
     pub(crate) unit: Vec<f32>,
+    /// The instruction's caption words, for the word-match head (empty without one).
+    pub(crate) words: word_match::InstructionWords,
     /// Which model made it, so that an embedding is not scored by another model.
     pub(crate) model_id: u64,
 }

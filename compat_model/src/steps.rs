@@ -79,6 +79,30 @@ fn directions(graph: &NavGraph, nodes: &[Node]) -> Vec<((f64, f64), (f64, f64))>
         .collect()
 }
 
+/// The direction of travel (heading, elevation) out of each node of a trajectory, as the
+/// trajectory encoder reads it; checks the nodes against the graph.
+pub(crate) fn travel_directions(
+    graph: &NavGraph,
+    nodes: &[Node],
+) -> Result<Vec<(f64, f64)>, CompatError> {
+    check_nodes(graph, nodes)?;
+    Ok(directions(graph, nodes)
+        .into_iter()
+        .map(|(out, _)| out)
+        .collect())
+}
+
+fn check_nodes(graph: &NavGraph, nodes: &[Node]) -> Result<(), CompatError> {
+    match nodes.iter().find(|&&v| v as usize >= graph.len()) {
+        Some(&bad) => Err(CompatError::Input(format!(
+            "node {bad} is not a viewpoint of scan {} ({} viewpoints)",
+            graph.scan(),
+            graph.len()
+        ))),
+        None => Ok(()),
+    }
+}
+
 /// Writes the `step_dim` numbers ([`STEP_DIM`] or [`STEP_DIM_V2`]) of every step of `traj`
 /// into `out` (`nodes.len() * step_dim` numbers). Checks the nodes against the graph and the
 /// feature sizes.
@@ -103,13 +127,7 @@ pub fn write_steps(
             traj.features.len()
         )));
     }
-    if let Some(&bad) = traj.nodes.iter().find(|&&v| v as usize >= graph.len()) {
-        return Err(CompatError::Input(format!(
-            "node {bad} is not a viewpoint of scan {} ({} viewpoints)",
-            graph.scan(),
-            graph.len()
-        )));
-    }
+    check_nodes(graph, traj.nodes)?;
     if out.len() != n * step_dim {
         return Err(CompatError::Input(format!(
             "step buffer of {} numbers for {n} steps",

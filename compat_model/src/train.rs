@@ -43,7 +43,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::distractors::DistractorSet;
 use crate::ensemble::Ensemble;
-use crate::eval::evaluate;
+use crate::eval::{evaluate, EvalData};
 use crate::metrics::Summary;
 use crate::model::{CompatModel, ModelConfig, PaddedSteps};
 use crate::walks::{overshoot, walk_unlike, wrong_ending};
@@ -288,11 +288,13 @@ pub fn train(
         let train_s = epoch_start.elapsed().as_secs_f64();
         let eval = evaluate(
             &Ensemble::new(vec![model.clone()])?,
-            data.tokenizer,
-            &val,
-            data.graphs,
-            data.obs,
-            &val_set,
+            EvalData {
+                tokenizer: data.tokenizer,
+                dataset: &val,
+                graphs: data.graphs,
+                obs: data.obs,
+                set: &val_set,
+            },
             &|_| {},
         )?;
         let score = eval.summary.selection_score();

@@ -9,11 +9,13 @@ use agents::observations::ObservationKind;
 use agents::tokenizer::InstructionTokenizer;
 use anyhow::{bail, Context, Result};
 use compat_model::distractors::{DistractorSet, DEFAULT_COUNT, DEFAULT_SEED};
-use compat_model::eval::evaluate;
+use compat_model::eval::{evaluate, evaluate_parts, EvalData};
+use compat_model::word_match::{WordMatch, NUM_FEATURES};
 use compat_model::{Ensemble, Features, Scorer, TrajectoryInput};
 use r2r::connectivity::load_graphs;
 use r2r::stats::quantile_of_sorted;
 use r2r::{DataDir, Dataset, NavGraph, Split};
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::agent_eval::fixed_observations;
@@ -97,9 +99,14 @@ pub fn eval(data: &DataDir, setup: EvalSetup<'_>, timer: &mut Timer) -> Result<E
     let obs = fixed_observations(data, setup.obs, graphs)?;
     timer.phase("observations");
     let pb = bar(set.paths.len(), "scoring paths");
-    let result = evaluate(&model, &tokenizer, dataset, graphs, &obs, &set, &|n| {
-        pb.inc(n as u64)
-    })?;
+    let eval_data = EvalData {
+        tokenizer: &tokenizer,
+        dataset,
+        graphs,
+        obs: &obs,
+        set: &set,
+    };
+    let result = evaluate(&model, eval_data, &|n| pb.inc(n as u64))?;
     pb.finish_and_clear();
     timer.phase("score");
     Ok(EvalReport {
@@ -195,5 +202,81 @@ pub fn bench(
         median_ms: at(0.5),
         p90_ms: at(0.9),
         min_ms: at(0.0),
+    })
+}
+
+/// The weights `train compat-match` tries for each word-match feature.
+pub const WORD_MATCH_GRID: [f32; 7] = [0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0];
+/// One setting of the word-match weights and its validation summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct WordMatchTrial {
+    /// The weights, in [`compat_model::word_match::FEATURE_NAMES`] order.
+    pub weights: [f32; NUM_FEATURES],
+    /// The metrics with them.
+    pub summary: compat_model::metrics::Summary,
+}
+
+/// What `train compat-match` found.
+#[derive(Debug, Clone, Serialize)]
+pub struct WordMatchFit {
+    /// The members alone (every weight 0).
+    pub without: WordMatchTrial,
+    /// The best setting by `auc + r_at_1 + progress_consistency`.
+    pub best: WordMatchTrial,
+    /// Settings evaluated.
+    pub trials: usize,
+}
+
+/// Chooses the word-match weights of `model` with `head`'s map on `data` (a split with its
+/// distractors and ground-truth observations): every combination of
+/// [`WORD_MATCH_GRID`], by the selection score of the members' epochs (`auc + r_at_1 +
+/// progress_consistency`). Of equal scores the first in the grid's order wins (the first
+/// feature's weight changing fastest, all zeros first), whatever the thread count.
+pub fn fit_word_match(
+    model: &Ensemble,
+    head: &WordMatch,
+    data: EvalData<'_>,
+) -> Result<WordMatchFit> {
+    let pb = bar(data.set.paths.len(), "scoring paths");
+    let parts = evaluate_parts(model, Some(head), data, &|n| pb.inc(n as u64))?;
+    pb.finish_and_clear();
+    let g = WORD_MATCH_GRID.len();
+    let settings: Vec<[f32; NUM_FEATURES]> = (0..g.pow(NUM_FEATURES as u32))
+        .map(|mut i| {
+            let mut w = [0.0; NUM_FEATURES];
+            for x in &mut w {
+                *x = WORD_MATCH_GRID[i % g];
+                i /= g;
+            }
+            w
+        })
+        .collect();
+    let pb = bar(settings.len(), "word-match weights");
+    let trials: Vec<WordMatchTrial> = settings
+        .par_iter()
+        .map(|&weights| {
+            let scores: Vec<_> = parts.iter().map(|p| p.scores(Some(&weights))).collect();
+            pb.inc(1);
+            WordMatchTrial {
+                weights,
+                summary: compat_model::metrics::Summary::of(&scores),
+            }
+        })
+        .collect();
+    pb.finish_and_clear();
+    let without = trials
+        .first()
+        .cloned()
+        .context("the word-match grid is empty")?;
+    let mut best = without.clone();
+    for t in &trials {
+        if t.summary.selection_score() > best.summary.selection_score() {
+            best = t.clone();
+        }
+    }
+    Ok(WordMatchFit {
+        without,
+        best,
+        trials: trials.len(),
     })
 }

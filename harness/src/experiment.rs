@@ -44,7 +44,9 @@ pub const MAX_MOVES: usize = 15;
 /// 1, 39.4 at 2.) The shipped ensemble's score is the mean of three such models' (scales
 /// 22.6, 23.6, 22.6), on the same scale, so the weight was kept, not chosen again. Without
 /// it a one-step look-ahead ranks single moves by the compatibility model alone and falls far
-/// below the greedy follower (18.0 vs 35.0 SR for gt at 1 step).
+/// below the greedy follower (18.0 vs 35.0 SR for gt at 1 step). Checked again, the same
+/// way, when the ensemble got its word-match head and the follower its 10-epoch training:
+/// mean SR 48.75 at weight 2, 48.92 at 4, 48.08 at 8.
 pub const DEFAULT_FOLLOWER_WEIGHT: f64 = 4.0;
 
 /// The planner's default search for a horizon of `plan_steps`.

@@ -2,6 +2,7 @@
 
 mod agent;
 mod compat;
+mod compat_match;
 mod structure_gen;
 mod tokenizer;
 mod view_gen;
@@ -16,11 +17,14 @@ pub enum TrainCommand {
     /// Train the word-level instruction tokenizer on the R2R train instructions
     Tokenizer(tokenizer::TokenizerArgs),
     /// Train the follower agent by imitation learning on R2R train (teacher, then student
-    /// forcing), keeping the checkpoint with the best val_unseen SPL
+    /// forcing), keeping the checkpoint with the best val_seen SPL
     Agent(agent::AgentArgs),
     /// Train the instruction-trajectory compatibility model (contrastive, hard negatives,
     /// truncated paths)
     Compat(compat::CompatArgs),
+    /// Choose the weights of the compatibility ensemble's word-match head (the share of the
+    /// instruction's caption words in view along a path) on val_seen
+    CompatMatch(compat_match::CompatMatchArgs),
     /// Train the world model's Structure Generator on random walks over the train scans
     /// (teacher forcing, then recurrent)
     StructureGen(structure_gen::StructureGenArgs),
@@ -34,6 +38,7 @@ pub fn run(g: &Globals, cmd: TrainCommand) -> Result<()> {
         TrainCommand::Tokenizer(args) => tokenizer::run(g, args),
         TrainCommand::Agent(args) => agent::run(g, args),
         TrainCommand::Compat(args) => compat::run(g, args),
+        TrainCommand::CompatMatch(args) => compat_match::run(g, args),
         TrainCommand::StructureGen(args) => structure_gen::run(g, args),
         TrainCommand::ViewGen(args) => view_gen::run(g, args),
     }
