@@ -186,9 +186,27 @@ fn train_eval_distractors_and_bench_on_the_synthetic_world() {
     let record = &meta["word_match"];
     assert_eq!(record["weights"].as_array().unwrap().len(), 4, "{record}");
     assert_eq!(record["trials"], 2401);
+    // The fit keeps all zeros (the members alone) unless a setting scores higher on the
+    // selection score, so the chosen one is never below them.
+    let selection = |v: &Value| {
+        ["auc", "r_at_1", "progress_consistency"]
+            .iter()
+            .map(|k| v[*k].as_f64().unwrap())
+            .sum::<f64>()
+    };
     assert!(
-        record["val_seen"]["r_at_1"].as_f64().unwrap()
-            >= record["val_seen_members_alone"]["r_at_1"].as_f64().unwrap() - 1.0
+        selection(&record["val_seen"]) >= selection(&record["val_seen_members_alone"]),
+        "{record}"
+    );
+    let zeros = record["weights"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|w| w == 0.0);
+    assert_eq!(
+        zeros,
+        record["val_seen"] == record["val_seen_members_alone"],
+        "all-zero weights exactly when nothing beat the members: {record}"
     );
     assert_eq!(eval(&h, &[])["instructions"], 15);
     let line = assert_one_line_error(&run(&[

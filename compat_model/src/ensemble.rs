@@ -170,14 +170,13 @@ impl Ensemble {
         record: serde_json::Value,
         out: &Path,
     ) -> Result<EnsembleMeta, CompatError> {
-        let (mut meta, mut tensors) = if checkpoint_format(source)? == FORMAT {
+        if checkpoint_format(source)? == FORMAT {
             return Err(CompatError::Input(format!(
                 "{} is a single model: pack it with `vln-bench compat ensemble` first",
                 source.display()
             )));
-        } else {
-            read_checkpoint::<EnsembleMeta>(source, ENSEMBLE_FORMAT)?
-        };
+        }
+        let (mut meta, mut tensors) = read_checkpoint::<EnsembleMeta>(source, ENSEMBLE_FORMAT)?;
         let dev = candle_core::Device::Cpu;
         let map = head.caption_words().to_vec();
         let n = map.len();

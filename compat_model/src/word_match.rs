@@ -168,7 +168,7 @@ impl WordMatch {
             out[0] += (0..=last).map(|t| travel(t, w)).fold(0.0f32, f32::max);
             out[1] += goal;
             out[2] += late * goal;
-            out[3] += (0..=last).map(|t| anywhere(t, w)).fold(0.0f32, f32::max);
+            out[3] += (0..last).map(|t| anywhere(t, w)).fold(goal, f32::max);
             late_norm += late;
         }
         let n = words.words.len() as f32;

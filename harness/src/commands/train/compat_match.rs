@@ -54,7 +54,6 @@ pub fn run(g: &Globals, args: CompatMatchArgs) -> Result<()> {
     let data = g.data()?;
     let run = TrainingRun::start(&data);
     let (model, tokenizer) = load_model(&args.ensemble, &args.tokenizer.tokenizer)?;
-    let model = model.with_word_match(None);
     let val = Dataset::load(&data, Split::ValSeen)?;
     let graphs = load_graphs(&data, &val.scans())?;
     let gt = GroundTruth::load_default(&data)?;
