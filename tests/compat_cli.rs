@@ -157,9 +157,9 @@ fn train_eval_distractors_and_bench_on_the_synthetic_world() {
     let line = assert_one_line_error(&run(&["compat", "ensemble", "--out", &e, &m]));
     assert!(line.contains("MEMBER"), "{line}");
 
-    // The word-match head of the ensemble, chosen on val_seen: its record names the weights
-    // and the members' numbers beside the chosen ones, and the result evaluates; a single
-    // model is refused.
+    // The word-match head of the ensemble, learned on train and scaled on val_seen: its
+    // record names the weights, the fit and the members' numbers beside the chosen ones,
+    // and the result evaluates; a single model is refused.
     let with_head = tmp.path().join("ens/with_head.safetensors");
     let h = with_head.to_string_lossy().into_owned();
     let fit = run(&[
@@ -184,9 +184,22 @@ fn train_eval_distractors_and_bench_on_the_synthetic_world() {
         serde_json::from_str(&std::fs::read_to_string(with_head.with_extension("json")).unwrap())
             .unwrap();
     let record = &meta["word_match"];
-    assert_eq!(record["weights"].as_array().unwrap().len(), 4, "{record}");
-    assert_eq!(record["trials"], 2401);
-    // The fit keeps all zeros (the members alone) unless a setting scores higher on the
+    let features = record["features"].as_array().unwrap().len();
+    assert_eq!(
+        record["weights"].as_array().unwrap().len(),
+        features,
+        "{record}"
+    );
+    assert!(
+        record["learned"]["instructions"].as_u64().unwrap() > 0,
+        "{record}"
+    );
+    assert!(
+        record["learned"]["loss_end"].as_f64().unwrap()
+            <= record["learned"]["loss_start"].as_f64().unwrap(),
+        "{record}"
+    );
+    // The fit keeps scale 0 (the members alone) unless a scale scores higher on the
     // selection score, so the chosen one is never below them.
     let selection = |v: &Value| {
         ["auc", "r_at_1", "progress_consistency"]
@@ -198,15 +211,10 @@ fn train_eval_distractors_and_bench_on_the_synthetic_world() {
         selection(&record["val_seen"]) >= selection(&record["val_seen_members_alone"]),
         "{record}"
     );
-    let zeros = record["weights"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .all(|w| w == 0.0);
     assert_eq!(
-        zeros,
+        record["scale"] == 0.0,
         record["val_seen"] == record["val_seen_members_alone"],
-        "all-zero weights exactly when nothing beat the members: {record}"
+        "scale 0 exactly when nothing beat the members: {record}"
     );
     assert_eq!(eval(&h, &[])["instructions"], 15);
     let line = assert_one_line_error(&run(&[

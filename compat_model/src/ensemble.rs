@@ -64,6 +64,12 @@ pub struct MemberMeta {
     pub checkpoint: CheckpointMeta,
 }
 
+/// Candidates one member embeds in one task of [`Scorer::score`]: three members on two
+/// threads take the time of two members, but the halves of 64 candidates (the planner's
+/// largest beam, `compat bench`) take that of one and a half. Up to 32 candidates (the
+/// planner's default beam of 8 among them) are one chunk, embedded as before the cut.
+const SCORE_CHUNK: usize = 32;
+
 static NEXT_ID: AtomicU64 = AtomicU64::new(1);
 
 /// Compatibility models scored as one.
@@ -269,7 +275,7 @@ impl Ensemble {
             .zip(&self.weights)
             .map(|(m, &w)| Ok((m.encode_instructions(batch)? * f64::from(w))?.to_vec2::<f32>()?))
             .collect::<Result<Vec<_>, CompatError>>()?;
-        Ok(concat_rows(parts, batch.len()))
+        Ok(concat_rows(&parts, batch.len()))
     }
 
     /// Trajectory embeddings: per trajectory the members' unit embeddings, concatenated.
@@ -278,18 +284,39 @@ impl Ensemble {
         &self,
         batch: &[(&NavGraph, TrajectoryInput<'_>)],
     ) -> Result<Vec<Vec<f32>>, CompatError> {
+        self.embed_in_chunks(batch, batch.len())
+    }
+
+    /// [`embed_trajectories`](Self::embed_trajectories) with the batch cut into chunks of at
+    /// most `chunk` trajectories, one task per member and chunk whatever the thread count
+    /// (so that the numbers do not depend on it). The cut changes the last bits of an
+    /// embedding (a product's kernel depends on its row count), so each caller keeps one.
+    fn embed_in_chunks(
+        &self,
+        batch: &[(&NavGraph, TrajectoryInput<'_>)],
+        chunk: usize,
+    ) -> Result<Vec<Vec<f32>>, CompatError> {
         if batch.is_empty() {
             return Ok(Vec::new());
         }
-        let steps = PaddedSteps::build(batch, self.config.step_dim)?;
-        // One task per member, whatever the thread count, so that the numbers do not
-        // depend on it.
-        let parts = self
-            .members
-            .par_iter()
-            .map(|m| Ok(m.encode_padded(&steps)?.to_vec2::<f32>()?))
+        let chunk = chunk.max(1);
+        let steps = batch
+            .chunks(chunk)
+            .map(|c| PaddedSteps::build(c, self.config.step_dim))
             .collect::<Result<Vec<_>, CompatError>>()?;
-        Ok(concat_rows(parts, batch.len()))
+        let tasks: Vec<(&CompatModel, &PaddedSteps)> = steps
+            .iter()
+            .flat_map(|c| self.members.iter().map(move |m| (m, c)))
+            .collect();
+        let parts = tasks
+            .par_iter()
+            .map(|(m, c)| Ok(m.encode_padded(c)?.to_vec2::<f32>()?))
+            .collect::<Result<Vec<_>, CompatError>>()?;
+        let mut rows = Vec::with_capacity(batch.len());
+        for (c, members) in batch.chunks(chunk).zip(parts.chunks(self.members.len())) {
+            rows.extend(concat_rows(members, c.len()));
+        }
+        Ok(rows)
     }
 }
 
@@ -342,7 +369,7 @@ fn member_of(name: &str) -> Option<(usize, &str)> {
 }
 
 /// Row `r` of the result is row `r` of every part, concatenated.
-fn concat_rows(parts: Vec<Vec<Vec<f32>>>, rows: usize) -> Vec<Vec<f32>> {
+fn concat_rows(parts: &[Vec<Vec<f32>>], rows: usize) -> Vec<Vec<f32>> {
     (0..rows)
         .map(|r| {
             parts
@@ -410,7 +437,7 @@ impl Scorer for Ensemble {
             trajectories.iter().map(|t| (graph, *t)).collect();
         // The dot products are taken row by row, so that a trajectory's score cannot depend
         // on the shape of a batched product.
-        self.embed_trajectories(&batch)?
+        self.embed_in_chunks(&batch, SCORE_CHUNK)?
             .iter()
             .zip(trajectories)
             .map(|(row, traj)| self.pair_score(dot(&text.unit, row), &text.words, graph, traj))
@@ -494,6 +521,22 @@ mod tests {
             assert!((again[inputs.len() - 1 - i] - together[i]).abs() < 1e-5);
             assert!((again[inputs.len() + i] - together[i]).abs() < 1e-5);
         }
+        // A batch of several chunks: the same scores, and a batch of one chunk the same
+        // numbers as embedding it whole (what evaluation does).
+        let long: Vec<TrajectoryInput<'_>> = (0..2 * SCORE_CHUNK + 3)
+            .map(|i| inputs[(i * 3 + i / 5) % inputs.len()])
+            .collect();
+        let in_chunks = ens.score(&text, &g, &long).unwrap();
+        for (k, t) in long.iter().enumerate() {
+            let i = inputs.iter().position(|x| x.nodes == t.nodes).unwrap();
+            assert!((in_chunks[k] - together[i]).abs() < 1e-5, "trajectory {k}");
+        }
+        let whole: Vec<(&NavGraph, TrajectoryInput<'_>)> =
+            inputs.iter().map(|t| (&g, *t)).collect();
+        let rows = ens.embed_trajectories(&whole).unwrap();
+        for (row, s) in rows.iter().zip(&together) {
+            assert_eq!(dot(&text.unit, row).to_bits(), s.to_bits());
+        }
         // A batch of instructions embeds each as it is embedded alone.
         let batch = ens
             .embed_instructions(&[&[3, 4, 5, 9, 2], &[1, 2]])
@@ -567,7 +610,9 @@ mod tests {
         // Token 3 is caption word 5; the second path's last viewpoint shows it.
         let mut map = vec![0u32; 10];
         map[3] = 6;
-        let head = WordMatch::new(map, [0.0, 2.0, 0.0, 0.0]).unwrap();
+        let mut goal = [0.0; NUM_FEATURES];
+        goal[1] = 2.0;
+        let head = WordMatch::new(map, goal).unwrap();
         let out = tmp.path().join("head.safetensors");
         let record = serde_json::json!({"chosen_on": "test"});
         Ensemble::save_with_word_match(&packed, &head, record, &out).unwrap();
@@ -599,7 +644,7 @@ mod tests {
         assert_eq!(a[0], b[0], "nothing in view, nothing added");
         assert!((b[1] - a[1] - 2.0).abs() < 1e-5, "{} vs {}", b[1], a[1]);
         // Saving again replaces the head; a single model cannot take one.
-        let other = head.with_weights([1.0; 4]).unwrap();
+        let other = head.with_weights([1.0; NUM_FEATURES]).unwrap();
         Ensemble::save_with_word_match(&out, &other, serde_json::json!({}), &out).unwrap();
         assert_eq!(Ensemble::load(&out).unwrap().word_match(), Some(&other));
         let e = Ensemble::save_with_word_match(&files[0], &head, serde_json::json!({}), &out)

@@ -98,6 +98,20 @@ pub struct EvalData<'a> {
     pub set: &'a DistractorSet,
 }
 
+impl EvalData<'_> {
+    /// One distractor entry per path of the split.
+    fn check(&self) -> Result<(), CompatError> {
+        if self.set.paths.len() == self.dataset.paths.len() {
+            return Ok(());
+        }
+        Err(CompatError::Input(format!(
+            "the distractor set has {} paths, the split {}",
+            self.set.paths.len(),
+            self.dataset.paths.len()
+        )))
+    }
+}
+
 /// Scores every instruction of `data`, the word-match head included when the model has
 /// one.
 pub fn evaluate(
@@ -130,6 +144,7 @@ pub fn evaluate_parts(
     data: EvalData<'_>,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<Vec<ScoreParts>, CompatError> {
+    data.check()?;
     let EvalData {
         tokenizer,
         dataset,
@@ -137,13 +152,6 @@ pub fn evaluate_parts(
         obs,
         set,
     } = data;
-    if set.paths.len() != dataset.paths.len() {
-        return Err(CompatError::Input(format!(
-            "the distractor set has {} paths, the split {}",
-            set.paths.len(),
-            dataset.paths.len()
-        )));
-    }
     // Chunks of consecutive paths, cut where the trajectories would pass the chunk size.
     let mut chunks: Vec<std::ops::Range<usize>> = Vec::new();
     let mut start = 0;
@@ -244,4 +252,61 @@ pub fn evaluate_parts(
         })
         .collect::<Result<Vec<_>, _>>()?;
     Ok(per_chunk.into_iter().flatten().collect())
+}
+
+/// The word-match features alone (no dual encoder) of every instruction of `data` against
+/// its trajectories, in the order of [`ScoreParts::features`]: what fitting the head's
+/// weights on the train split needs, where the members' scores would be those of their own
+/// training data.
+pub fn feature_parts(
+    head: &WordMatch,
+    data: EvalData<'_>,
+    max_tokens: usize,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<Vec<Vec<[f32; NUM_FEATURES]>>, CompatError> {
+    data.check()?;
+    let per_path = data
+        .set
+        .paths
+        .par_iter()
+        .zip(&data.dataset.paths)
+        .map(
+            |(d, r)| -> Result<Vec<Vec<[f32; NUM_FEATURES]>>, CompatError> {
+                let g = data.graphs.get(&d.scan).ok_or_else(|| {
+                    CompatError::Input(format!("no navigation graph for scan {}", d.scan))
+                })?;
+                let trajs = trajectories_of(d);
+                let feats: Vec<Vec<Features>> =
+                    trajs.iter().map(|t| data.obs.along(&d.scan, t)).collect();
+                let out = r
+                    .instructions
+                    .iter()
+                    .map(|text| {
+                        let tokens = data
+                            .tokenizer
+                            .encode(text, max_tokens)
+                            .map_err(|e| CompatError::Input(e.to_string()))?;
+                        let words = head.instruction_words(&tokens);
+                        trajs
+                            .iter()
+                            .zip(&feats)
+                            .map(|(t, f)| {
+                                WordMatch::features(
+                                    &words,
+                                    g,
+                                    &TrajectoryInput {
+                                        nodes: t,
+                                        features: f,
+                                    },
+                                )
+                            })
+                            .collect::<Result<Vec<_>, _>>()
+                    })
+                    .collect::<Result<Vec<_>, CompatError>>()?;
+                progress(1);
+                Ok(out)
+            },
+        )
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(per_path.into_iter().flatten().collect())
 }

@@ -20,6 +20,7 @@ pub mod steps;
 pub mod train;
 pub mod walks;
 pub mod word_match;
+pub mod word_match_fit;
 
 pub use ensemble::Ensemble;
 pub use model::{CompatModel, ModelConfig};

@@ -14,10 +14,18 @@
 //! | `goal` | in some caption of the last viewpoint (any of its 36 views) |
 //! | `goal_late` | the same, each word weighted by the square of its relative position in the instruction (instructions name the goal last) |
 //! | `seen` | in some caption of some viewpoint of the trajectory |
+//! | `aligned_<a><b>` | of the words in third `a` of the instruction (by relative position), those in the travel view at a step in third `b` of the path (instructions describe the route in order) |
+//! | `goal_<a>` | of the words in third `a` of the instruction, those in some caption of the last viewpoint |
+//! | `route_wide` | in the travel view or one of its two neighbours at the same elevation, at some step |
 //!
-//! The score adds `Σₖ wₖ · featureₖ`, a handful of weights chosen on val_seen
-//! (`vln-bench train compat-match`). With blank observations every feature is 0 and the
-//! score is the dual encoder's alone.
+//! and two the other way round, the share of what the travel views show that the
+//! instruction names: `precision` (over every step's travel view) and `goal_precision` (the
+//! last viewpoint's). A route through rooms the instruction never mentions scores low there.
+//!
+//! The score adds `Σₖ wₖ · featureₖ`: weights learned on the train split from the features
+//! alone, times one scale chosen on val_seen beside the dual encoder
+//! ([`crate::word_match_fit`], `vln-bench train compat-match`). With blank observations
+//! every feature is 0 and the score is the dual encoder's alone.
 
 use r2r::geometry::{nearest_view, NUM_VIEWS};
 use r2r::observation::language::MAX_WORDS;
@@ -28,9 +36,37 @@ use crate::steps::travel_directions;
 use crate::{CompatError, TrajectoryInput};
 
 /// Features per instruction–trajectory pair.
-pub const NUM_FEATURES: usize = 4;
+pub const NUM_FEATURES: usize = 19;
+/// Where the nine `aligned_<a><b>` features start.
+const ALIGNED: usize = 4;
+/// Where the three `goal_<a>` features start.
+const GOAL_BY_THIRD: usize = 13;
+/// `route_wide`.
+const WIDE: usize = 16;
+/// `precision` (then `goal_precision`).
+const PRECISION: usize = 17;
 /// The features' names, in order (as in the JSON record).
-pub const FEATURE_NAMES: [&str; NUM_FEATURES] = ["route", "goal", "goal_late", "seen"];
+pub const FEATURE_NAMES: [&str; NUM_FEATURES] = [
+    "route",
+    "goal",
+    "goal_late",
+    "seen",
+    "aligned_00",
+    "aligned_01",
+    "aligned_02",
+    "aligned_10",
+    "aligned_11",
+    "aligned_12",
+    "aligned_20",
+    "aligned_21",
+    "aligned_22",
+    "goal_0",
+    "goal_1",
+    "goal_2",
+    "route_wide",
+    "precision",
+    "goal_precision",
+];
 
 /// One caption word of an instruction.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -152,30 +188,92 @@ impl WordMatch {
         }
         let dirs = travel_directions(graph, traj.nodes)?;
         let word_in = |bag: &[f32], w: usize| bag.get(w).map_or(0.0, |&x| x.clamp(0.0, 1.0));
+        let travel_view = |t: usize| {
+            let (h, e) = dirs.get(t).copied().unwrap_or((0.0, 0.0));
+            nearest_view(h, e)
+        };
+        let bag = |t: usize, v: usize| language_view(&traj.features[t], v);
         let anywhere = |t: usize, w: usize| {
             (0..NUM_VIEWS)
-                .map(|v| word_in(language_view(&traj.features[t], v), w))
+                .map(|v| word_in(bag(t, v), w))
                 .fold(0.0f32, f32::max)
         };
-        let travel = |t: usize, w: usize| {
-            let (h, e) = dirs.get(t).copied().unwrap_or((0.0, 0.0));
-            word_in(language_view(&traj.features[t], nearest_view(h, e)), w)
+        let views: Vec<usize> = (0..=last).map(travel_view).collect();
+        // The travel view and its neighbours at the same elevation.
+        let wide = |t: usize, w: usize| {
+            let v = views[t];
+            let (row, col) = (v / 12 * 12, v % 12);
+            [11, 0, 1]
+                .iter()
+                .map(|d| word_in(bag(t, row + (col + d) % 12), w))
+                .fold(0.0f32, f32::max)
         };
+        // A single viewpoint is all goal: the last third.
+        let third_of_step = |t: usize| (3 * t).checked_div(last).map_or(2, |x| x.min(2));
+        let third_of_word = |p: f32| ((p * 3.0).ceil() as usize).clamp(1, 3) - 1;
         let mut late_norm = 0.0;
+        let mut per_third = [0.0f32; 3];
         for &InstructionWord { word: w, position } in &words.words {
             let late = position * position;
             let goal = anywhere(last, w);
-            out[0] += (0..=last).map(|t| travel(t, w)).fold(0.0f32, f32::max);
+            let a = third_of_word(position);
+            per_third[a] += 1.0;
+            let mut route = 0.0f32;
+            let mut wide_route = 0.0f32;
+            let mut aligned = [0.0f32; 3];
+            for (t, &v) in views.iter().enumerate() {
+                let x = word_in(bag(t, v), w);
+                route = route.max(x);
+                let b = third_of_step(t);
+                aligned[b] = aligned[b].max(x);
+                wide_route = wide_route.max(wide(t, w));
+            }
+            out[0] += route;
             out[1] += goal;
             out[2] += late * goal;
             out[3] += (0..last).map(|t| anywhere(t, w)).fold(goal, f32::max);
+            for (b, x) in aligned.iter().enumerate() {
+                out[ALIGNED + 3 * a + b] += x;
+            }
+            out[GOAL_BY_THIRD + a] += goal;
+            out[WIDE] += wide_route;
             late_norm += late;
         }
         let n = words.words.len() as f32;
+        let share = |x: f32, d: f32| if d > 0.0 { x / d } else { 0.0 };
         for (k, x) in out.iter_mut().enumerate() {
-            let d = if k == 2 { late_norm } else { n };
-            *x = if d > 0.0 { *x / d } else { 0.0 };
+            let d = match k {
+                2 => late_norm,
+                k if (ALIGNED..ALIGNED + 9).contains(&k) => per_third[(k - ALIGNED) / 3],
+                k if (GOAL_BY_THIRD..GOAL_BY_THIRD + 3).contains(&k) => {
+                    per_third[k - GOAL_BY_THIRD]
+                }
+                _ => n,
+            };
+            *x = share(*x, d);
         }
+        // Precision: how much of what the travel views show the instruction names.
+        let mut named = 0.0f32;
+        let mut shown = 0.0f32;
+        for (t, &v) in views.iter().enumerate() {
+            let b = bag(t, v);
+            shown += b.iter().map(|x| x.clamp(0.0, 1.0)).sum::<f32>();
+            named += words
+                .words
+                .iter()
+                .map(|iw| word_in(b, iw.word))
+                .sum::<f32>();
+        }
+        out[PRECISION] = share(named, shown);
+        let b = bag(last, views[last]);
+        out[PRECISION + 1] = share(
+            words
+                .words
+                .iter()
+                .map(|iw| word_in(b, iw.word))
+                .sum::<f32>(),
+            b.iter().map(|x| x.clamp(0.0, 1.0)).sum::<f32>(),
+        );
         Ok(out)
     }
 }
@@ -197,7 +295,8 @@ mod tests {
         let data = r2r::DataDir::open(dir.path()).unwrap();
         let g = r2r::connectivity::load_graph(&data, "synthB").unwrap();
         // Tokens 1, 2, 3 are caption words 10, 20, 30; token 4 is none.
-        let weights = [1.0, 2.0, 0.0, 0.5];
+        let mut weights = [0.0; NUM_FEATURES];
+        weights[..4].copy_from_slice(&[1.0, 2.0, 0.0, 0.5]);
         let head = WordMatch::new(vec![0, 11, 21, 31, 0], weights).unwrap();
         let words = head.instruction_words(&[1, 4, 2, 3, 1]);
         // Word 10's last occurrence is the fifth token.
@@ -222,6 +321,26 @@ mod tests {
         let late = 0.36 / (1.0 + 0.36 + 0.64);
         assert!((f[2] - late).abs() < 1e-6, "goal_late {f:?}");
         assert!((f[3] - 2.0 * third).abs() < 1e-6, "seen {f:?}");
+        // Word 10 is in the last third of the instruction (with word 30) and in view at the
+        // first step, the first third of the path; word 20 (the middle third) is at the goal.
+        let mut expected = [0.0; 9];
+        expected[3 * 2] = 0.5;
+        assert_eq!(f[ALIGNED..ALIGNED + 9], expected, "aligned {f:?}");
+        assert_eq!(
+            f[GOAL_BY_THIRD..GOAL_BY_THIRD + 3],
+            [0.0, 1.0, 0.0],
+            "{f:?}"
+        );
+        assert!((f[WIDE] - third).abs() < 1e-6, "route_wide {f:?}");
+        assert_eq!(
+            f[PRECISION], 1.0,
+            "all the travel views show is named: {f:?}"
+        );
+        assert_eq!(
+            f[PRECISION + 1],
+            0.0,
+            "the goal's travel view shows nothing: {f:?}"
+        );
         let s = head.score(&words, &g, &traj).unwrap();
         assert!((s - (third + 2.0 * third + 0.5 * 2.0 * third)).abs() < 1e-6);
         // Blank observations and word-less instructions give 0.

@@ -9,8 +9,9 @@ use agents::observations::ObservationKind;
 use agents::tokenizer::InstructionTokenizer;
 use anyhow::{bail, Context, Result};
 use compat_model::distractors::{DistractorSet, DEFAULT_COUNT, DEFAULT_SEED};
-use compat_model::eval::{evaluate, evaluate_parts, EvalData};
+use compat_model::eval::{evaluate, evaluate_parts, feature_parts, EvalData};
 use compat_model::word_match::{WordMatch, NUM_FEATURES};
+use compat_model::word_match_fit::{self, FitResult, FitSettings};
 use compat_model::{Ensemble, Features, Scorer, TrajectoryInput};
 use r2r::connectivity::load_graphs;
 use r2r::stats::quantile_of_sorted;
@@ -205,11 +206,18 @@ pub fn bench(
     })
 }
 
-/// The weights `train compat-match` tries for each word-match feature.
-pub const WORD_MATCH_GRID: [f32; 7] = [0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0];
+/// The scales `train compat-match` tries for the head learned on the train split, beside
+/// the members' score.
+pub const WORD_MATCH_SCALES: [f32; 31] = [
+    0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.7, 1.8,
+    1.9, 2.0, 2.2, 2.4, 2.6, 2.8, 3.0, 3.5, 4.0, 5.0, 6.0, 8.0,
+];
+
 /// One setting of the word-match weights and its validation summary.
 #[derive(Debug, Clone, Serialize)]
 pub struct WordMatchTrial {
+    /// The scale of the learned weights.
+    pub scale: f32,
     /// The weights, in [`compat_model::word_match::FEATURE_NAMES`] order.
     pub weights: [f32; NUM_FEATURES],
     /// The metrics with them.
@@ -219,55 +227,54 @@ pub struct WordMatchTrial {
 /// What `train compat-match` found.
 #[derive(Debug, Clone, Serialize)]
 pub struct WordMatchFit {
-    /// The members alone (every weight 0).
+    /// The fit on the train split (the features alone).
+    pub learned: FitResult,
+    /// The members alone (scale 0).
     pub without: WordMatchTrial,
-    /// The best setting by `auc + r_at_1 + progress_consistency`.
+    /// The best scale by `auc + r_at_1 + progress_consistency` on the validation split.
     pub best: WordMatchTrial,
-    /// Settings evaluated.
-    pub trials: usize,
+    /// Every scale tried, in [`WORD_MATCH_SCALES`] order.
+    pub trials: Vec<WordMatchTrial>,
 }
 
-/// Chooses the word-match weights of `model` with `head`'s map on `data` (a split with its
-/// distractors and ground-truth observations): every combination of
-/// [`WORD_MATCH_GRID`], by the selection score of the members' epochs (`auc + r_at_1 +
-/// progress_consistency`). Of equal scores the first in the grid's order wins (the first
-/// feature's weight changing fastest, all zeros first), whatever the thread count.
+/// Learns the word-match weights of `head`'s map on `train` (the features alone, see
+/// [`compat_model::word_match_fit`]), then chooses their scale beside `model`'s members on
+/// `val` among [`WORD_MATCH_SCALES`] by the selection score of the members' epochs
+/// (`auc + r_at_1 + progress_consistency`; of equal scores the smaller scale). Both splits
+/// come with their distractors and ground-truth observations.
 pub fn fit_word_match(
     model: &Ensemble,
     head: &WordMatch,
-    data: EvalData<'_>,
+    train: EvalData<'_>,
+    val: EvalData<'_>,
+    settings: FitSettings,
 ) -> Result<WordMatchFit> {
-    let pb = bar(data.set.paths.len(), "scoring paths");
-    let parts = evaluate_parts(model, Some(head), data, &|n| pb.inc(n as u64))?;
+    let pb = bar(train.set.paths.len(), "train features");
+    let parts = feature_parts(head, train, model.max_tokens(), &|n| pb.inc(n as u64))?;
     pb.finish_and_clear();
-    let g = WORD_MATCH_GRID.len();
-    let settings: Vec<[f32; NUM_FEATURES]> = (0..g.pow(NUM_FEATURES as u32))
-        .map(|mut i| {
-            let mut w = [0.0; NUM_FEATURES];
-            for x in &mut w {
-                *x = WORD_MATCH_GRID[i % g];
-                i /= g;
-            }
-            w
-        })
-        .collect();
-    let pb = bar(settings.len(), "word-match weights");
-    let trials: Vec<WordMatchTrial> = settings
+    let pb = bar(settings.steps, "fitting");
+    let learned = word_match_fit::fit(&parts, settings, &|n| pb.inc(n as u64));
+    pb.finish_and_clear();
+    drop(parts);
+    let pb = bar(val.set.paths.len(), "scoring paths");
+    let parts = evaluate_parts(model, Some(head), val, &|n| pb.inc(n as u64))?;
+    pb.finish_and_clear();
+    let trials: Vec<WordMatchTrial> = WORD_MATCH_SCALES
         .par_iter()
-        .map(|&weights| {
+        .map(|&scale| {
+            let weights = learned.weights.map(|w| w * scale);
             let scores: Vec<_> = parts.iter().map(|p| p.scores(Some(&weights))).collect();
-            pb.inc(1);
             WordMatchTrial {
+                scale,
                 weights,
                 summary: compat_model::metrics::Summary::of(&scores),
             }
         })
         .collect();
-    pb.finish_and_clear();
     let without = trials
         .first()
         .cloned()
-        .context("the word-match grid is empty")?;
+        .context("the word-match scales are empty")?;
     let mut best = without.clone();
     for t in &trials {
         if t.summary.selection_score() > best.summary.selection_score() {
@@ -275,8 +282,9 @@ pub fn fit_word_match(
         }
     }
     Ok(WordMatchFit {
+        learned,
         without,
         best,
-        trials: trials.len(),
+        trials,
     })
 }

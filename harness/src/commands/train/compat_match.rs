@@ -1,6 +1,7 @@
 //! `vln-bench train compat-match`: the weights of the compatibility ensemble's word-match
-//! head (`compat_model::word_match`), chosen on val_seen from a fixed grid, written into a
-//! copy of the ensemble. val_unseen takes no part.
+//! head (`compat_model::word_match`), learned on the train split from the features alone,
+//! then scaled beside the members on val_seen, written into a copy of the ensemble.
+//! val_unseen takes no part.
 
 use std::path::PathBuf;
 
@@ -9,8 +10,9 @@ use anyhow::Result;
 use compat_model::distractors::{DistractorSet, DEFAULT_COUNT, DEFAULT_SEED};
 use compat_model::eval::EvalData;
 use compat_model::word_match::{WordMatch, FEATURE_NAMES, NUM_FEATURES};
+use compat_model::word_match_fit::FitSettings;
 use compat_model::Ensemble;
-use harness::compat_eval::{fit_word_match, load_model, DEFAULT_MODEL, WORD_MATCH_GRID};
+use harness::compat_eval::{fit_word_match, load_model, DEFAULT_MODEL, WORD_MATCH_SCALES};
 use harness::report::create_parent;
 use harness::training::{sha256_of, with_facts, TrainingRun};
 use r2r::connectivity::load_graphs;
@@ -37,7 +39,7 @@ fn weights_text(w: &[f32; NUM_FEATURES]) -> String {
     FEATURE_NAMES
         .iter()
         .zip(w)
-        .map(|(n, x)| format!("{n} {x}"))
+        .map(|(n, x)| format!("{n} {x:.3}"))
         .collect::<Vec<_>>()
         .join(", ")
 }
@@ -54,28 +56,43 @@ pub fn run(g: &Globals, args: CompatMatchArgs) -> Result<()> {
     let data = g.data()?;
     let run = TrainingRun::start(&data);
     let (model, tokenizer) = load_model(&args.ensemble, &args.tokenizer.tokenizer)?;
+    let train = Dataset::load(&data, Split::Train)?;
     let val = Dataset::load(&data, Split::ValSeen)?;
-    let graphs = load_graphs(&data, &val.scans())?;
+    let mut scans = train.scans();
+    scans.extend(val.scans());
+    scans.sort();
+    scans.dedup();
+    let graphs = load_graphs(&data, &scans)?;
     let gt = GroundTruth::load_default(&data)?;
     let obs = Observations::ground_truth(&gt, &graphs)?;
-    let set = DistractorSet::generate(&val, &graphs, DEFAULT_SEED, DEFAULT_COUNT)?;
+    let train_set = DistractorSet::generate(&train, &graphs, DEFAULT_SEED, DEFAULT_COUNT)?;
+    let val_set = DistractorSet::generate(&val, &graphs, DEFAULT_SEED, DEFAULT_COUNT)?;
     let head = WordMatch::new(tokenizer.caption_word_map(gt.vocab()), [0.0; NUM_FEATURES])?;
-    let eval_data = EvalData {
+    let data_of = |dataset, set| EvalData {
         tokenizer: &tokenizer,
-        dataset: &val,
+        dataset,
         graphs: &graphs,
         obs: &obs,
-        set: &set,
+        set,
     };
-    let fit = fit_word_match(&model, &head, eval_data)?;
+    let settings = FitSettings::default();
+    let fit = fit_word_match(
+        &model,
+        &head,
+        data_of(&train, &train_set),
+        data_of(&val, &val_set),
+        settings,
+    )?;
     let head = head.with_weights(fit.best.weights)?;
     let record = serde_json::json!({
-        "data": "val_seen (all of it, ground-truth observations, distractor seed 2021) for the choice of the weights; the members as trained",
+        "data": "the train split (ground-truth observations, distractor seed 2021) for the features' relative weights, the word-match features alone; val_seen (all of it, the same seed) for their scale beside the members; the members as trained",
         "features": FEATURE_NAMES,
         "weights": fit.best.weights,
-        "grid": WORD_MATCH_GRID,
-        "trials": fit.trials,
-        "selection": "every combination of the grid, by auc + r_at_1 + progress_consistency on val_seen; of equal scores the first in grid order",
+        "learned": fit.learned,
+        "fit": settings,
+        "scale": fit.best.scale,
+        "scales": WORD_MATCH_SCALES,
+        "selection": "the scale by auc + r_at_1 + progress_consistency on val_seen; of equal scores the smaller",
         "val_seen": fit.best.summary,
         "val_seen_members_alone": fit.without.summary,
         "ensemble": args.ensemble.display().to_string(),
@@ -89,10 +106,16 @@ pub fn run(g: &Globals, args: CompatMatchArgs) -> Result<()> {
         with_facts(record, run.facts()),
         &args.out,
     )?;
+    for t in &fit.trials {
+        eprintln!("scale {:>4}: {}", t.scale, summary_text(&t.summary));
+    }
     println!(
-        "word-match weights ({}) chosen among {} on val_seen: {} (members alone: {}); written to {} in {:.0} s",
+        "word-match weights ({}) learned on {} train instructions (loss {:.4} -> {:.4}), scale {} chosen on val_seen: {} (members alone: {}); written to {} in {:.0} s",
         weights_text(&fit.best.weights),
-        fit.trials,
+        fit.learned.instructions,
+        fit.learned.loss_start,
+        fit.learned.loss_end,
+        fit.best.scale,
         summary_text(&fit.best.summary),
         summary_text(&fit.without.summary),
         args.out.display(),

@@ -22,8 +22,8 @@ pub enum TrainCommand {
     /// Train the instruction-trajectory compatibility model (contrastive, hard negatives,
     /// truncated paths)
     Compat(compat::CompatArgs),
-    /// Choose the weights of the compatibility ensemble's word-match head (the share of the
-    /// instruction's caption words in view along a path) on val_seen
+    /// Fit the compatibility ensemble's word-match head (how much of the instruction's
+    /// caption words are in view along a path): weights learned on train, scaled on val_seen
     CompatMatch(compat_match::CompatMatchArgs),
     /// Train the world model's Structure Generator on random walks over the train scans
     /// (teacher forcing, then recurrent)
