@@ -14,6 +14,7 @@ mod commands;
 use clap::Parser as _;
 
 fn main() {
+    pin_thread_count();
     let cli = match commands::Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) if !e.use_stderr() => e.exit(), // --help, --version
@@ -25,6 +26,20 @@ fn main() {
     if let Err(e) = commands::run(cli) {
         eprintln!("error: {}", one_line(&e));
         std::process::exit(2);
+    }
+}
+
+/// Sets `RAYON_NUM_THREADS`, when unset, to the thread count rayon takes by default.
+///
+/// candle asks for its thread count on every matrix product, and without the variable that
+/// means opening and parsing `/proc/cpuinfo` each time: about 2,500 reads per planning
+/// episode, some 5% of a `run`. With it set, the answer comes from the environment. Rayon's
+/// pool is the same size either way, and no result depends on the thread count.
+fn pin_thread_count() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        // Before any other thread exists, so nothing reads the environment meanwhile.
+        std::env::set_var("RAYON_NUM_THREADS", threads.to_string());
     }
 }
 

@@ -7,7 +7,7 @@ use agents::Features;
 use anyhow::{anyhow, Result};
 use r2r::observation::features::view_features;
 use r2r::observation::language::MAX_WORDS;
-use r2r::observation::pano::SemanticPano;
+use r2r::observation::pano::{PanoSize, SemanticPano};
 use r2r::observation::store::GroundTruth;
 use r2r::observation::v2::{features_with_structure, Language, Observation};
 use r2r::{NavGraph, Node};
@@ -81,6 +81,9 @@ pub struct Visited<'a> {
     graph: &'a NavGraph,
     nodes: &'a [Node],
     truth: &'a GroundTruth,
+    /// The point cloud of the visited viewpoints, built by the first candidate that needs
+    /// it: a decision's candidates all start from the same one.
+    cloud: Mutex<Option<PointCloud>>,
 }
 
 impl<'a> Visited<'a> {
@@ -96,6 +99,7 @@ impl<'a> Visited<'a> {
             graph,
             nodes,
             truth,
+            cloud: Mutex::new(None),
         }
     }
 
@@ -149,6 +153,32 @@ impl<'a> Visited<'a> {
             .words(self.scan, node)
             .map(|w| dense(&w))
             .ok_or_else(|| anyhow!("no captions for {} in {}", self.graph.id(node), self.scan))
+    }
+}
+
+impl Visited<'_> {
+    /// The point cloud of the visited viewpoints' real panoramas and captions (each
+    /// viewpoint once, in the order first visited) at panorama size `size`. It is built once
+    /// per decision and cloned for each candidate (a clone shares its points).
+    pub fn cloud(&self, size: PanoSize) -> Result<PointCloud> {
+        let mut slot = self
+            .cloud
+            .lock()
+            .map_err(|_| anyhow!("the visited point cloud is poisoned"))?;
+        if let Some(cloud) = slot.as_ref().filter(|c| c.size() == size) {
+            return Ok(cloud.clone());
+        }
+        let mut cloud = PointCloud::new(size);
+        let mut seen = Vec::new();
+        for &n in self.nodes {
+            if !seen.contains(&n) {
+                let language: Arc<[f32]> = Arc::from(self.language(n)?);
+                cloud.add_observed_with(self.graph.position(n), self.pano(n)?, Some(language));
+                seen.push(n);
+            }
+        }
+        *slot = Some(cloud.clone());
+        Ok(cloud)
     }
 }
 
@@ -276,15 +306,7 @@ impl ObservationSource for WorldModelSource<'_> {
         let target = *imagined
             .last()
             .ok_or_else(|| anyhow!("nothing to imagine"))?;
-        let mut cloud = PointCloud::new(self.truth.settings().size);
-        let mut seen = Vec::new();
-        for &n in visited.nodes() {
-            if !seen.contains(&n) {
-                let language: Arc<[f32]> = Arc::from(visited.language(n)?);
-                cloud.add_observed_with(graph.position(n), visited.pano(n)?, Some(language));
-                seen.push(n);
-            }
-        }
+        let mut cloud = visited.cloud(self.truth.settings().size)?;
         for (k, &n) in imagined.iter().enumerate().take(imagined.len() - 1) {
             if let Some(p) = earlier(k + 1)?.prediction {
                 let language =
