@@ -19,20 +19,33 @@ use r2r::observation::language::WordId;
 pub fn decode(bag: &[f32]) -> Vec<WordId> {
     let total: f32 = bag.iter().filter(|p| p.is_finite() && **p > 0.0).sum();
     let k = total.round() as usize;
-    let mut ranked: Vec<(usize, f32)> = bag
-        .iter()
-        .copied()
-        .enumerate()
-        .filter(|(_, p)| p.is_finite() && *p > 0.0)
-        .collect();
-    ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    let mut ranked = candidates(bag);
+    // The order is total (ties go to the lower id), so the first `k` are the same set
+    // whichever way they are found; selecting them instead of sorting all 512 entries took
+    // a twentieth of a Pathdreamer planning run out of this function.
+    let order = |a: &(usize, f32), b: &(usize, f32)| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0));
+    if k == 0 {
+        return Vec::new();
+    }
+    if k < ranked.len() {
+        ranked.select_nth_unstable_by(k - 1, order);
+        ranked.truncate(k);
+    }
     let mut words: Vec<WordId> = ranked
         .into_iter()
-        .take(k)
         .filter_map(|(w, _)| WordId::try_from(w).ok())
         .collect();
     words.sort_unstable();
     words
+}
+
+/// The bag's words that may be decoded (finite and positive), with their probabilities.
+fn candidates(bag: &[f32]) -> Vec<(usize, f32)> {
+    bag.iter()
+        .copied()
+        .enumerate()
+        .filter(|(_, p)| p.is_finite() && *p > 0.0)
+        .collect()
 }
 
 /// F1 of two sorted sets of word ids (0 when either is empty).
@@ -124,6 +137,40 @@ mod tests {
         // Precision 1/2, recall 1/3.
         assert!((f1(&[1, 3], &[3, 4, 7]) - 0.4).abs() < 1e-12);
         assert_eq!(f1(&[], &[1]), 0.0);
+    }
+
+    #[test]
+    fn decoding_selects_what_a_full_sort_would() {
+        let by_sorting = |bag: &[f32]| -> Vec<WordId> {
+            let total: f32 = bag.iter().filter(|p| p.is_finite() && **p > 0.0).sum();
+            let mut ranked = candidates(bag);
+            ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+            let mut w: Vec<WordId> = ranked
+                .into_iter()
+                .take(total.round() as usize)
+                .map(|(w, _)| w as WordId)
+                .collect();
+            w.sort_unstable();
+            w
+        };
+        // Coarse values make ties common; some bags sum past their number of words.
+        let mut state = 7u64;
+        for _ in 0..300 {
+            let bag: Vec<f32> = (0..40)
+                .map(|_| {
+                    state = state
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    let r = (state >> 33) % 12;
+                    if r < 5 {
+                        0.0
+                    } else {
+                        (r - 4) as f32 * 0.125 * if r == 11 { 12.0 } else { 1.0 }
+                    }
+                })
+                .collect();
+            assert_eq!(decode(&bag), by_sorting(&bag), "{bag:?}");
+        }
     }
 
     #[test]

@@ -175,21 +175,54 @@ pub fn to_soft_panos(
         width: cfg.width,
     };
     let n = size.pixels();
-    let probs = candle_nn::ops::softmax(logits, 1)?
-        .permute((0, 2, 3, 1))?
-        .contiguous()?
-        .flatten_all()?
-        .to_vec1::<f32>()?;
+    let (classes, pixels) = (logits.dim(1)?, logits.dim(2)? * logits.dim(3)?);
+    if classes != NUM_CLASSES || pixels != n || depth.elem_count() != b * n {
+        candle_core::bail!(
+            "structure output {:?} and depth {:?} do not fit {NUM_CLASSES} classes at {}x{}",
+            logits.dims(),
+            depth.dims(),
+            cfg.height,
+            cfg.width
+        );
+    }
+    let logits = logits.flatten_all()?.to_vec1::<f32>()?;
     let depth = (depth * f64::from(cfg.max_depth_m))?
         .flatten_all()?
         .to_vec1::<f32>()?;
-    Ok((0..b)
-        .map(|i| SoftPano {
+    Ok(logits
+        .chunks_exact(NUM_CLASSES * n)
+        .zip(depth.chunks_exact(n))
+        .map(|(x, d)| SoftPano {
             size,
-            probs: probs[i * n * NUM_CLASSES..(i + 1) * n * NUM_CLASSES].to_vec(),
-            depth: depth[i * n..(i + 1) * n].to_vec(),
+            probs: softmax_pixel_major(x, NUM_CLASSES),
+            depth: d.to_vec(),
         })
         .collect())
+}
+
+/// The softmax over the classes of one panorama's `[classes, pixels]` logits, written
+/// pixel-major (`[pixels, classes]`, as [`SoftPano`] keeps them). The arithmetic is that of
+/// candle's `softmax` over dimension 1 followed by a permute, to the last bit: the maximum,
+/// `exp(x - max)`, their sum in class order from zero, one division. On tensors this was a
+/// tenth of a Pathdreamer planning run, mostly strided reductions and the permuting copy.
+fn softmax_pixel_major(x: &[f32], classes: usize) -> Vec<f32> {
+    let pixels = x.len() / classes.max(1);
+    let mut out = vec![0f32; x.len()];
+    for (p, row) in out.chunks_exact_mut(classes).enumerate() {
+        let column = x.iter().skip(p).step_by(pixels.max(1));
+        let max = column
+            .clone()
+            .fold(f32::NEG_INFINITY, |m, &v| if v > m { v } else { m });
+        let mut sum = 0f32;
+        for (o, &v) in row.iter_mut().zip(column) {
+            *o = (v - max).exp();
+            sum += *o;
+        }
+        for o in row.iter_mut() {
+            *o /= sum;
+        }
+    }
+    out
 }
 
 /// The trained Structure Generator.
@@ -402,6 +435,35 @@ mod tests {
     use super::net::tests::tiny;
     use super::*;
     use crate::train::new_net;
+
+    #[test]
+    fn the_pixel_major_softmax_is_candles_to_the_last_bit() {
+        let (classes, pixels) = (NUM_CLASSES, 37);
+        let mut state = 11u64;
+        let x: Vec<f32> = (0..2 * classes * pixels)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((state >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 30.0
+            })
+            .collect();
+        let t = Tensor::from_slice(&x, (2, classes, 1, pixels), &Device::Cpu).unwrap();
+        let want = candle_nn::ops::softmax(&t, 1)
+            .unwrap()
+            .permute((0, 2, 3, 1))
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let got: Vec<f32> = x
+            .chunks_exact(classes * pixels)
+            .flat_map(|one| softmax_pixel_major(one, classes))
+            .collect();
+        let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&got), bits(&want));
+    }
 
     #[test]
     fn checkpoints_round_trip_and_bad_files_name_themselves() {
