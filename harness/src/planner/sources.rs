@@ -7,7 +7,7 @@ use agents::Features;
 use anyhow::{anyhow, Result};
 use r2r::observation::features::view_features;
 use r2r::observation::language::MAX_WORDS;
-use r2r::observation::pano::{PanoSize, SemanticPano};
+use r2r::observation::pano::SemanticPano;
 use r2r::observation::store::GroundTruth;
 use r2r::observation::v2::{features_with_structure, Language, Observation};
 use r2r::{NavGraph, Node};
@@ -154,21 +154,19 @@ impl<'a> Visited<'a> {
             .map(|w| dense(&w))
             .ok_or_else(|| anyhow!("no captions for {} in {}", self.graph.id(node), self.scan))
     }
-}
 
-impl Visited<'_> {
     /// The point cloud of the visited viewpoints' real panoramas and captions (each
-    /// viewpoint once, in the order first visited) at panorama size `size`. It is built once
-    /// per decision and cloned for each candidate (a clone shares its points).
-    pub fn cloud(&self, size: PanoSize) -> Result<PointCloud> {
+    /// viewpoint once, in the order first visited). It is built once per decision and cloned
+    /// for each candidate (a clone shares its points).
+    pub fn cloud(&self) -> Result<PointCloud> {
         let mut slot = self
             .cloud
             .lock()
             .map_err(|_| anyhow!("the visited point cloud is poisoned"))?;
-        if let Some(cloud) = slot.as_ref().filter(|c| c.size() == size) {
+        if let Some(cloud) = slot.as_ref() {
             return Ok(cloud.clone());
         }
-        let mut cloud = PointCloud::new(size);
+        let mut cloud = PointCloud::new(self.truth.settings().size);
         let mut seen = Vec::new();
         for &n in self.nodes {
             if !seen.contains(&n) {
@@ -306,7 +304,7 @@ impl ObservationSource for WorldModelSource<'_> {
         let target = *imagined
             .last()
             .ok_or_else(|| anyhow!("nothing to imagine"))?;
-        let mut cloud = visited.cloud(self.truth.settings().size)?;
+        let mut cloud = visited.cloud()?;
         for (k, &n) in imagined.iter().enumerate().take(imagined.len() - 1) {
             if let Some(p) = earlier(k + 1)?.prediction {
                 let language =

@@ -17,18 +17,17 @@ use r2r::observation::language::WordId;
 /// The words a predicted bag stands for: its `round(Σ p)` most probable words (ties to the
 /// lower id), sorted by id; none for an all-zero bag.
 pub fn decode(bag: &[f32]) -> Vec<WordId> {
-    let total: f32 = bag.iter().filter(|p| p.is_finite() && **p > 0.0).sum();
-    let k = total.round() as usize;
     let mut ranked = candidates(bag);
-    // The order is total (ties go to the lower id), so the first `k` are the same set
-    // whichever way they are found; selecting them instead of sorting all 512 entries took
-    // a twentieth of a Pathdreamer planning run out of this function.
-    let order = |a: &(usize, f32), b: &(usize, f32)| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0));
+    let total: f32 = ranked.iter().map(|(_, p)| p).sum();
+    let k = total.round() as usize;
     if k == 0 {
         return Vec::new();
     }
+    // The order is total (ties go to the lower id), so the first `k` are the same set
+    // whichever way they are found; selecting them instead of sorting all 512 entries took
+    // a twentieth of a Pathdreamer planning run out of this function.
     if k < ranked.len() {
-        ranked.select_nth_unstable_by(k - 1, order);
+        ranked.select_nth_unstable_by(k - 1, |a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
         ranked.truncate(k);
     }
     let mut words: Vec<WordId> = ranked
@@ -142,8 +141,8 @@ mod tests {
     #[test]
     fn decoding_selects_what_a_full_sort_would() {
         let by_sorting = |bag: &[f32]| -> Vec<WordId> {
-            let total: f32 = bag.iter().filter(|p| p.is_finite() && **p > 0.0).sum();
             let mut ranked = candidates(bag);
+            let total: f32 = ranked.iter().map(|(_, p)| p).sum();
             ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
             let mut w: Vec<WordId> = ranked
                 .into_iter()

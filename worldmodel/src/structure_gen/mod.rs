@@ -206,10 +206,10 @@ pub fn to_soft_panos(
 /// `exp(x - max)`, their sum in class order from zero, one division. On tensors this was a
 /// tenth of a Pathdreamer planning run, mostly strided reductions and the permuting copy.
 fn softmax_pixel_major(x: &[f32], classes: usize) -> Vec<f32> {
-    let pixels = x.len() / classes.max(1);
+    let pixels = x.len() / classes;
     let mut out = vec![0f32; x.len()];
     for (p, row) in out.chunks_exact_mut(classes).enumerate() {
-        let column = x.iter().skip(p).step_by(pixels.max(1));
+        let column = x.iter().skip(p).step_by(pixels);
         let max = column
             .clone()
             .fold(f32::NEG_INFINITY, |m, &v| if v > m { v } else { m });
