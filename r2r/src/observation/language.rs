@@ -76,7 +76,21 @@ impl Default for CaptionTokenizer {
 
 impl CaptionTokenizer {
     /// The lower-case alphabetic words of `text`, in order.
+    ///
+    /// ASCII text takes a shortcut that gives the same words: the normaliser only lowers its
+    /// case, the pre-tokens are then the runs of word characters (`[A-Za-z0-9_]`) and the
+    /// runs of punctuation, and only runs of letters are kept. Every caption of the data is
+    /// ASCII, and the general path spent about five seconds of every command's start in
+    /// its normalisation and regex.
     pub fn words(&self, text: &str) -> Vec<String> {
+        if text.is_ascii() {
+            return ascii_words(text);
+        }
+        self.general_words(text)
+    }
+
+    /// [`words`](Self::words) through the HF normaliser and pre-tokenizer.
+    fn general_words(&self, text: &str) -> Vec<String> {
         let mut normalized = NormalizedString::from(text);
         if self.normalizer.normalize(&mut normalized).is_err() {
             return Vec::new();
@@ -92,6 +106,14 @@ impl CaptionTokenizer {
             .map(str::to_string)
             .collect()
     }
+}
+
+/// The words of ASCII `text` as [`CaptionTokenizer::words`] finds them.
+fn ascii_words(text: &str) -> Vec<String> {
+    text.split(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+        .filter(|run| !run.is_empty() && run.bytes().all(|b| b.is_ascii_alphabetic()))
+        .map(str::to_ascii_lowercase)
+        .collect()
 }
 
 /// The caption vocabulary.
@@ -408,6 +430,31 @@ mod tests {
             t.words("A Café, with 2 chairs/stools!"),
             ["a", "cafe", "with", "chairs", "stools"]
         );
+    }
+
+    /// The ASCII shortcut agrees with the HF path on random text over letters of both
+    /// cases, digits, underscores, punctuation and every kind of ASCII whitespace.
+    #[test]
+    fn the_ascii_shortcut_finds_the_words_the_tokenizer_finds() {
+        use rand::{Rng, SeedableRng};
+        let t = CaptionTokenizer::default();
+        let alphabet: Vec<char> = "aBcDeZz09_ .,;:!?'\"-/()[]#&*+=<>@\t\n\r\x0b\x0c\x1f~|`^%$"
+            .chars()
+            .collect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut words = 0;
+        for _ in 0..3000 {
+            let len = rng.random_range(0..40);
+            let text: String = (0..len)
+                .map(|_| alphabet[rng.random_range(0..alphabet.len())])
+                .collect();
+            let want = t.general_words(&text);
+            assert_eq!(ascii_words(&text), want, "{text:?}");
+            words += want.len();
+        }
+        assert!(words > 3000, "{words}");
+        let caption = "A Living-Room with 2 couches, a TV_stand and a fire place.";
+        assert_eq!(t.words(caption), t.general_words(caption));
     }
 
     #[test]
