@@ -18,7 +18,7 @@ use crate::models::Models;
 use crate::planner::sources::{
     BlankSource, GroundTruthSource, ObservationSource, RepeatedSource, WorldModelSource,
 };
-use crate::planner::{plan_episode, PlanSettings, SourceKind};
+use crate::planner::{memo, plan_episode, MemoSource, PlanSettings, SourceKind};
 use crate::progress::episodes as progress;
 use crate::runs::journal::Journal;
 use crate::runs::record::EpisodeRecord;
@@ -146,6 +146,7 @@ impl Experiment {
     ) -> Result<Vec<EpisodeRecord>> {
         let journal = Journal::open(dir, config)?;
         let source = self.source(config.obs, &self.truth)?;
+        let source = MemoSource::new(source.as_ref(), memo::CAPACITY);
         let todo: Vec<&Episode<'_>> = episodes
             .iter()
             .filter(|e| !journal.is_done(&e.instr_id()))
@@ -167,7 +168,7 @@ impl Experiment {
                     &self.truth,
                     self.models.proposer(),
                     self.models.scorer(),
-                    source.as_ref(),
+                    &source,
                     config.plan,
                     gold,
                 )?;

@@ -9,10 +9,12 @@
 //! ground truth of a viewpoint that has not been visited.
 
 pub mod episode;
+pub mod memo;
 pub mod sources;
 
 #[cfg(test)]
 mod no_leak_tests;
 
 pub use episode::{plan_episode, PlanSettings};
+pub use memo::MemoSource;
 pub use sources::{Imagined, ObservationSource, SourceKind, Visited};

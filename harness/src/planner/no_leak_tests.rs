@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use r2r::observation::store::GroundTruth;
 use r2r::{DataDir, Node, Split};
 
-use super::{plan_episode, PlanSettings, SourceKind};
+use super::{plan_episode, MemoSource, ObservationSource, PlanSettings, SourceKind};
 use crate::experiment::Experiment;
 use crate::runs::record::EpisodeRecord;
 
@@ -22,6 +22,16 @@ fn data_dir() -> DataDir {
 }
 
 fn plan(exp: &Experiment, truth: &GroundTruth, kind: SourceKind, index: usize) -> EpisodeRecord {
+    let src = exp.source(kind, truth).expect("the source");
+    plan_with(exp, truth, src.as_ref(), index)
+}
+
+fn plan_with(
+    exp: &Experiment,
+    truth: &GroundTruth,
+    src: &dyn ObservationSource,
+    index: usize,
+) -> EpisodeRecord {
     let episode = exp.dataset.episodes().nth(index).expect("episode");
     let graph = &exp.graphs[&episode.path.scan];
     let tokens = exp.models.tokens(episode.instruction()).expect("tokens");
@@ -31,7 +41,6 @@ fn plan(exp: &Experiment, truth: &GroundTruth, kind: SourceKind, index: usize) -
         max_moves: 15,
         follower_weight: 1.0,
     };
-    let src = exp.source(kind, truth).expect("the source");
     plan_episode(
         &episode,
         graph,
@@ -39,7 +48,7 @@ fn plan(exp: &Experiment, truth: &GroundTruth, kind: SourceKind, index: usize) -
         truth,
         exp.models.proposer(),
         exp.models.scorer(),
-        src.as_ref(),
+        src,
         settings,
         true,
     )
@@ -88,4 +97,32 @@ fn replacing_unvisited_panoramas_changes_no_decision_except_under_ground_truth()
         gt_changed > 0,
         "replacing panoramas changed nothing even under gt"
     );
+}
+
+/// The memo of imagined observations that a run's episodes share changes no record: the
+/// first three val_unseen episodes are one path's three instructions, which imagine many of
+/// the same futures.
+#[test]
+fn a_memo_shared_by_episodes_changes_no_record() {
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
+    let exp =
+        Experiment::load(&data_dir(), &Split::ValUnseen.into(), &models, true).expect("experiment");
+    for kind in [SourceKind::Pathdreamer, SourceKind::Guidance] {
+        let src = exp.source(kind, &exp.truth).expect("the source");
+        let memo = MemoSource::new(src.as_ref(), super::memo::CAPACITY);
+        for index in [0, 1, 2] {
+            assert_eq!(
+                plan_with(&exp, &exp.truth, &memo, index),
+                plan(&exp, &exp.truth, kind, index),
+                "{} episode {index}",
+                kind.name()
+            );
+        }
+        // The test can fail: the episodes did take observations from the memo.
+        assert!(
+            memo.hits() > 0,
+            "{}: no observation was remembered",
+            kind.name()
+        );
+    }
 }
