@@ -37,7 +37,7 @@ use serde::{Deserialize, Serialize};
 
 use super::inputs::{Layout, CAND_GEOMETRY, VIEW_GEOMETRY};
 use crate::error::{AgentError, Result};
-use crate::nn::{dropout, Init, Linear, Lstm};
+use crate::nn::{dropout, tanh, Init, Linear, Lstm};
 use r2r::geometry::NUM_VIEWS;
 use r2r::observation::coco::NUM_COCO;
 use r2r::observation::features::FEATURES_PER_VIEW;
@@ -582,7 +582,7 @@ impl Net {
         let (out_f, hf, cf) = run(&self.enc_fw, &mut (0..len))?;
         let (out_b, hb, cb) = run(&self.enc_bw, &mut (0..len).rev())?;
         let ctx = Tensor::cat(&[out_f, out_b], 2)?;
-        let h = self.init_h.forward(&Tensor::cat(&[hf, hb], 1)?)?.tanh()?;
+        let h = tanh(&self.init_h.forward(&Tensor::cat(&[hf, hb], 1)?)?)?;
         let c = self.init_c.forward(&Tensor::cat(&[cf, cb], 1)?)?;
         let word_bias: Vec<f32> = mask
             .iter()
@@ -696,11 +696,7 @@ impl Net {
         let views = self.embed(&views, VIEW_GEOMETRY)?;
         let view_dim = views.dim(1)?;
         // Attention over the views, queried by the previous state.
-        let keys = self
-            .view_key
-            .forward(&views)?
-            .tanh()?
-            .reshape((b, NUM_VIEWS, hd))?;
+        let keys = tanh(&self.view_key.forward(&views)?)?.reshape((b, NUM_VIEWS, hd))?;
         let q = self.view_query.forward(h)?.unsqueeze(2)?; // (B, H, 1)
         let scale = 1.0 / (hd as f64).sqrt();
         let alpha = (keys.matmul(&q)?.squeeze(2)? * scale)?;
@@ -721,10 +717,7 @@ impl Net {
             .broadcast_add(&enc.word_bias)?;
         let beta = candle_nn::ops::softmax(&beta, D::Minus1)?.unsqueeze(1)?; // (B, 1, L)
         let attended = beta.matmul(&enc.ctx)?.squeeze(1)?; // (B, H)
-        let mut ht = self
-            .out
-            .forward(&Tensor::cat(&[attended, h.clone()], 1)?)?
-            .tanh()?;
+        let mut ht = tanh(&self.out.forward(&Tensor::cat(&[attended, h.clone()], 1)?)?)?;
         if let Some(d) = drop {
             ht = d.apply(&ht)?;
         }
@@ -735,7 +728,7 @@ impl Net {
             let raw = Tensor::from_slice(&inputs.cands, (b * k, cand_dim), dev)?;
             cue = self.word_match_cue(enc, &raw, &beta, (b, k))?;
             let cands = self.embed(&raw, CAND_GEOMETRY)?;
-            let emb = self.cand.forward(&cands)?.tanh()?.reshape((b, k, hd))?;
+            let emb = tanh(&self.cand.forward(&cands)?)?.reshape((b, k, hd))?;
             Tensor::cat(&[stop, emb], 1)?
         } else {
             stop.contiguous()?

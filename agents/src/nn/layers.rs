@@ -67,9 +67,9 @@ impl Lstm {
         let i = sig.narrow(1, 0, hd)?;
         let f = sig.narrow(1, hd, hd)?;
         let o = sig.narrow(1, 3 * hd, hd)?;
-        let g = gates.narrow(1, 2 * hd, hd)?.tanh()?;
+        let g = super::tanh(&gates.narrow(1, 2 * hd, hd)?)?;
         let c = ((f * c)? + (i * g)?)?;
-        let h = (o * c.tanh()?)?;
+        let h = (o * super::tanh(&c)?)?;
         Ok((h, c))
     }
 

@@ -1,6 +1,6 @@
 //! The building blocks that the networks of every crate share (see ARCHITECTURE.md,
 //! "Shared network parts"): seeded initialisation ([`init`]), layers and dropout
-//! ([`layers`]), and the training plumbing that has no tensors in it — the learning-rate
+//! ([`layers`]), a vectorised `tanh` with the platform's bits ([`tanh`](mod@tanh)), and the training plumbing that has no tensors in it — the learning-rate
 //! schedule and the progress events every trainer reports ([`train`]).
 //!
 //! The follower (here), the compatibility model (`compat_model`) and the Structure
@@ -10,10 +10,12 @@
 
 pub mod init;
 pub mod layers;
+pub mod tanh;
 pub mod train;
 
 pub use init::{standard_normal, Init};
 pub use layers::{dropout, Linear, Lstm};
+pub use tanh::tanh;
 pub use train::{CosineSchedule, Progress};
 
 /// Checks that every floating-point tensor of a checkpoint holds only finite numbers: a NaN
