@@ -63,7 +63,7 @@ impl Lstm {
     pub fn step(&self, xp: &Tensor, h: &Tensor, c: &Tensor) -> Result<(Tensor, Tensor)> {
         let hd = self.hidden;
         let gates = (xp + h.matmul(&self.w_hh_t)?)?;
-        let sig = candle_nn::ops::sigmoid(&gates)?;
+        let sig = super::sigmoid(&gates)?;
         let i = sig.narrow(1, 0, hd)?;
         let f = sig.narrow(1, hd, hd)?;
         let o = sig.narrow(1, 3 * hd, hd)?;

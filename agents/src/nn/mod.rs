@@ -1,20 +1,24 @@
 //! The building blocks that the networks of every crate share (see ARCHITECTURE.md,
 //! "Shared network parts"): seeded initialisation ([`init`]), layers and dropout
-//! ([`layers`]), a vectorised `tanh` with the platform's bits ([`tanh`](mod@tanh)), and the training plumbing that has no tensors in it — the learning-rate
-//! schedule and the progress events every trainer reports ([`train`]).
+//! ([`layers`]), `tanh` and the sigmoid vectorised with candle's bits ([`tanh`](mod@tanh),
+//! [`sigmoid`](mod@sigmoid)), and the training plumbing that has no tensors in it — the
+//! learning-rate schedule and the progress events every trainer reports ([`train`]).
 //!
 //! The follower (here), the compatibility model (`compat_model`) and the Structure
 //! Generator's training (`worldmodel`) use them, so a change here changes all three; the
 //! shipped checkpoints are reproduced by their `train` commands only while the numbers
 //! these produce stay the same to the last bit.
 
+mod elementwise;
 pub mod init;
 pub mod layers;
+pub mod sigmoid;
 pub mod tanh;
 pub mod train;
 
 pub use init::{standard_normal, Init};
 pub use layers::{dropout, Linear, Lstm};
+pub use sigmoid::sigmoid;
 pub use tanh::tanh;
 pub use train::{CosineSchedule, Progress};
 

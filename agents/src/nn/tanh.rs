@@ -13,8 +13,9 @@
 //! it so on any platform. The shipped checkpoints were trained and their tables made with
 //! these bits.
 
-use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
+
+use super::elementwise;
 
 /// `tanh` of every element of `x`: what [`Tensor::tanh`] computes over glibc 2.36, to the
 /// last bit, whatever the platform's library, with the same gradient (`1 − tanh²`, formed
@@ -35,21 +36,7 @@ impl CustomOp1 for Tanh {
     }
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let out = match storage {
-            CpuStorage::F32(v) => CpuStorage::F32(tanh_blocks(v, layout).ok_or_else(|| {
-                candle_core::Error::Msg("tanh: a layout outside its storage".into())
-            })?),
-            CpuStorage::F64(v) => {
-                CpuStorage::F64(candle_core::cpu_backend::unary_map(v, layout, f64::tanh))
-            }
-            s => {
-                return Err(candle_core::Error::UnsupportedDTypeForOp(
-                    s.dtype(),
-                    self.name(),
-                ))
-            }
-        };
-        Ok((out, layout.shape().clone()))
+        elementwise::map(self.name(), storage, layout, tanh_into, tanh_f32, f64::tanh)
     }
 
     /// candle's own backward of `tanh` subtracts `grad · (tanh² − 1)` from the argument's
@@ -60,36 +47,11 @@ impl CustomOp1 for Tanh {
     }
 }
 
-/// `tanh` of the elements `layout` selects from `v`, in its order, one contiguous row at a
-/// time when rows are contiguous (the LSTM's cell gate is a column slice of the gates), so
-/// that each row is one vectorised loop; `None` if the layout reaches outside `v`.
-fn tanh_blocks(v: &[f32], layout: &Layout) -> Option<Vec<f32>> {
-    let (dims, strides) = (layout.dims(), layout.stride());
-    let Some((&row, outer)) = dims.split_last().filter(|_| strides.last() == Some(&1)) else {
-        return Some(candle_core::cpu_backend::unary_map(v, layout, tanh_f32));
-    };
-    let rows: usize = outer.iter().product();
-    let mut out = Vec::with_capacity(rows * row);
-    for r in 0..rows {
-        // The offset of row r: its index in every outer dimension times that stride.
-        let (mut rest, mut start) = (r, layout.start_offset());
-        for (&d, &s) in outer.iter().zip(strides).rev() {
-            start += (rest % d) * s;
-            rest /= d;
-        }
-        let block = v.get(start..start.checked_add(row)?)?;
-        let done = out.len();
-        out.resize(done + row, 0.0);
-        tanh_into(out.get_mut(done..)?, block);
-    }
-    Some(out)
-}
-
 /// `out[i] = tanh(x[i])`, in AVX2 where the CPU has it (eight lanes, and blends for the
 /// selects: about four times the platform's `tanhf`, twice plain SSE2). The same floats
 /// either way: the instructions differ, the operations do not (Rust never fuses a multiply
 /// and an add on its own).
-fn tanh_into(out: &mut [f32], x: &[f32]) {
+pub(super) fn tanh_into(out: &mut [f32], x: &[f32]) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2, as just checked.
@@ -220,8 +182,8 @@ pub fn tanh_f32(x: f32) -> f32 {
 
 #[cfg(test)]
 mod tests {
+    use super::super::elementwise::testing;
     use super::*;
-    use candle_core::{Device, Var};
 
     /// The FNV-1a digest of `tanh` of every 4097th float (so every exponent and many
     /// mantissas), NaNs made one, computed by `eval` on the whole vector at once.
@@ -229,8 +191,7 @@ mod tests {
         let x: Vec<f32> = (0..=u32::MAX).step_by(4097).map(f32::from_bits).collect();
         let mut digest = 0xcbf2_9ce4_8422_2325_u64;
         for y in eval(&x) {
-            let b = if y.is_nan() { 0x7fc0_0000 } else { y.to_bits() };
-            for byte in b.to_le_bytes() {
+            for byte in testing::canonical(y).to_le_bytes() {
                 digest = (digest ^ u64::from(byte)).wrapping_mul(0x0000_0100_0000_01b3);
             }
         }
@@ -272,23 +233,7 @@ mod tests {
     #[test]
     #[ignore = "2³² evaluations: run with --release -- --ignored"]
     fn tanh_matches_the_platform_libm_on_every_float() {
-        // Through the dispatching loop, a million floats at a time, as the op runs it.
-        let mut bad = 0usize;
-        let mut out = vec![0f32; 1 << 20];
-        for chunk in 0..(1u64 << 12) {
-            let x: Vec<f32> = (0..1u64 << 20)
-                .map(|i| f32::from_bits(((chunk << 20) | i) as u32))
-                .collect();
-            tanh_into(&mut out, &x);
-            bad += x
-                .iter()
-                .zip(&out)
-                .filter(|&(&x, &a)| {
-                    let b = x.tanh();
-                    !(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()))
-                })
-                .count();
-        }
+        let bad = testing::mismatches_on_every_float(tanh_into, f32::tanh);
         assert_eq!(bad, 0, "floats where tanh and the platform's tanhf differ");
     }
 
@@ -296,33 +241,6 @@ mod tests {
     /// platform the two agree to the bit, forward and backward.
     #[test]
     fn the_op_and_its_gradient_are_candles_to_the_bit() {
-        let dev = Device::Cpu;
-        let values: Vec<f32> = (0..999)
-            .map(|i| ((i as f32) * 0.37).sin() * (1.0 + (i % 7) as f32 * 3.0))
-            .chain([0.0, -0.0, 1e-30, 30.0, -30.0, f32::NAN, f32::INFINITY])
-            .collect();
-        let x = Var::from_vec(values, (2, 503), &dev).unwrap();
-        let w = Tensor::arange(0f32, 1006., &dev)
-            .unwrap()
-            .reshape((2, 503))
-            .unwrap();
-        let grads = |y: &Tensor| {
-            let g = (y * &w).unwrap().sum_all().unwrap().backward().unwrap();
-            g.get(x.as_tensor()).unwrap().to_vec2::<f32>().unwrap()
-        };
-        let canonical = |f: f32| if f.is_nan() { 0x7fc0_0000 } else { f.to_bits() };
-        let bits = |t: &Tensor| {
-            let v: Vec<Vec<f32>> = t.to_vec2().unwrap();
-            v.into_iter().flatten().map(canonical).collect::<Vec<u32>>()
-        };
-        let ours = tanh(x.as_tensor()).unwrap();
-        let theirs = x.as_tensor().tanh().unwrap();
-        assert_eq!(bits(&ours), bits(&theirs));
-        let (go, gt) = (grads(&ours), grads(&theirs));
-        let flat = |g: Vec<Vec<f32>>| g.into_iter().flatten().map(canonical).collect::<Vec<_>>();
-        assert_eq!(flat(go), flat(gt));
-        // A strided view takes the general path.
-        let view = x.as_tensor().t().unwrap();
-        assert_eq!(bits(&tanh(&view).unwrap().t().unwrap()), bits(&theirs));
+        testing::assert_same_op_and_gradient(tanh, Tensor::tanh, 3.0);
     }
 }

@@ -311,7 +311,7 @@ impl Net {
         )?;
         Ok(Output {
             logits: (out.narrow(1, 0, NUM_CLASSES)? + copy)?,
-            depth: candle_nn::ops::sigmoid(&out.narrow(1, NUM_CLASSES, 1)?)?,
+            depth: agents::nn::sigmoid(&out.narrow(1, NUM_CLASSES, 1)?)?,
         })
     }
 

@@ -220,8 +220,8 @@ impl Net {
             .reshape((groups, rows / groups, CANDIDATES))?
             .matmul(cands)?
             .reshape((rows, MAX_WORDS))?;
-        let gate = candle_nn::ops::sigmoid(&self.gate.forward(h)?)?;
-        let generated = candle_nn::ops::sigmoid(&self.logits(x, h, z)?)?;
+        let gate = agents::nn::sigmoid(&self.gate.forward(h)?)?;
+        let generated = agents::nn::sigmoid(&self.logits(x, h, z)?)?;
         let one_minus = gate.affine(-1.0, 1.0)?;
         pointer.broadcast_mul(&gate)? + generated.broadcast_mul(&one_minus)?
     }
