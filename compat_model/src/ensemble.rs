@@ -301,7 +301,7 @@ impl Ensemble {
         }
         let chunk = chunk.max(1);
         let steps = batch
-            .chunks(chunk)
+            .par_chunks(chunk)
             .map(|c| PaddedSteps::build(c, self.config.step_dim))
             .collect::<Result<Vec<_>, CompatError>>()?;
         let tasks: Vec<(&CompatModel, &PaddedSteps)> = steps
@@ -381,19 +381,17 @@ fn concat_rows(parts: &[Vec<Vec<f32>>], rows: usize) -> Vec<Vec<f32>> {
 }
 
 impl Ensemble {
-    /// The score of a pair from the members' dot product: plus the word-match head's, if
-    /// there is one.
-    pub(crate) fn pair_score(
+    /// The word-match head's term of a trajectory's score, if the ensemble has the head.
+    fn head_score(
         &self,
-        members: f32,
         words: &InstructionWords,
         graph: &NavGraph,
         traj: &TrajectoryInput<'_>,
-    ) -> Result<f32, CompatError> {
-        Ok(match &self.word_match {
-            Some(h) => members + h.score(words, graph, traj)?,
-            None => members,
-        })
+    ) -> Result<Option<f32>, CompatError> {
+        self.word_match
+            .as_ref()
+            .map(|h| h.score(words, graph, traj))
+            .transpose()
     }
 }
 
@@ -435,13 +433,26 @@ impl Scorer for Ensemble {
         }
         let batch: Vec<(&NavGraph, TrajectoryInput<'_>)> =
             trajectories.iter().map(|t| (graph, *t)).collect();
+        // The word-match head reads no embedding: it runs beside the members' networks.
+        let (rows, head) = rayon::join(
+            || self.embed_in_chunks(&batch, SCORE_CHUNK),
+            || {
+                trajectories
+                    .par_iter()
+                    .map(|traj| self.head_score(&text.words, graph, traj))
+                    .collect::<Result<Vec<_>, CompatError>>()
+            },
+        );
         // The dot products are taken row by row, so that a trajectory's score cannot depend
         // on the shape of a batched product.
-        self.embed_in_chunks(&batch, SCORE_CHUNK)?
+        Ok(rows?
             .iter()
-            .zip(trajectories)
-            .map(|(row, traj)| self.pair_score(dot(&text.unit, row), &text.words, graph, traj))
-            .collect()
+            .zip(head?)
+            .map(|(row, head)| match head {
+                Some(h) => dot(&text.unit, row) + h,
+                None => dot(&text.unit, row),
+            })
+            .collect())
     }
 }
 

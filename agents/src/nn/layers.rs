@@ -1,6 +1,6 @@
 //! Layers stepped by hand over candle tensors, and seeded dropout.
 
-use candle_core::{Result, Tensor};
+use candle_core::{DType, Result, Tensor};
 use rand::Rng;
 
 /// A linear layer `x · wᵀ + b`, the weight kept transposed so that a forward pass is one
@@ -61,6 +61,9 @@ impl Lstm {
 
     /// One step from projected inputs `xp` (`[rows, 4H]`) and the state `h`, `c`.
     pub fn step(&self, xp: &Tensor, h: &Tensor, c: &Tensor) -> Result<(Tensor, Tensor)> {
+        if let Some(state) = self.fused_step(xp, h, c, None)? {
+            return Ok(state);
+        }
         let hd = self.hidden;
         let gates = (xp + h.matmul(&self.w_hh_t)?)?;
         let sig = super::sigmoid(&gates)?;
@@ -82,10 +85,46 @@ impl Lstm {
         c: &Tensor,
         mask: &Tensor,
     ) -> Result<(Tensor, Tensor)> {
+        if let Some(state) = self.fused_step(xp, h, c, Some(mask))? {
+            return Ok(state);
+        }
         let (hn, cn) = self.step(xp, h, c)?;
         let h = (h + (hn - h)?.broadcast_mul(mask)?)?;
         let c = (c + (cn - c)?.broadcast_mul(mask)?)?;
         Ok((h, c))
+    }
+
+    /// The step in one pass ([`super::lstm_cell`]) when no gradient is wanted (nothing
+    /// tracked, as in decoding and scoring) and the tensors are `f32` on the CPU; `None`
+    /// otherwise, for the tensor operations. The same floats either way.
+    fn fused_step(
+        &self,
+        xp: &Tensor,
+        h: &Tensor,
+        c: &Tensor,
+        mask: Option<&Tensor>,
+    ) -> Result<Option<(Tensor, Tensor)>> {
+        let plain = |t: &Tensor| !t.track_op() && t.dtype() == DType::F32 && t.device().is_cpu();
+        if ![xp, h, c, &self.w_hh_t].into_iter().chain(mask).all(plain) {
+            return Ok(None);
+        }
+        let gates = (xp + h.matmul(&self.w_hh_t)?)?;
+        let values = |t: &Tensor| t.flatten_all()?.to_vec1::<f32>();
+        let mask = mask.map(values).transpose()?;
+        let Some((h_new, c_new)) = super::lstm_cell::cell(
+            &values(&gates)?,
+            &values(h)?,
+            &values(c)?,
+            mask.as_deref(),
+            self.hidden,
+        ) else {
+            return Ok(None);
+        };
+        let shape = h.shape();
+        Ok(Some((
+            Tensor::from_vec(h_new, shape, h.device())?,
+            Tensor::from_vec(c_new, shape, c.device())?,
+        )))
     }
 }
 
@@ -136,6 +175,48 @@ mod tests {
         let (hm, cm) = lstm.masked_step(&xp, &h0, &c0, &t(&[0.0], (1, 1))).unwrap();
         assert_eq!(hm.to_vec2::<f32>().unwrap(), [[0.0]]);
         assert_eq!(cm.to_vec2::<f32>().unwrap(), [[2.0]]);
+    }
+
+    #[test]
+    fn the_fused_step_gives_the_tensor_operations_floats() {
+        // Without a gradient the step runs in one pass; with one (the recurrent weights a
+        // variable) as tensor operations. Both must give the same bits, over gates that
+        // reach the sigmoid's and tanh's saturation, and rows both kept and masked.
+        let (rows, inputs, hd) = (7, 5, 11);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut draw = |n: usize, scale: f32| -> Vec<f32> {
+            (0..n)
+                .map(|_| scale * (rng.random::<f32>() * 2.0 - 1.0))
+                .collect()
+        };
+        let w_ih = t(&draw(4 * hd * inputs, 3.0), (4 * hd, inputs));
+        let w_hh = t(&draw(4 * hd * hd, 3.0), (4 * hd, hd));
+        let b = Tensor::from_vec(draw(4 * hd, 2.0), 4 * hd, &Device::Cpu).unwrap();
+        let x = t(&draw(rows * inputs, 4.0), (rows, inputs));
+        let (h, c) = (
+            t(&draw(rows * hd, 1.0), (rows, hd)),
+            t(&draw(rows * hd, 5.0), (rows, hd)),
+        );
+        let mask = t(&[1.0, 0.0, 1.0, 1.0, 0.0, 1.0, 1.0], (rows, 1));
+        let fused = Lstm::new(&w_ih, &w_hh, b.clone()).unwrap();
+        let var = candle_core::Var::from_tensor(&w_hh).unwrap();
+        let tracked = Lstm::new(&w_ih, var.as_tensor(), b).unwrap();
+        let xp = fused.project(&x).unwrap();
+        let bits = |t: &Tensor| -> Vec<u32> {
+            let v = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            v.iter().map(|x| x.to_bits()).collect()
+        };
+        let (hf, cf) = fused.step(&xp, &h, &c).unwrap();
+        let (ht, ct) = tracked.step(&xp, &h, &c).unwrap();
+        assert!(!hf.track_op() && ht.track_op());
+        assert_eq!((bits(&hf), bits(&cf)), (bits(&ht), bits(&ct)));
+        let (hf, cf) = fused.masked_step(&xp, &h, &c, &mask).unwrap();
+        let (ht, ct) = tracked.masked_step(&xp, &h, &c, &mask).unwrap();
+        assert!(!hf.track_op() && ht.track_op());
+        assert_eq!((bits(&hf), bits(&cf)), (bits(&ht), bits(&ct)));
+        // A masked row keeps its state exactly.
+        assert_eq!(bits(&hf.get(1).unwrap()), bits(&h.get(1).unwrap()));
+        assert_ne!(bits(&hf.get(0).unwrap()), bits(&h.get(0).unwrap()));
     }
 
     #[test]

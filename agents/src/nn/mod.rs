@@ -12,6 +12,7 @@
 mod elementwise;
 pub mod init;
 pub mod layers;
+mod lstm_cell;
 pub mod sigmoid;
 pub mod tanh;
 pub mod train;
