@@ -138,6 +138,12 @@ fn kill_9_at_random_moments_never_leaves_what_a_rerun_refuses_or_trusts_wrongly(
     for _ in 0..8 {
         if kill_at_random(vb(&cache, &run_args(&killed, "1/1")), warm, &mut rng) {
             kills += 1;
+        } else {
+            // The rerun finished before its kill: it must hold the reference's records, and
+            // the next one starts from nothing, so that it has work left to be killed in (a
+            // finished run's rerun ends at once, and every later kill would miss).
+            assert_eq!(run_result(&killed), run_result(&whole));
+            std::fs::remove_dir_all(&killed).unwrap();
         }
         if killed.is_dir() {
             whole_files(&killed);
@@ -165,6 +171,7 @@ fn kill_9_at_random_moments_never_leaves_what_a_rerun_refuses_or_trusts_wrongly(
         }
         whole_files(&merged);
     }
+    eprintln!("{kills} kills landed in run and merge");
     assert_ok(&vb(&cache, &merge_args).output().unwrap());
     assert_eq!(run_result(&merged), run_result(&whole));
 
@@ -207,12 +214,29 @@ fn kill_9_at_random_moments_never_leaves_what_a_rerun_refuses_or_trusts_wrongly(
     let took = t0.elapsed();
     let trained = tmp.path().join("trained/f.safetensors");
     let info = trained.with_extension("resume.json");
-    for _ in 0..6 {
+    // A resumed training has less left to do than `took`, so some kills miss: try until six
+    // land (at most 18 tries).
+    let (mut train_kills, mut tries) = (0, 0);
+    while train_kills < 6 && tries < 18 {
+        tries += 1;
         if kill_at_random(vb(&cache, &train(&trained, info.is_file())), took, &mut rng) {
-            kills += 1;
+            train_kills += 1;
+        } else if trained.is_file() {
+            // Finished before its kill (as for the run above): the uninterrupted run's
+            // checkpoint, and the next training starts from nothing.
+            assert_eq!(
+                std::fs::read(&trained).unwrap(),
+                std::fs::read(&clean).unwrap()
+            );
+            std::fs::remove_dir_all(trained.parent().unwrap()).unwrap();
         }
-        whole_files(trained.parent().unwrap_or(tmp.path()));
+        let dir = trained.parent().unwrap_or(tmp.path());
+        if dir.is_dir() {
+            whole_files(dir);
+        }
     }
+    kills += train_kills;
+    eprintln!("{kills} kills landed in run, merge and training ({tries} tries of training)");
     let finished = trained.with_extension("json");
     let done = finished.is_file()
         && serde_json::from_str::<Value>(&text(&finished)).unwrap()["finished"] == true;
