@@ -110,6 +110,42 @@ fn synthetic_world_trains_evaluates_dreams_and_reproduces() {
         std::fs::read(&ckpt).unwrap(),
         std::fs::read(&again).unwrap()
     );
+    assert_eq!(
+        record["structure"],
+        "annotations and detections (observations v2)"
+    );
+
+    // --annotations-only trains on the panoramas without the detections (what the shipped
+    // checkpoint was trained on) and says so in its record. (The synthetic world's
+    // detections are boxes of its annotated cubes, and this tiny run gives the same weights
+    // either way; on the real data the flag is what reproduces the shipped checkpoint.)
+    let before_v2 = dir.path().join("annotations_only.safetensors");
+    let out = run(&[
+        "--data-dir",
+        s(&data),
+        "train",
+        "structure-gen",
+        "--tf-steps",
+        "3",
+        "--rec-steps",
+        "2",
+        "--batch",
+        "2",
+        "--widths",
+        "4,4,4",
+        "--out",
+        s(&before_v2),
+        "--no-eval",
+        "--annotations-only",
+    ]);
+    assert_ok(&out);
+    let record: Value =
+        serde_json::from_str(&std::fs::read_to_string(before_v2.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        record["structure"],
+        "annotations only (before observations v2)"
+    );
 
     // eval --json for every model, two contexts.
     for model in ["guidance", "nn", "sg", "sg-tf"] {

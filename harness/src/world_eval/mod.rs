@@ -286,6 +286,12 @@ impl World {
         &self.gt
     }
 
+    /// The ground truth painted from the same annotations with other `settings` (what
+    /// training on the panoramas of before observations v2 reads).
+    pub fn gt_with(&self, settings: ObsSettings) -> GroundTruth {
+        GroundTruth::from_annotations(&self.annotations, settings)
+    }
+
     /// The view the evaluation reads.
     pub fn eval_world(&self) -> EvalWorld<'_> {
         EvalWorld {

@@ -11,6 +11,7 @@ use harness::progress::TrainingBar;
 use harness::report::write_json;
 use harness::training::{with_facts, TrainingRun};
 use harness::world_eval::World;
+use r2r::observation::store::ObsSettings;
 use r2r::Split;
 use serde_json::json;
 use worldmodel::eval::evaluate;
@@ -64,6 +65,11 @@ pub struct StructureGenArgs {
     /// Skip the headline evaluation on val_unseen after training
     #[arg(long)]
     no_eval: bool,
+    /// Train on panoramas painted from the REVERIE annotations alone, without the
+    /// detections (the structure layer before observations v2; the shipped checkpoint was
+    /// trained so). The headline evaluation reads today's structure either way
+    #[arg(long)]
+    annotations_only: bool,
 }
 
 impl StructureGenArgs {
@@ -188,9 +194,12 @@ pub fn run(g: &Globals, args: StructureGenArgs) -> Result<()> {
     // Only the train scans' graphs are walked: val_unseen (and test) stay unseen.
     let graphs = world.split_graphs(Split::Train)?;
     let train_scans = graphs.len();
+    let annotations_only = args
+        .annotations_only
+        .then(|| world.gt_with(ObsSettings::default().annotations_only()));
     let tw = TrainWorld {
         graphs,
-        gt: world.gt(),
+        gt: annotations_only.as_ref().unwrap_or(world.gt()),
     };
     let (trained, last) = run_training(&args, &tw, &cfg)?;
     let train_secs = run.elapsed_s();
@@ -223,6 +232,7 @@ pub fn run(g: &Globals, args: StructureGenArgs) -> Result<()> {
         "seed": cfg.seed,
         "train": cfg,
         "train_scans": train_scans,
+        "structure": if args.annotations_only { "annotations only (before observations v2)" } else { "annotations and detections (observations v2)" },
         "wall_time_s": run.elapsed_s(),
         "train_time_s": train_secs,
         "final_step": last,
