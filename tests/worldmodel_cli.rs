@@ -579,3 +579,48 @@ fn real_data_bounds_agree_with_the_guidance_baseline() {
     let e = assert_one_line_error(&out);
     assert!(e.contains("context of 40"), "{e}");
 }
+
+/// The real data: the captions' copy bounds start from the repeated baseline (its rows are
+/// `worldmodel eval --layer language --model repeated`'s, number for number), and each
+/// oracle with more candidates reaches at least as far as the one with fewer.
+#[test]
+fn real_data_caption_bounds_start_from_the_repeated_baseline() {
+    let data = real_data();
+    let run_json = |args: &[&str]| {
+        let mut all = vec!["--data-dir", s(&data)];
+        all.extend_from_slice(args);
+        all.extend_from_slice(&["--split", "val_unseen", "--context", "1,2", "--json"]);
+        let out = run(&all);
+        assert_ok(&out);
+        rows(&out)
+    };
+    let bounds = run_json(&["worldmodel", "bounds", "--layer", "language"]);
+    assert_eq!(bounds.len(), 12, "three bounds, two metrics, two contexts");
+    let repeated = run_json(&[
+        "worldmodel",
+        "eval",
+        "--layer",
+        "language",
+        "--model",
+        "repeated",
+    ]);
+    assert_eq!(repeated.len(), 4);
+    let value = |r: &Value, key: &str| r[key].as_f64().unwrap_or(f64::NAN);
+    for (k, context) in [1, 2].iter().enumerate() {
+        let ours = &bounds[6 * k..6 * k + 6];
+        let theirs = &repeated[2 * k..2 * k + 2];
+        for (b, e) in ours[..2].iter().zip(theirs) {
+            assert_eq!(b["model"], "Repeated (same direction)");
+            assert_eq!(b["context"], *context);
+            assert_eq!(b["metric"], e["metric"]);
+            assert_eq!(b["step1"], e["step1"], "{b} vs {e}");
+            assert_eq!(b["steps1to6"], e["steps1to6"], "{b} vs {e}");
+        }
+        for metric in 0..2 {
+            let at = |bound: usize| value(&ours[2 * bound + metric], "step1");
+            assert!(at(0) <= at(1) && at(1) <= at(2), "{ours:?}");
+            assert!(at(2) > at(0), "copying from any view finds more: {ours:?}");
+            assert!((0.0..=1.0).contains(&at(2)));
+        }
+    }
+}

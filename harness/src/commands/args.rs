@@ -102,12 +102,41 @@ pub struct Sequences {
     pub paths: Option<PathBuf>,
 }
 
+/// `--layer`: which layer of the world model's predictions is scored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Layer {
+    /// Semantics: mIOU per step (void excluded, and included)
+    Structure,
+    /// Captions: caption-word F1 and view retrieval R@1 per step
+    Language,
+}
+
 /// `--json`.
 #[derive(Debug, Clone, Copy, clap::Args)]
 pub struct Json {
     /// Print JSON instead of text
     #[arg(long)]
     pub json: bool,
+}
+
+impl Json {
+    /// Prints `value` as pretty JSON with `--json`, else the `title` line, a blank line and
+    /// the `text` (tables, which end with a newline).
+    pub fn print(
+        &self,
+        value: &impl serde::Serialize,
+        title: impl FnOnce() -> String,
+        text: impl FnOnce() -> String,
+    ) -> Result<()> {
+        if self.json {
+            println!("{}", serde_json::to_string_pretty(value)?);
+        } else {
+            println!("{}", title());
+            println!();
+            print!("{}", text());
+        }
+        Ok(())
+    }
 }
 
 /// `--json` of the commands that print a metrics summary.

@@ -1,10 +1,14 @@
-//! How much of each target panorama the context determines: oracle upper bounds beside the
-//! guidance (see [`worldmodel::bounds`]), for `worldmodel bounds` and `reproduce worldmodel`.
+//! How much of each target the context determines: oracle upper bounds beside the guidance
+//! for the structure (see [`worldmodel::bounds`]) and copy oracles for the captions (see
+//! [`worldmodel::language::bounds`]), for `worldmodel bounds` and `reproduce worldmodel`.
 
 use anyhow::Result;
 use serde::Serialize;
 use worldmodel::eval::{Row, Sequence};
+use worldmodel::language::bounds::copy_bounds;
+use worldmodel::language::eval::MetricRow;
 
+use super::language::{language_per_step_table, language_table};
 use super::{markdown_table, per_step_table, step_header, World};
 use crate::markdown::{Align, Table};
 use crate::progress::bar;
@@ -50,6 +54,41 @@ pub fn measure(world: &World, seqs: &[Sequence], contexts: &[usize]) -> Result<B
         });
     }
     Ok(BoundsReport { rows, seen_share })
+}
+
+/// Measures the language layer's copy bounds at each context length, with a progress bar:
+/// two rows (`caption_f1`, `view_r_at_1`) per bound and context.
+pub fn measure_language(
+    world: &World,
+    seqs: &[Sequence],
+    contexts: &[usize],
+) -> Result<Vec<MetricRow>> {
+    let ew = world.eval_world();
+    let mut rows = Vec::new();
+    for &k in contexts {
+        let n = seqs.iter().filter(|s| s.nodes.len() > k).count();
+        if n == 0 {
+            anyhow::bail!(
+                "no path is longer than the context of {k} viewpoints: nothing to measure"
+            );
+        }
+        let pb = bar(n, &format!("caption copy bounds, context {k}"));
+        let bounds = copy_bounds(&ew, seqs, k, &|d| pb.inc(d as u64))?;
+        pb.finish_and_clear();
+        for (bound, e) in &bounds {
+            rows.extend(e.rows(bound.name()));
+        }
+    }
+    Ok(rows)
+}
+
+/// The tables of the language layer's bounds, with what each row means.
+pub fn language_markdown(rows: &[MetricRow]) -> String {
+    format!(
+        "{}\nPer step (sequences reaching the step in brackets):\n\n{}\nEvery target view is predicted as one real caption of the context, chosen by an oracle that reads the target's caption (the best caption-word F1): not models but ceilings for any predictor that copies a whole caption. A copied caption is retrieved first exactly when it is the target's own, so view R@1 here is the share of target views whose caption is word for word one of the candidates. The context stays real at every step.\n",
+        language_table(rows),
+        language_per_step_table(rows)
+    )
 }
 
 /// The tables of a report, with what each row means.

@@ -10,8 +10,10 @@
 //! - [`metrics`]: caption-word F1 against the real caption, and retrieval of the real view
 //!   among every view of the scan.
 //! - [`eval`]: rollouts along paths with both stages, per step.
+//! - [`bounds`]: what copying a whole real caption of the context can reach at most.
 
 pub mod baselines;
+pub mod bounds;
 pub mod eval;
 pub mod metrics;
 

@@ -2,16 +2,17 @@
 //! Table 2 (which scores RGB by FID) — caption-word F1 and view retrieval R@1 of the
 //! predicted language layer, the View Generator beside the repeated, guidance-only and
 //! nearest-view baselines, at contexts 1–3 on each split and along the random walks over
-//! the test scans; and the best-of-k caption F1 of the View Generator's samples.
+//! the test scans; the copy bounds of what the context determines of the captions; and the
+//! best-of-k caption F1 of the View Generator's samples.
 
 use std::path::Path;
 
 use anyhow::Result;
 use harness::report::write_file;
-use harness::world_eval::diversity;
 use harness::world_eval::language::{
     evaluate_language_rows, language_per_step_table, language_table,
 };
+use harness::world_eval::{bounds, diversity};
 use harness::world_eval::{load_stage, load_view_stage, ModelChoice, World};
 use r2r::Split;
 use worldmodel::eval::Sequence;
@@ -105,9 +106,20 @@ pub fn language_tables(
             seqs.len(),
             &provenance,
         )?;
+        let bound_rows = bounds::measure_language(world, &seqs, &[1, 2, 3])?;
+        let md = format!(
+            "# World model on R2R {label}: how much of each target's captions the context determines\n\n{} paths.\n\n{}\nProduced by `vln-bench reproduce worldmodel --layers language` (also `vln-bench worldmodel bounds --layer language --split {label} --context 1,2,3`); no model is involved.\n",
+            seqs.len(),
+            bounds::language_markdown(&bound_rows)
+        );
+        let stem = format!("worldmodel_language_bounds_{label}");
+        write_file(&out_dir.join(format!("{stem}.md")), md.as_bytes())?;
+        let json = serde_json::to_string_pretty(&serde_json::json!({ "rows": bound_rows }))? + "\n";
+        write_file(&out_dir.join(format!("{stem}.json")), json.as_bytes())?;
         summary.push(format!(
-            "language {label}: {} rows in {:.0} s",
+            "language {label}: {} rows and {} bound rows in {:.0} s",
             rows.len(),
+            bound_rows.len(),
             t.elapsed().as_secs_f64()
         ));
     }

@@ -9,9 +9,9 @@ use harness::world_eval::{load_stage, load_view_stage, World, DEFAULT_VIEW_CHECK
 use r2r::Split;
 use worldmodel::{Pathdreamer, Stage};
 
-use super::eval::Layer;
-
-use crate::commands::args::{at_least_one, count_in, Globals, Json, SgCheckpoint, MAX_SAMPLES};
+use crate::commands::args::{
+    at_least_one, count_in, Globals, Json, Layer, SgCheckpoint, MAX_SAMPLES,
+};
 
 /// Arguments of `vln-bench worldmodel diversity`.
 #[derive(Debug, clap::Args)]

@@ -15,16 +15,7 @@ use harness::world_eval::{
     Rows, World, DEFAULT_VIEW_CHECKPOINT,
 };
 
-use crate::commands::args::{Globals, Json, Sequences, SgCheckpoint};
-
-/// Which layer of the predictions is scored.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Layer {
-    /// Semantics: mIOU per step (void excluded, and included)
-    Structure,
-    /// Captions: caption-word F1 and view retrieval R@1 per step
-    Language,
-}
+use crate::commands::args::{Globals, Json, Layer, Sequences, SgCheckpoint};
 
 /// Arguments of `vln-bench worldmodel eval`.
 #[derive(Debug, clap::Args)]
@@ -72,21 +63,14 @@ pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
             &contexts,
         )?;
         timer.phase("evaluate");
-        if args.json.json {
-            println!(
-                "{}",
-                serde_json::to_string_pretty(&serde_json::json!({ "rows": rows }))?
-            );
-        } else {
-            println!(
+        args.json.print(
+            &serde_json::json!({ "rows": rows }),
+            || format!(
                 "world model language layer on {label} ({} paths; caption-word F1 and view retrieval R@1 over every view)",
                 seqs.len()
-            );
-            println!();
-            print!("{}", language_table(&rows));
-            println!();
-            print!("{}", language_per_step_table(&rows));
-        }
+            ),
+            || format!("{}\n{}", language_table(&rows), language_per_step_table(&rows)),
+        )?;
         timer.total();
         return Ok(());
     }
@@ -97,18 +81,16 @@ pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
     timer.phase("load");
     let rows = evaluate_rows(&world, &*model, args.model, &seqs, &contexts)?;
     timer.phase("evaluate");
-    if args.json.json {
-        println!("{}", serde_json::to_string_pretty(&Rows { rows: &rows })?);
-    } else {
-        println!(
-            "world model mIOU on {label} ({} paths; void excluded from the mean unless noted)",
-            seqs.len()
-        );
-        println!();
-        print!("{}", markdown_table(&rows, None));
-        println!();
-        print!("{}", per_step_table(&rows));
-    }
+    args.json.print(
+        &Rows { rows: &rows },
+        || {
+            format!(
+                "world model mIOU on {label} ({} paths; void excluded from the mean unless noted)",
+                seqs.len()
+            )
+        },
+        || format!("{}\n{}", markdown_table(&rows, None), per_step_table(&rows)),
+    )?;
     timer.total();
     Ok(())
 }
