@@ -204,8 +204,10 @@ fn markdown(split: Split, t: &Table3) -> String {
         "# Look-ahead planning on R2R {split} (the paper's Table 3)\n\n\
          Produced by `vln-bench reproduce vln --split {split}`. Ours: SR with a 95% paired-bootstrap \
          interval over R2R paths ({} resamples). Paper: Koh et al., ICCV 2021, Table 3 (RGB \
-         panoramas; ours are semantic panoramas from REVERIE's object annotations, so absolute \
-         numbers are not comparable — the ordering and the margins are). Each decision ranks \
+         panoramas; ours are what public derivatives of those images say: semantic panoramas \
+         painted from REVERIE's object boxes and the detector's, and each view's caption and \
+         detections, so absolute numbers are not comparable — the ordering and the margins \
+         are). Each decision ranks \
          the follower's {} beam candidates (\"stop now\" included) by compatibility score + {} × \
          the follower's log-probability; at most {} moves. Checkpoints (sha256): {}.\n\n",
         t.resamples,
