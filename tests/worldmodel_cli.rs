@@ -18,14 +18,11 @@ fn shipped() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/structure_gen.safetensors")
 }
 
-/// Writes the synthetic world and trains a tiny Structure Generator on it.
-fn synthetic_with_model(dir: &Path) -> (PathBuf, PathBuf) {
-    let data = dir.join("data");
-    r2r::synthetic::write(&data, 11).unwrap();
-    let ckpt = dir.join("sg.safetensors");
-    let out = run(&[
+/// The arguments of a tiny `train structure-gen` run on `data` writing `out`, then `extra`.
+fn tiny_training<'a>(data: &'a Path, out: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec![
         "--data-dir",
-        s(&data),
+        s(data),
         "train",
         "structure-gen",
         "--tf-steps",
@@ -37,8 +34,18 @@ fn synthetic_with_model(dir: &Path) -> (PathBuf, PathBuf) {
         "--widths",
         "4,4,4",
         "--out",
-        s(&ckpt),
-    ]);
+        s(out),
+    ];
+    args.extend_from_slice(extra);
+    args
+}
+
+/// Writes the synthetic world and trains a tiny Structure Generator on it.
+fn synthetic_with_model(dir: &Path) -> (PathBuf, PathBuf) {
+    let data = dir.join("data");
+    r2r::synthetic::write(&data, 11).unwrap();
+    let ckpt = dir.join("sg.safetensors");
+    let out = run(&tiny_training(&data, &ckpt, &[]));
     assert_ok(&out);
     (data, ckpt)
 }
@@ -86,23 +93,7 @@ fn synthetic_world_trains_evaluates_dreams_and_reproduces() {
     let again = dir.path().join("again.safetensors");
     let out = common::bin()
         .env("RAYON_NUM_THREADS", "1")
-        .args([
-            "--data-dir",
-            s(&data),
-            "train",
-            "structure-gen",
-            "--tf-steps",
-            "3",
-            "--rec-steps",
-            "2",
-            "--batch",
-            "2",
-            "--widths",
-            "4,4,4",
-            "--out",
-            s(&again),
-            "--no-eval",
-        ])
+        .args(tiny_training(&data, &again, &["--no-eval"]))
         .output()
         .unwrap();
     assert_ok(&out);
@@ -120,24 +111,11 @@ fn synthetic_world_trains_evaluates_dreams_and_reproduces() {
     // detections are boxes of its annotated cubes, and this tiny run gives the same weights
     // either way; on the real data the flag is what reproduces the shipped checkpoint.)
     let before_v2 = dir.path().join("annotations_only.safetensors");
-    let out = run(&[
-        "--data-dir",
-        s(&data),
-        "train",
-        "structure-gen",
-        "--tf-steps",
-        "3",
-        "--rec-steps",
-        "2",
-        "--batch",
-        "2",
-        "--widths",
-        "4,4,4",
-        "--out",
-        s(&before_v2),
-        "--no-eval",
-        "--annotations-only",
-    ]);
+    let out = run(&tiny_training(
+        &data,
+        &before_v2,
+        &["--no-eval", "--annotations-only"],
+    ));
     assert_ok(&out);
     let record: Value =
         serde_json::from_str(&std::fs::read_to_string(before_v2.with_extension("json")).unwrap())

@@ -3,6 +3,7 @@
 //! [`worldmodel::language::bounds`]), for `worldmodel bounds` and `reproduce worldmodel`.
 
 use anyhow::Result;
+use indicatif::ProgressBar;
 use serde::Serialize;
 use worldmodel::eval::{Row, Sequence};
 use worldmodel::language::bounds::copy_bounds;
@@ -32,19 +33,24 @@ pub struct BoundsReport {
     pub seen_share: Vec<SeenShare>,
 }
 
+/// A progress bar over the sequences longer than `context`; none is an error.
+fn context_bar(seqs: &[Sequence], context: usize, what: &str) -> Result<ProgressBar> {
+    let n = seqs.iter().filter(|s| s.nodes.len() > context).count();
+    if n == 0 {
+        anyhow::bail!(
+            "no path is longer than the context of {context} viewpoints: nothing to measure"
+        );
+    }
+    Ok(bar(n, &format!("{what}, context {context}")))
+}
+
 /// Measures the bounds at each context length, with a progress bar.
 pub fn measure(world: &World, seqs: &[Sequence], contexts: &[usize]) -> Result<BoundsReport> {
     let ew = world.eval_world();
     let mut rows = Vec::new();
     let mut seen_share = Vec::new();
     for &k in contexts {
-        let n = seqs.iter().filter(|s| s.nodes.len() > k).count();
-        if n == 0 {
-            anyhow::bail!(
-                "no path is longer than the context of {k} viewpoints: nothing to measure"
-            );
-        }
-        let pb = bar(n, &format!("bounds, context {k}"));
+        let pb = context_bar(seqs, k, "bounds")?;
         let b = worldmodel::bounds::bounds(&ew, seqs, k, &|d| pb.inc(d as u64))?;
         pb.finish_and_clear();
         rows.extend(b.evaluations.iter().map(|(bound, e)| e.row(bound.name())));
@@ -66,13 +72,7 @@ pub fn measure_language(
     let ew = world.eval_world();
     let mut rows = Vec::new();
     for &k in contexts {
-        let n = seqs.iter().filter(|s| s.nodes.len() > k).count();
-        if n == 0 {
-            anyhow::bail!(
-                "no path is longer than the context of {k} viewpoints: nothing to measure"
-            );
-        }
-        let pb = bar(n, &format!("caption copy bounds, context {k}"));
+        let pb = context_bar(seqs, k, "caption copy bounds")?;
         let bounds = copy_bounds(&ew, seqs, k, &|d| pb.inc(d as u64))?;
         pb.finish_and_clear();
         for (bound, e) in &bounds {
