@@ -28,10 +28,15 @@ pub use crate::runs::summarize;
 /// Bump when a change makes earlier journals incomparable.
 pub const RUN_FORMAT_VERSION: u32 = 2;
 
-/// The default beam width of the follower's proposals: wide enough that look-ahead has
-/// alternatives to choose from (on the first 150 val_unseen instructions, 3 plan steps, the
-/// ground-truth–repeated gap grew from 2.5 SR points at width 5 to 8 at width 8), narrow
-/// enough that the cells of `reproduce vln` fit in about an hour on two cores.
+/// The default beam width of the follower's proposals. Chosen on all of val_seen as the
+/// follower weight is, by the mean SR of gt, repeated and blank at 1 and 3 plan steps:
+/// 48.99 at width 5, 49.41 at 8, 49.43 at 12, 49.45 at 16 (the 1-step cells have the same SR
+/// at every width: from 5 to 16, 2 of 1,021 gt trajectories change, the move taken being
+/// nearly always among the follower's five likeliest). Each step wider than 8 gains under 0.02
+/// points, about one episode of the six cells' 6,126, while every planning cell grows with the
+/// width (the six cells: 128 s, 140 s, 151 s, 157 s), so 8 is kept. (It was first chosen on
+/// the first 150 val_unseen instructions by the ground-truth–repeated gap, a choice on the
+/// split the table reports; this re-check replaces it.)
 pub const DEFAULT_BEAM: usize = 8;
 
 /// R2R's usual move limit.
