@@ -128,7 +128,7 @@ fn journals_and_merges_refuse_what_does_not_belong_and_recompute_metrics() {
 
     // 5: shards of runs with different --limit are not parts of one run.
     let c = tmp.path().join("c");
-    assert_ok(&run_blank(&cache, &c, "2", &["--shard", "2/2"]));
+    assert_ok(&run_blank(&cache, &c, "2", &["--shard", "1/2"]));
     let line = assert_one_line_error(&merge(&[&a, &c], &tmp.path().join("m5")));
     assert!(line.contains("limit"), "{line}");
 

@@ -145,7 +145,20 @@ fn a_killed_run_resumes_to_the_same_result_and_threads_do_not_matter() {
     assert_ok(&out);
     assert_eq!(records(&merged), records(&whole));
     assert_eq!(summary(&merged), summary(&whole));
-    assert_eq!(records(&a).len(), 5);
+    // Each shard holds whole R2R paths (all their instructions): the first ten episodes are
+    // paths of 3, 3, 3 and 1 instructions, and shard 1/2 takes the first and the third.
+    let paths_of = |dir: &Path| -> std::collections::BTreeSet<String> {
+        records(dir)
+            .iter()
+            .map(|r| {
+                let id = r["instr_id"].as_str().unwrap();
+                id.rsplit_once('_').unwrap().0.to_string()
+            })
+            .collect()
+    };
+    assert_eq!(records(&a).len(), 6);
+    assert_eq!(paths_of(&a).len(), 2);
+    assert!(paths_of(&a).is_disjoint(&paths_of(&b)));
 
     // A run directory with no finished episode merges into nothing: an error, not a table of
     // zeros.

@@ -29,8 +29,8 @@ pub struct RunArgs {
     split: SplitOrUnseen,
     #[command(flatten)]
     limit: Limit,
-    /// Only every N-th episode starting at the I-th (I/N, 1-based); merge shards with
-    /// `vln-bench merge`
+    /// Only every N-th R2R path, all its instructions, starting at the I-th (I/N, 1-based;
+    /// a path's instructions share what they imagine); merge shards with `vln-bench merge`
     #[arg(long, default_value = "1/1")]
     shard: Shard,
     /// The run directory (config.json, episodes.jsonl, summary.json)
