@@ -42,8 +42,14 @@ const EVAL_KEYS: [&str; 15] = [
 
 /// Trains a one-epoch model with `seed` on the synthetic world `w` into `model`.
 fn train_member(w: &str, model: &Path, seed: u64) -> String {
+    train_member_with(w, model, seed, &[])
+}
+
+/// [`train_member`] with `extra` options.
+fn train_member_with(w: &str, model: &Path, seed: u64, extra: &[&str]) -> String {
     let (m, t) = (model.to_string_lossy().into_owned(), tokenizer());
-    let out = run(&[
+    let seed = seed.to_string();
+    let mut args = vec![
         "--data-dir",
         w,
         "train",
@@ -57,8 +63,10 @@ fn train_member(w: &str, model: &Path, seed: u64) -> String {
         "--batch-size",
         "8",
         "--seed",
-        &seed.to_string(),
-    ]);
+        &seed,
+    ];
+    args.extend_from_slice(extra);
+    let out = run(&args);
     assert_ok(&out);
     assert!(stdout(&out).contains("best epoch 1"), "{}", stdout(&out));
     assert!(model.is_file() && model.with_extension("json").is_file());
@@ -74,6 +82,50 @@ fn synthetic_model(tmp: &Path) -> (String, String) {
     let w = world.to_string_lossy().into_owned();
     let m = train_member(&w, &tmp.join("m/compat.safetensors"), 1);
     (w, m)
+}
+
+#[test]
+fn environment_dropout_is_recorded_and_changes_what_is_learned() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (w, plain) = synthetic_model(tmp.path());
+    let dropped = train_member_with(
+        &w,
+        &tmp.path().join("e/compat.safetensors"),
+        1,
+        &["--env-dropout", "0.5"],
+    );
+    let record = |m: &str| -> Value {
+        let text = std::fs::read_to_string(Path::new(m).with_extension("json")).unwrap();
+        serde_json::from_str(&text).unwrap()
+    };
+    let text = |v: &Value| v.to_string();
+    assert!(
+        text(&record(&dropped)).contains("\"env_dropout\":0.5"),
+        "{}",
+        record(&dropped)
+    );
+    assert!(
+        !text(&record(&plain)).contains("env_dropout"),
+        "the default leaves the record as it was: {}",
+        record(&plain)
+    );
+    assert_ne!(
+        std::fs::read(&plain).unwrap(),
+        std::fs::read(&dropped).unwrap()
+    );
+    // A rate that would hide everything is refused.
+    let out = run(&[
+        "--data-dir",
+        &w,
+        "train",
+        "compat",
+        "--env-dropout",
+        "1",
+        "--out",
+        &tmp.path().join("x/compat.safetensors").to_string_lossy(),
+    ]);
+    let line = assert_one_line_error(&out);
+    assert!(line.contains("[0, 1)"), "{line}");
 }
 
 #[test]

@@ -294,6 +294,22 @@ impl PaddedSteps {
             last: Tensor::from_vec(last, (n, time, 1), &dev)?,
         })
     }
+
+    /// Multiplies every step of trajectory `i` by `scale[i]` (`step_dim` numbers each):
+    /// training's environment dropout.
+    pub(crate) fn scale_steps(&mut self, scale: &[Vec<f32>]) -> Result<(), CompatError> {
+        let (n, _, dim) = self.steps.dims3()?;
+        if scale.len() != n || scale.iter().any(|s| s.len() != dim) {
+            return Err(CompatError::Input(format!(
+                "{} step scales for {n} trajectories of {dim} numbers per step",
+                scale.len()
+            )));
+        }
+        let flat: Vec<f32> = scale.iter().flatten().copied().collect();
+        let s = Tensor::from_vec(flat, (n, 1, dim), &Device::Cpu)?;
+        self.steps = self.steps.broadcast_mul(&s)?;
+        Ok(())
+    }
 }
 
 fn l2_normalize(x: &Tensor) -> candle_core::Result<Tensor> {

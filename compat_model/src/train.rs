@@ -46,9 +46,11 @@ use crate::ensemble::Ensemble;
 use crate::eval::{evaluate, EvalData};
 use crate::metrics::Summary;
 use crate::model::{CompatModel, ModelConfig, PaddedSteps};
+use crate::steps::OBS_DIM;
 use crate::walks::{overshoot, walk_unlike, wrong_ending};
 use crate::{CompatError, Features, TrajectoryInput};
 use agents::observations::Observations;
+use r2r::observation::features::FEATURES_PER_VIEW;
 
 /// Trajectories per instruction in a batch.
 pub const SLOTS: usize = 8;
@@ -76,6 +78,16 @@ pub struct TrainConfig {
     pub limit: Option<usize>,
     /// The per-epoch evaluation uses every this-many-th path of the validation split.
     pub val_every: usize,
+    /// Environment dropout: in each batch, each scan hides each of the 41 numbers of a view's
+    /// structure features with this probability, in every view and step of every one of its
+    /// trajectories (the rest scaled up to keep the mean), so that the model learns from
+    /// houses that look unlike the train houses. 0 (the default) draws nothing.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub env_dropout: f32,
+}
+
+fn is_zero(x: &f32) -> bool {
+    *x == 0.0
 }
 
 impl Default for TrainConfig {
@@ -91,6 +103,7 @@ impl Default for TrainConfig {
             seed: 1,
             limit: None,
             val_every: 1,
+            env_dropout: 0.0,
         }
     }
 }
@@ -402,6 +415,42 @@ fn clip_gradients(
     Ok(())
 }
 
+/// Per trajectory (of scan `scans[i]`), the multipliers of its step numbers: one draw of
+/// the [`FEATURES_PER_VIEW`] structure numbers per scan, in order of first appearance, applied
+/// to the travel view and every sector; geometry and the other layers untouched.
+fn env_masks(scans: &[&str], step_dim: usize, p: f32, rng: &mut ChaCha8Rng) -> Vec<Vec<f32>> {
+    let keep = 1.0 - p;
+    let mut by_scan: Vec<(&str, Vec<f32>)> = Vec::new();
+    scans
+        .iter()
+        .map(|&scan| {
+            if let Some((_, m)) = by_scan.iter().find(|(s, _)| *s == scan) {
+                return m.clone();
+            }
+            let channel: Vec<f32> = (0..FEATURES_PER_VIEW)
+                .map(|_| {
+                    if rng.random::<f32>() < p {
+                        0.0
+                    } else {
+                        1.0 / keep
+                    }
+                })
+                .collect();
+            let m: Vec<f32> = (0..step_dim)
+                .map(|d| {
+                    if d < OBS_DIM {
+                        channel[d % FEATURES_PER_VIEW]
+                    } else {
+                        1.0
+                    }
+                })
+                .collect();
+            by_scan.push((scan, m.clone()));
+            m
+        })
+        .collect()
+}
+
 /// The loss of one batch.
 fn batch_loss(
     model: &CompatModel,
@@ -454,7 +503,19 @@ fn batch_loss(
             },
         ));
     }
-    let steps = PaddedSteps::build(&inputs, model.config().step_dim)?;
+    let mut steps = PaddedSteps::build(&inputs, model.config().step_dim)?;
+    if cfg.env_dropout > 0.0 {
+        let scans: Vec<&str> = trajs
+            .iter()
+            .map(|(pi, _)| data.train.paths[*pi].scan.as_str())
+            .collect();
+        steps.scale_steps(&env_masks(
+            &scans,
+            model.config().step_dim,
+            cfg.env_dropout,
+            rng,
+        ))?;
+    }
     let tokens: Vec<&[u32]> = batch.iter().map(|e| e.tokens.as_slice()).collect();
     let text = model.encode_text(&tokens, Some(rng))?;
     let traj = model.encode_steps(&steps, Some(rng))?;
@@ -503,4 +564,31 @@ fn batch_loss(
         loss = (loss + (rank * cfg.rank_weight)?)?;
     }
     Ok(loss)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::steps::STEP_DIM;
+
+    #[test]
+    fn environment_dropout_hides_the_same_channels_of_one_scan_everywhere() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let scans = ["a", "b", "a", "c", "b"];
+        let masks = env_masks(&scans, STEP_DIM, 0.5, &mut rng);
+        assert_eq!(masks.len(), scans.len());
+        assert_eq!(masks[0], masks[2]);
+        assert_eq!(masks[1], masks[4]);
+        assert_ne!(masks[0], masks[1], "scans draw their own channels (seed 7)");
+        for m in &masks {
+            assert_eq!(m.len(), STEP_DIM);
+            // The travel view and the four sectors hide the same channels.
+            for d in FEATURES_PER_VIEW..OBS_DIM {
+                assert_eq!(m[d], m[d % FEATURES_PER_VIEW]);
+            }
+            assert!(m[..FEATURES_PER_VIEW].iter().all(|&x| x == 0.0 || x == 2.0));
+            assert!(m[..FEATURES_PER_VIEW].contains(&0.0));
+            assert!(m[OBS_DIM..].iter().all(|&x| x == 1.0), "geometry is kept");
+        }
+    }
 }

@@ -23,7 +23,7 @@ use r2r::connectivity::load_graphs;
 use r2r::{Dataset, Split};
 
 use crate::commands::args::{
-    at_least_one, non_negative, observation_kind, positive, Globals, Tokenizer,
+    at_least_one, dropout, non_negative, observation_kind, positive, Globals, Tokenizer,
 };
 
 /// Arguments of `vln-bench train compat`.
@@ -54,6 +54,10 @@ pub struct CompatArgs {
     /// Weight of the ranking loss over truncated and overshooting paths
     #[arg(long, default_value_t = TrainConfig::default().rank_weight, value_parser = non_negative)]
     rank_weight: f64,
+    /// Environment dropout: the probability that a scan hides one of the structure
+    /// features' 41 numbers in every view of all its trajectories of a batch (0: none)
+    #[arg(long, default_value_t = 0.0, value_parser = dropout)]
+    env_dropout: f32,
     /// Train on the first N instructions only (for quick checks)
     #[arg(long, value_name = "N", value_parser = at_least_one())]
     limit: Option<usize>,
@@ -75,6 +79,7 @@ impl CompatArgs {
             rank_weight: self.rank_weight,
             seed: self.seed,
             limit: self.limit,
+            env_dropout: self.env_dropout,
             ..TrainConfig::default()
         }
     }
