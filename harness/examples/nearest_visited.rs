@@ -11,7 +11,7 @@
 
 use anyhow::{anyhow, Context, Result};
 use harness::experiment::{default_plan, Experiment};
-use harness::planner::{plan_episode, Imagined, ObservationSource, Visited};
+use harness::planner::{Imagined, ObservationSource, Visited};
 use harness::runs::shard::Shard;
 use harness::runs::summarize;
 use r2r::{DataDir, Node, Split};
@@ -60,23 +60,7 @@ fn main() -> Result<()> {
     let episodes = exp.episodes(Shard::ALL, Some(limit));
     let records = episodes
         .iter()
-        .map(|ep| {
-            let graph = exp
-                .graphs
-                .get(&ep.path.scan)
-                .ok_or_else(|| anyhow!("no graph for {}", ep.path.scan))?;
-            plan_episode(
-                ep,
-                graph,
-                &exp.models.tokens(ep.instruction())?,
-                &exp.truth,
-                exp.models.proposer(),
-                exp.models.scorer(),
-                &NearestVisited,
-                default_plan(3),
-                true,
-            )
-        })
+        .map(|ep| exp.plan(ep, &NearestVisited, default_plan(3), true))
         .collect::<Result<Vec<_>>>()?;
     let s = summarize(&records);
     println!(

@@ -140,6 +140,33 @@ impl Experiment {
         }
     }
 
+    /// Plans one episode with the experiment's models and `source` (`gold`: whether the
+    /// split has gold paths to score against).
+    pub fn plan(
+        &self,
+        ep: &Episode<'_>,
+        source: &dyn ObservationSource,
+        plan: PlanSettings,
+        gold: bool,
+    ) -> Result<EpisodeRecord> {
+        let graph = self
+            .graphs
+            .get(&ep.path.scan)
+            .with_context(|| format!("no graph for scan {}", ep.path.scan))?;
+        let tokens = self.models.tokens(ep.instruction())?;
+        plan_episode(
+            ep,
+            graph,
+            &tokens,
+            &self.truth,
+            self.models.proposer(),
+            self.models.scorer(),
+            source,
+            plan,
+            gold,
+        )
+    }
+
     /// Plans every episode of `episodes` not yet in the journal at `dir`, appending each as
     /// it finishes, and returns the records of all of `episodes` in their order.
     pub fn run_cell(
@@ -161,22 +188,7 @@ impl Experiment {
         let new: Vec<EpisodeRecord> = todo
             .par_iter()
             .map(|ep| -> Result<EpisodeRecord> {
-                let graph = self
-                    .graphs
-                    .get(&ep.path.scan)
-                    .with_context(|| format!("no graph for scan {}", ep.path.scan))?;
-                let tokens = self.models.tokens(ep.instruction())?;
-                let record = plan_episode(
-                    ep,
-                    graph,
-                    &tokens,
-                    &self.truth,
-                    self.models.proposer(),
-                    self.models.scorer(),
-                    &source,
-                    config.plan,
-                    gold,
-                )?;
+                let record = self.plan(ep, &source, config.plan, gold)?;
                 journal.append(&record)?;
                 bar.inc(1);
                 Ok(record)
