@@ -20,7 +20,10 @@ use std::time::Instant;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Parser;
 use harness::experiment::{default_plan, Experiment};
-use harness::planner::{memo, Imagined, MemoSource, ObservationSource, SourceKind, Visited};
+use harness::planner::sources::GroundTruthSource;
+use harness::planner::{
+    memo, target, Imagined, MemoSource, ObservationSource, SourceKind, Visited,
+};
 use harness::runs::shard::Shard;
 use harness::runs::summarize;
 use r2r::observation::fixed::Features;
@@ -85,6 +88,13 @@ impl std::str::FromStr for Mix {
     }
 }
 
+impl Mix {
+    /// Whether nothing comes from the ground truth.
+    fn is_base(&self) -> bool {
+        self.replace == [false; 3] && self.add_words.is_none()
+    }
+}
+
 /// A uniform draw in [0, 1) fixed by the scan, the viewpoint and the feature slot, so that
 /// every candidate through a viewpoint sees the same words of it.
 fn draw(scan: &str, node: Node, slot: usize) -> f64 {
@@ -112,15 +122,14 @@ impl ObservationSource for Mixed<'_> {
         imagined: &[Node],
         earlier: &dyn Fn(usize) -> Result<Imagined>,
     ) -> Result<Imagined> {
-        let node = *imagined
-            .last()
-            .ok_or_else(|| anyhow!("nothing to imagine"))?;
         let base = self.base.imagine(visited, imagined, earlier)?;
-        let truth = self
-            .truth
-            .features_v2(visited.scan(), node)
-            .filter(|t| t.len() == V2_FEATURE_DIM)
-            .ok_or_else(|| anyhow!("no features for {node} of {}", visited.scan()))?;
+        if self.mix.is_base() {
+            return Ok(base);
+        }
+        let node = target(imagined)?;
+        let truth = GroundTruthSource { truth: self.truth }
+            .imagine(visited, imagined, earlier)?
+            .features;
         // A structure-only base (repeated before v2, say) leaves the other blocks blank.
         let mut features: Vec<f32> = base.features.to_vec();
         features.resize(V2_FEATURE_DIM, 0.0);

@@ -11,7 +11,7 @@
 
 use anyhow::{anyhow, Context, Result};
 use harness::experiment::{default_plan, Experiment};
-use harness::planner::{Imagined, ObservationSource, Visited};
+use harness::planner::{target, Imagined, ObservationSource, Visited};
 use harness::runs::shard::Shard;
 use harness::runs::summarize;
 use r2r::{DataDir, Node, Split};
@@ -27,11 +27,7 @@ impl ObservationSource for NearestVisited {
         _earlier: &dyn Fn(usize) -> Result<Imagined>,
     ) -> Result<Imagined> {
         let graph = visited.graph();
-        let target = graph.position(
-            *imagined
-                .last()
-                .ok_or_else(|| anyhow!("nothing to imagine"))?,
-        );
+        let target = graph.position(target(imagined)?);
         let distance = |n: Node| {
             let p = graph.position(n);
             (0..3).map(|k| (p[k] - target[k]).powi(2)).sum::<f64>()

@@ -17,4 +17,4 @@ mod no_leak_tests;
 
 pub use episode::{plan_episode, PlanSettings};
 pub use memo::MemoSource;
-pub use sources::{Imagined, ObservationSource, SourceKind, Visited};
+pub use sources::{target, Imagined, ObservationSource, SourceKind, Visited};

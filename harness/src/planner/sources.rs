@@ -203,6 +203,14 @@ pub trait ObservationSource: Sync {
     ) -> Result<Imagined>;
 }
 
+/// The viewpoint a source is asked to observe: the last of the candidate's imagined ones.
+pub fn target(imagined: &[Node]) -> Result<Node> {
+    imagined
+        .last()
+        .copied()
+        .ok_or_else(|| anyhow!("nothing to imagine"))
+}
+
 /// The real panorama of each future viewpoint: the one source that reads the ground truth of
 /// viewpoints not yet visited.
 pub struct GroundTruthSource<'a> {
@@ -217,9 +225,7 @@ impl ObservationSource for GroundTruthSource<'_> {
         imagined: &[Node],
         _: &dyn Fn(usize) -> Result<Imagined>,
     ) -> Result<Imagined> {
-        let node = *imagined
-            .last()
-            .ok_or_else(|| anyhow!("nothing to imagine"))?;
+        let node = target(imagined)?;
         let scan = visited.scan();
         let features = self
             .truth
@@ -301,9 +307,7 @@ impl ObservationSource for WorldModelSource<'_> {
         earlier: &dyn Fn(usize) -> Result<Imagined>,
     ) -> Result<Imagined> {
         let graph = visited.graph();
-        let target = *imagined
-            .last()
-            .ok_or_else(|| anyhow!("nothing to imagine"))?;
+        let target = target(imagined)?;
         let mut cloud = visited.cloud()?;
         for (k, &n) in imagined.iter().enumerate().take(imagined.len() - 1) {
             if let Some(p) = earlier(k + 1)?.prediction {
