@@ -26,7 +26,7 @@ use crate::runs::shard::Shard;
 pub use crate::runs::summarize;
 
 /// Bump when a change makes earlier journals incomparable.
-pub const RUN_FORMAT_VERSION: u32 = 2;
+pub const RUN_FORMAT_VERSION: u32 = 3;
 
 /// The default beam width of the follower's proposals. Chosen on all of val_seen by the
 /// follower weight's criterion, the mean SR of gt, repeated and blank at 1 and 3 plan steps:

@@ -12,7 +12,7 @@ use r2r::observation::store::GroundTruth;
 use r2r::observation::v2::{features_with_structure, Language, Observation};
 use r2r::{NavGraph, Node};
 use serde::{Deserialize, Serialize};
-use worldmodel::language::metrics::decode;
+use worldmodel::language::metrics::decode_share;
 use worldmodel::language::{dense, VIEW_BAGS};
 use worldmodel::{PointCloud, Prediction, WorldModel};
 
@@ -288,6 +288,15 @@ impl ObservationSource for BlankSource {
     }
 }
 
+/// The share of a predicted view's expected word count that the agents are shown of it,
+/// its most likely words first: a word the view does not hold matches the instruction as
+/// readily as one it does. Chosen on val_seen (Pathdreamer, 3 plan steps, SR %) among 0,
+/// 0.5, 0.7, 1, 1.5 and 2: 49.3, 49.9, 50.5, 49.1, 48.2, 49.5 (showing the probabilities
+/// themselves: 49.3). Against 1, also on val_seen: Pathdreamer at 1 step 47.6 against 47.1,
+/// re-projection only at 3 steps 49.0 against 49.6. These differences are within the noise
+/// of a split of 1,021 instructions; the shown words do not yet change planning much.
+pub const SHOWN_WORDS: f32 = 0.7;
+
 /// A world model's prediction from the real panoramas (and captions) of the visited
 /// viewpoints and its own earlier predictions along the candidate: both stages when the
 /// model has a language stage, the structure alone otherwise. With Pathdreamer this is the
@@ -325,14 +334,14 @@ impl ObservationSource for WorldModelSource<'_> {
             .ok_or_else(|| anyhow!("the world model returned no prediction"))?;
         // The agents and the scorer were trained on ground truth: one-hot panoramas and 0/1
         // caption bags. So they see the most likely panorama and each view's predicted
-        // bag decoded to words (its expected number of most likely words); the soft
-        // prediction goes into the point cloud for later steps. Detections are not
-        // predicted: that block stays blank.
+        // bag decoded to words (its most likely words, `SHOWN_WORDS` of as many as it
+        // expects); the soft prediction goes into the point cloud for later steps.
+        // Detections are not predicted: that block stays blank.
         let structure = view_features(&prediction.structure.argmax(), self.truth.frusta());
         let features = if prediction.language.len() == VIEW_BAGS {
             let mut hard = vec![0.0f32; VIEW_BAGS];
             for (ix, bag) in prediction.language.chunks_exact(MAX_WORDS).enumerate() {
-                for w in decode(bag) {
+                for w in decode_share(bag, SHOWN_WORDS) {
                     if let Some(slot) = hard.get_mut(ix * MAX_WORDS + usize::from(w)) {
                         *slot = 1.0;
                     }

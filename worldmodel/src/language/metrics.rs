@@ -17,9 +17,16 @@ use r2r::observation::language::WordId;
 /// The words a predicted bag stands for: its `round(Σ p)` most probable words (ties to the
 /// lower id), sorted by id; none for an all-zero bag.
 pub fn decode(bag: &[f32]) -> Vec<WordId> {
+    decode_share(bag, 1.0)
+}
+
+/// The bag's `round(share · Σ p)` most probable words (ties to the lower id), sorted by id:
+/// [`decode`] with fewer words (`share` below 1) or more. A real bag decodes to itself only
+/// at a share of 1.
+pub fn decode_share(bag: &[f32], share: f32) -> Vec<WordId> {
     let mut ranked = candidates(bag);
     let total: f32 = ranked.iter().map(|(_, p)| p).sum();
-    let k = total.round() as usize;
+    let k = (share * total).round() as usize;
     if k == 0 {
         return Vec::new();
     }
@@ -133,6 +140,10 @@ mod tests {
         let soft = [0.1, 0.9, 0.0, 0.6, 0.4];
         assert_eq!(decode(&soft), vec![1, 3]);
         assert!(decode(&[0.0; 8]).is_empty());
+        // Half its expected words: the most likely one.
+        assert_eq!(decode_share(&soft, 0.5), vec![1]);
+        assert_eq!(decode_share(&soft, 1.0), decode(&soft));
+        assert!(decode_share(&soft, 0.0).is_empty());
         // Precision 1/2, recall 1/3.
         assert!((f1(&[1, 3], &[3, 4, 7]) - 0.4).abs() < 1e-12);
         assert_eq!(f1(&[], &[1]), 0.0);
