@@ -289,8 +289,9 @@ impl ObservationSource for BlankSource {
 }
 
 /// The share of a predicted view's expected word count that the agents are shown of it,
-/// its most likely words first: a word the view does not hold matches the instruction as
-/// readily as one it does. Chosen on val_seen (Pathdreamer, 3 plan steps, SR %) among 0,
+/// its most likely words first, under both world-model sources (`pathdreamer` and
+/// `guidance` read predictions the same way, so that they differ only in the generators):
+/// a word the view does not hold matches the instruction as readily as one it does. Chosen on val_seen (Pathdreamer, 3 plan steps, SR %) among 0,
 /// 0.5, 0.7, 1, 1.5 and 2: 49.3, 49.9, 50.5, 49.1, 48.2, 49.5 (showing the probabilities
 /// themselves: 49.3). Against 1, also on val_seen: Pathdreamer at 1 step 47.6 against 47.1,
 /// re-projection only at 3 steps 49.0 against 49.6. These differences are within the noise
