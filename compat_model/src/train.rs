@@ -1,7 +1,7 @@
 //! Contrastive training on R2R train with ground-truth (or blank) observations.
 //!
-//! Each batch holds `batch_size` instructions. For each, eight trajectories are built from
-//! its gold path (`n` viewpoints) with the batch's seeded generator:
+//! Each batch holds `batch_size` instructions. For each, eight trajectories (and `walks` more)
+//! are built from its gold path (`n` viewpoints) with the batch's seeded generator:
 //!
 //! | slot | trajectory |
 //! |---|---|
@@ -13,6 +13,7 @@
 //! | 5 | a random walk from the start, n − 1 ..= n + 1 viewpoints |
 //! | 6 | another gold path from the same start (of the train split), else another walk |
 //! | 7 | a longer overshoot: slot 3 plus one more step |
+//! | 8 … 7 + `walks` | random walks from the start with as many viewpoints as gold, like the distractors of `compat eval` (none by default) |
 //!
 //! Loss = InfoNCE of every instruction against all trajectories of the batch (its gold is
 //! the target; other trajectories identical to its gold are masked out) + InfoNCE of every
@@ -84,10 +85,19 @@ pub struct TrainConfig {
     /// houses that look unlike the train houses. 0 (the default) draws nothing.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub env_dropout: f32,
+    /// Extra negatives per instruction: random walks from its start with as many viewpoints
+    /// as its gold path, the distractors `compat eval` ranks gold among (slots
+    /// [`SLOTS`] and up). 0 (the default) draws nothing.
+    #[serde(default, skip_serializing_if = "is_no_count")]
+    pub walks: usize,
 }
 
 fn is_zero(x: &f32) -> bool {
     *x == 0.0
+}
+
+fn is_no_count(x: &usize) -> bool {
+    *x == 0
 }
 
 impl Default for TrainConfig {
@@ -104,6 +114,7 @@ impl Default for TrainConfig {
             limit: None,
             val_every: 1,
             env_dropout: 0.0,
+            walks: 0,
         }
     }
 }
@@ -180,6 +191,7 @@ fn slots(
     g: &NavGraph,
     gold: &[Node],
     same_start: &[&Vec<Node>],
+    walks: usize,
     rng: &mut ChaCha8Rng,
 ) -> (Vec<Vec<Node>>, Vec<(usize, usize)>) {
     let n = gold.len();
@@ -206,7 +218,7 @@ fn slots(
     } else {
         same_start[rng.random_range(0..same_start.len())].clone()
     };
-    let trajs = vec![
+    let mut trajs = vec![
         gold.to_vec(),
         prefix(n - 1),
         prefix(short_k),
@@ -216,6 +228,11 @@ fn slots(
         other,
         over2,
     ];
+    // Drawn after the rest, so that `walks` = 0 gives the trajectories it always gave.
+    trajs
+        .extend((0..walks).map(|_| {
+            walk_unlike(g, gold[0], n.max(2), gold, rng).unwrap_or_else(|| prefix(n - 1))
+        }));
     let mut pairs = vec![(0, 1), (0, 3), (0, 4), (0, 7)];
     if trajs[7].len() > trajs[3].len() {
         pairs.push((3, 7));
@@ -462,7 +479,8 @@ fn batch_loss(
     rng: &mut ChaCha8Rng,
 ) -> Result<Tensor, CompatError> {
     let b = batch.len();
-    let mut trajs: Vec<(usize, Vec<Node>)> = Vec::with_capacity(b * SLOTS);
+    let per = SLOTS + cfg.walks;
+    let mut trajs: Vec<(usize, Vec<Node>)> = Vec::with_capacity(b * per);
     let mut pairs: Vec<(usize, usize, usize)> = Vec::new();
     for (i, ex) in batch.iter().enumerate() {
         let p = &data.train.paths[ex.path];
@@ -478,9 +496,9 @@ fn batch_loss(
             .map(|&j| &gold[j])
             .filter(|o| *o != own)
             .collect();
-        let (ts, ps) = slots(g, own, &same, rng);
+        let (ts, ps) = slots(g, own, &same, cfg.walks, rng);
         for (a, w) in ps {
-            pairs.push((i, i * SLOTS + a, i * SLOTS + w));
+            pairs.push((i, i * per + a, i * per + w));
         }
         trajs.extend(ts.into_iter().map(|t| (ex.path, t)));
     }
@@ -528,17 +546,17 @@ fn batch_loss(
     for (i, ex) in batch.iter().enumerate() {
         let scan = &data.train.paths[ex.path].scan;
         for (j, (pj, t)) in trajs.iter().enumerate() {
-            if j != i * SLOTS && *t == gold[ex.path] && data.train.paths[*pj].scan == *scan {
+            if j != i * per && *t == gold[ex.path] && data.train.paths[*pj].scan == *scan {
                 mask[i * c + j] = -1e4;
             }
         }
     }
     let masked = logits.broadcast_add(&Tensor::from_vec(mask, (b, c), &dev)?)?;
-    let targets: Vec<u32> = (0..b).map(|i| (i * SLOTS) as u32).collect();
+    let targets: Vec<u32> = (0..b).map(|i| (i * per) as u32).collect();
     let targets = Tensor::from_vec(targets, b, &dev)?;
     let ce_text = candle_nn::loss::cross_entropy(&masked, &targets)?;
     // Gold path → every instruction; the path's own instruction is the target.
-    let gold_ix: Vec<u32> = (0..b).map(|i| (i * SLOTS) as u32).collect();
+    let gold_ix: Vec<u32> = (0..b).map(|i| (i * per) as u32).collect();
     let gold_emb = traj.index_select(&Tensor::from_vec(gold_ix, b, &dev)?, 0)?;
     let logits_t = gold_emb.matmul(&text.t()?)?.broadcast_mul(&scale)?;
     let mut mask_t = vec![0.0f32; b * b];
@@ -570,6 +588,40 @@ fn batch_loss(
 mod tests {
     use super::*;
     use crate::steps::STEP_DIM;
+
+    #[test]
+    fn extra_walks_leave_the_eight_slots_as_they_were() {
+        let dir = tempfile::tempdir().unwrap();
+        r2r::synthetic::write(dir.path(), 1).unwrap();
+        let data = r2r::DataDir::open(dir.path()).unwrap();
+        // The grid, where walks from a viewpoint branch.
+        let g = r2r::connectivity::load_graph(&data, "synthA").unwrap();
+        let second = g.neighbors(0)[0];
+        let third = *g.neighbors(second).iter().find(|&&n| n != 0).unwrap();
+        let gold: Vec<Node> = vec![0, second, third];
+        let draw = |walks: usize| {
+            let mut rng = ChaCha8Rng::seed_from_u64(3);
+            slots(&g, &gold, &[], walks, &mut rng)
+        };
+        let (base, base_pairs) = draw(0);
+        let (more, more_pairs) = draw(5);
+        assert_eq!(base.len(), SLOTS);
+        assert_eq!(more.len(), SLOTS + 5);
+        assert_eq!(&more[..SLOTS], base.as_slice());
+        assert_eq!(
+            more_pairs, base_pairs,
+            "the walks are negatives of the softmax only"
+        );
+        for w in &more[SLOTS..] {
+            assert_eq!(w.len(), gold.len(), "as long as gold: {w:?}");
+            assert_ne!(w, &gold);
+            assert_eq!(w[0], gold[0], "from gold's start: {w:?}");
+            assert!(
+                w.windows(2).all(|e| g.neighbors(e[0]).contains(&e[1])),
+                "{w:?}"
+            );
+        }
+    }
 
     #[test]
     fn environment_dropout_hides_the_same_channels_of_one_scan_everywhere() {

@@ -58,6 +58,10 @@ pub struct CompatArgs {
     /// features' 41 numbers in every view of all its trajectories of a batch (0: none)
     #[arg(long, default_value_t = 0.0, value_parser = dropout)]
     env_dropout: f32,
+    /// Extra negatives per instruction: random walks from its start as long as its gold
+    /// path, like the distractors of `compat eval` (0: none beyond the eight slots)
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u16).range(..=64))]
+    walks: u16,
     /// Train on the first N instructions only (for quick checks)
     #[arg(long, value_name = "N", value_parser = at_least_one())]
     limit: Option<usize>,
@@ -80,6 +84,7 @@ impl CompatArgs {
             seed: self.seed,
             limit: self.limit,
             env_dropout: self.env_dropout,
+            walks: usize::from(self.walks),
             ..TrainConfig::default()
         }
     }
