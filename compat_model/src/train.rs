@@ -204,9 +204,13 @@ fn slots(
     let over = overshoot(g, gold, 1, rng);
     let over2 = overshoot(g, &over, 1, rng);
     let walk_len = |rng: &mut ChaCha8Rng| (n as i64 + rng.random_range(-1..=1)).max(2) as usize;
+    // A walk from the start that is not gold, else gold without its last viewpoint.
+    let walk_of = |len: usize, rng: &mut ChaCha8Rng| {
+        walk_unlike(g, gold[0], len, gold, rng).unwrap_or_else(|| prefix(n - 1))
+    };
     let fallback = |rng: &mut ChaCha8Rng| {
         let len = walk_len(rng);
-        walk_unlike(g, gold[0], len, gold, rng).unwrap_or_else(|| prefix(n - 1))
+        walk_of(len, rng)
     };
     let keep = rng.random_range(1..n.max(2));
     let wrong_len = walk_len(rng);
@@ -229,10 +233,7 @@ fn slots(
         over2,
     ];
     // Drawn after the rest, so that `walks` = 0 gives the trajectories it always gave.
-    trajs
-        .extend((0..walks).map(|_| {
-            walk_unlike(g, gold[0], n.max(2), gold, rng).unwrap_or_else(|| prefix(n - 1))
-        }));
+    trajs.extend((0..walks).map(|_| walk_of(n.max(2), rng)));
     let mut pairs = vec![(0, 1), (0, 3), (0, 4), (0, 7)];
     if trajs[7].len() > trajs[3].len() {
         pairs.push((3, 7));
