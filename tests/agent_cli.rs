@@ -321,14 +321,15 @@ fn the_test_split_gets_a_submission_without_metrics() {
 }
 
 /// Trains a tiny follower on the synthetic world.
-fn train_synthetic(data: &Path, out: &Path, seed: &str) -> std::process::Output {
-    run(&[
+fn train_synthetic(data: &Path, out: &Path, seed: &str, extra: &[&str]) -> std::process::Output {
+    let tok = data.join("tok.json");
+    let mut args = vec![
         "--data-dir",
         s(data),
         "train",
         "agent",
         "--tokenizer",
-        s(&data.join("tok.json")),
+        s(&tok),
         "--out",
         s(out),
         "--epochs",
@@ -343,7 +344,9 @@ fn train_synthetic(data: &Path, out: &Path, seed: &str) -> std::process::Output 
         "32",
         "--seed",
         seed,
-    ])
+    ];
+    args.extend_from_slice(extra);
+    run(&args)
 }
 
 #[test]
@@ -362,10 +365,10 @@ fn training_on_the_synthetic_world_is_reproducible_and_its_checkpoint_evaluates(
         "1",
     ]));
     let (a, b) = (data.join("a/f.safetensors"), data.join("b/f.safetensors"));
-    let out = train_synthetic(data, &a, "5");
+    let out = train_synthetic(data, &a, "5", &[]);
     assert_ok(&out);
     assert!(stdout(&out).contains("best epoch"), "{}", stdout(&out));
-    assert_ok(&train_synthetic(data, &b, "5"));
+    assert_ok(&train_synthetic(data, &b, "5", &[]));
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
     let cfg = read_json(&a.with_extension("json"));
     assert_eq!(cfg["net"]["hidden_dim"], 32);
@@ -374,6 +377,24 @@ fn training_on_the_synthetic_world_is_reproducible_and_its_checkpoint_evaluates(
     let log = std::fs::read_to_string(a.with_extension("log")).unwrap();
     assert_eq!(log.lines().count(), 3, "{log}");
     assert!(!a.with_extension("resume.json").exists());
+    // A resume record whose optimiser state is gone (what a kill between the two removals
+    // of an older binary's finish could leave) is refused by name, not read as a checkpoint.
+    let info = serde_json::json!({
+        "settings": cfg["training"]["settings"],
+        "net": cfg["net"],
+        "obs": "gt",
+        "epochs_done": 1,
+        "elapsed_s": 1.0,
+        "history": [cfg["training"]["history"][0]],
+        "state": "f.resume-epoch1.safetensors",
+    });
+    std::fs::write(a.with_extension("resume.json"), info.to_string()).unwrap();
+    let line = assert_one_line_error(&train_synthetic(data, &a, "5", &["--resume"]));
+    assert!(
+        line.contains("f.resume-epoch1.safetensors") && line.contains("missing"),
+        "{line}"
+    );
+    std::fs::remove_file(a.with_extension("resume.json")).unwrap();
     let out = run(&[
         "--data-dir",
         s(data),

@@ -300,13 +300,20 @@ impl Record<'_> {
     }
 }
 
-/// Reads the state of an interrupted run into `trainer`: the epochs done, the wall time
-/// so far and the history.
-fn resume(
-    trainer: &mut Trainer,
+/// An interrupted run's record and the optimiser state it names, checked before any work is
+/// done: a run with other settings, or a record whose state is gone, is refused at once.
+struct Resumed {
+    info: ResumeInfo,
+    state: PathBuf,
+}
+
+/// Reads and checks the resume record beside `--out`.
+fn read_resume(
     files: &Files,
-    record: &Record<'_>,
-) -> Result<(usize, f64, Vec<EpochLog>)> {
+    args: &AgentArgs,
+    settings: TrainSettings,
+    net: NetConfig,
+) -> Result<Resumed> {
     let info_path = &files.info;
     let text = std::fs::read_to_string(info_path)
         .with_context(|| format!("cannot resume: cannot read {}", info_path.display()))?;
@@ -318,15 +325,11 @@ fn resume(
     })?;
     // More epochs than the interrupted run planned are fine: the schedule of an epoch does
     // not depend on how many follow it.
-    let settings = record.settings;
     let same = TrainSettings {
         epochs: settings.epochs,
         ..info.settings
     } == settings;
-    if !same
-        || info.epochs_done > settings.epochs
-        || info.net != record.net
-        || info.obs != record.args.obs.name()
+    if !same || info.epochs_done > settings.epochs || info.net != net || info.obs != args.obs.name()
     {
         bail!(
             "cannot resume: {} was written by a run with other settings",
@@ -337,9 +340,14 @@ fn resume(
         Some(name) => files.out.with_file_name(name),
         None => files.state.clone(),
     };
-    trainer.load_state(&state)?;
-    eprintln!("resuming after epoch {}", info.epochs_done);
-    Ok((info.epochs_done, info.elapsed_s, info.history))
+    if !state.is_file() {
+        bail!(
+            "cannot resume: {} names the optimiser state {}, which is missing (rerun without --resume to start over)",
+            info_path.display(),
+            state.display()
+        );
+    }
+    Ok(Resumed { info, state })
 }
 
 pub fn run(g: &Globals, args: AgentArgs) -> Result<()> {
@@ -353,6 +361,11 @@ pub fn run(g: &Globals, args: AgentArgs) -> Result<()> {
     let tok = InstructionTokenizer::load(tokenizer)?;
     let net_cfg = args.net_config(tok.vocab_size());
     let settings = args.settings();
+    let files = Files::new(&args);
+    let resumed = args
+        .resume
+        .then(|| read_resume(&files, &args, settings, net_cfg))
+        .transpose()?;
     let splits = [Split::Train, Split::ValSeen, Split::ValUnseen]
         .map(|s| Dataset::load(&data, s))
         .into_iter()
@@ -378,7 +391,6 @@ pub fn run(g: &Globals, args: AgentArgs) -> Result<()> {
     };
     let features = |g: &NavGraph, n| obs.get(g.scan(), n);
 
-    let files = Files::new(&args);
     create_parent(&files.out)?;
     let mut params = match &args.init {
         Some(path) => Params::load(net_cfg, path)?,
@@ -410,7 +422,15 @@ pub fn run(g: &Globals, args: AgentArgs) -> Result<()> {
         run: TrainingRun::start(&data),
         tokenizer_sha: sha256_of(tokenizer),
     };
-    train(&mut trainer, &record, &files, &eps, &features, start)
+    train(
+        &mut trainer,
+        &record,
+        &files,
+        resumed,
+        &eps,
+        &features,
+        start,
+    )
 }
 
 /// Trains (or resumes) and writes the checkpoint, its record, the log and the resume state.
@@ -418,15 +438,19 @@ fn train(
     trainer: &mut Trainer,
     record: &Record<'_>,
     files: &Files,
+    resumed: Option<Resumed>,
     eps: &Episodes<'_>,
     features: &(dyn Fn(&NavGraph, r2r::Node) -> agents::Features + Sync),
     start: Instant,
 ) -> Result<()> {
     let (args, settings) = (record.args, record.settings);
-    let (first_epoch, elapsed_before, mut history) = if args.resume {
-        resume(trainer, files, record)?
-    } else {
-        (0, 0.0, Vec::new())
+    let (first_epoch, elapsed_before, mut history) = match resumed {
+        Some(Resumed { info, state }) => {
+            trainer.load_state(&state)?;
+            eprintln!("resuming after epoch {}", info.epochs_done);
+            (info.epochs_done, info.elapsed_s, info.history)
+        }
+        None => (0, 0.0, Vec::new()),
     };
     let mut log = std::fs::OpenOptions::new()
         .create(true)
@@ -473,10 +497,12 @@ fn train(
     }
     let elapsed = elapsed_before + start.elapsed().as_secs_f64();
     record.write(&files.json, &history, elapsed, true)?;
-    // The run is complete: its resume state is no longer needed.
+    // The run is complete: its resume state is no longer needed. The record goes first, so
+    // that a kill between the removals never leaves a record naming a state that is gone
+    // (which `--resume` would refuse); a stranded state file without its record is inert.
+    let _ = std::fs::remove_file(&files.info);
     let _ = std::fs::remove_file(files.state_after(settings.epochs));
     let _ = std::fs::remove_file(&files.state);
-    let _ = std::fs::remove_file(&files.info);
     if let Some(b) = history.iter().rev().find(|h| h.best) {
         print_best(b, settings.epochs, files, elapsed);
     }
