@@ -284,6 +284,12 @@ fn train_eval_distractors_and_bench_on_the_synthetic_world() {
     assert!(line.contains("single model"), "{line}");
     let line = assert_one_line_error(&run(&["compat", "ensemble", "--out", &m, &m, &m2]));
     assert!(line.contains("also a member"), "{line}");
+    // A packed ensemble is an input whose members join: packing it with one of them again
+    // is refused by name.
+    let grown = tmp.path().join("ens/grown.safetensors");
+    let g = grown.to_string_lossy().into_owned();
+    let line = assert_one_line_error(&run(&["compat", "ensemble", "--out", &g, &h, &m2]));
+    assert!(line.contains("is member 1 already"), "{line}");
 
     let bench = json(&run(&[
         "--data-dir",

@@ -17,7 +17,7 @@
 //! score is one dot product.
 
 use std::collections::HashMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use candle_core::Tensor;
@@ -29,6 +29,7 @@ use crate::model::{
     checkpoint_format, no_extra_tensors, read_checkpoint, CheckpointMeta, CompatModel, ModelConfig,
     PaddedSteps, FORMAT,
 };
+use crate::shards::{read_ensemble, shard_paths, write_ensemble, ShardMeta, MAX_FILE_BYTES};
 use crate::word_match::{InstructionWords, WordMatch, NUM_FEATURES};
 use crate::{CompatError, Scorer, TextEmbedding, TrajectoryInput};
 
@@ -42,6 +43,10 @@ pub struct EnsembleMeta {
     pub format: String,
     /// The members, in the order of their `member<i>.` tensors.
     pub members: Vec<MemberMeta>,
+    /// The files beside this one that hold the later members' tensors, when one file would
+    /// pass [`MAX_FILE_BYTES`] ([`crate::shards`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub shards: Vec<ShardMeta>,
     /// How the [word-match head](crate::word_match) was chosen, when the weights hold one
     /// (its tensors are `word_match.caption_words` and `word_match.weights`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -82,6 +87,8 @@ pub struct Ensemble {
     weights: Vec<f32>,
     /// Added to the members' score when present.
     word_match: Option<WordMatch>,
+    /// The shards the checkpoint was read from, beside its first file.
+    shards: Vec<PathBuf>,
     id: u64,
 }
 
@@ -106,6 +113,7 @@ impl Ensemble {
             members,
             weights,
             word_match: None,
+            shards: Vec::new(),
             id: NEXT_ID.fetch_add(1, Ordering::Relaxed),
         })
     }
@@ -118,40 +126,25 @@ impl Ensemble {
             let (model, _) = CompatModel::load(weights)?;
             return Self::new(vec![model]);
         }
-        let (meta, mut tensors) = read_checkpoint::<EnsembleMeta>(weights, ENSEMBLE_FORMAT)?;
+        let (meta, mut tensors) = read_ensemble(weights)?;
         let word_match = take_word_match(&mut tensors, meta.word_match.is_some(), weights)?;
-        if meta.members.is_empty() {
-            return Err(CompatError::Checkpoint {
-                path: weights.with_extension("json").display().to_string(),
-                msg: "lists no members".into(),
-            });
+        let mut members = Vec::with_capacity(meta.members.len());
+        for (i, (m, tensors)) in meta
+            .members
+            .iter()
+            .zip(split_members(meta.members.len(), tensors, weights)?)
+            .enumerate()
+        {
+            members.push(member_model(i, &m.checkpoint.config, tensors, weights)?);
         }
-        // Each tensor goes to the member its `member<i>.` prefix names; the rest is an error.
-        let mut own: Vec<HashMap<String, Tensor>> = vec![HashMap::new(); meta.members.len()];
-        let mut unclaimed = HashMap::new();
-        for (name, t) in tensors {
-            match member_of(&name).filter(|(i, _)| *i < own.len()) {
-                Some((i, rest)) => {
-                    let rest = rest.to_string();
-                    own[i].insert(rest, t);
-                }
-                None => {
-                    unclaimed.insert(name, t);
-                }
-            }
-        }
-        no_extra_tensors(&unclaimed, weights)?;
-        let mut members = Vec::with_capacity(own.len());
-        for (i, (m, tensors)) in meta.members.iter().zip(own).enumerate() {
-            let (model, rest) = CompatModel::from_tensors(&m.checkpoint.config, tensors, weights)?;
-            let rest = rest
-                .into_iter()
-                .map(|(k, t)| (format!("member{i}.{k}"), t))
-                .collect();
-            no_extra_tensors(&rest, weights)?;
-            members.push(model);
-        }
-        Ok(Self::new(members)?.with_word_match(word_match))
+        let mut ensemble = Self::new(members)?.with_word_match(word_match);
+        ensemble.shards = shard_paths(weights, &meta);
+        Ok(ensemble)
+    }
+
+    /// The shards of the checkpoint this ensemble was loaded from (none for one file).
+    pub fn shard_files(&self) -> &[PathBuf] {
+        &self.shards
     }
 
     /// The same members with `head` (or none) added to their score. The ensemble gets a
@@ -182,7 +175,7 @@ impl Ensemble {
                 source.display()
             )));
         }
-        let (mut meta, mut tensors) = read_checkpoint::<EnsembleMeta>(source, ENSEMBLE_FORMAT)?;
+        let (mut meta, mut tensors) = read_ensemble(source)?;
         let dev = candle_core::Device::Cpu;
         let map = head.caption_words().to_vec();
         let n = map.len();
@@ -197,45 +190,37 @@ impl Ensemble {
         } else {
             record
         });
-        crate::model::write_checkpoint_files(out, &meta, |tmp| {
-            candle_core::safetensors::save(&tensors, tmp)
-        })?;
-        Ok(meta)
+        write_ensemble(out, meta, tensors, MAX_FILE_BYTES)
     }
 
-    /// Packs the single checkpoints `members` into one ensemble checkpoint at `out` (and
-    /// its JSON beside it), both written whole, then renamed.
-    pub fn pack(members: &[&Path], out: &Path) -> Result<EnsembleMeta, CompatError> {
+    /// Packs the checkpoints `inputs` into one ensemble checkpoint at `out` (and its JSON
+    /// beside it), both written whole, then renamed. An input is a single model's checkpoint
+    /// or an ensemble's; an ensemble's members join with the records they were packed with,
+    /// and its word-match head is left behind (a head is fitted to its members:
+    /// `vln-bench train compat-match` fits one for the new ensemble).
+    pub fn pack(inputs: &[&Path], out: &Path) -> Result<EnsembleMeta, CompatError> {
         let mut tensors: HashMap<String, Tensor> = HashMap::new();
-        let mut metas = Vec::with_capacity(members.len());
-        for (i, file) in members.iter().enumerate() {
-            let (meta, ts) = read_checkpoint::<CheckpointMeta>(file, FORMAT)?;
-            // Building the model checks the tensors against the config.
-            let (_, extra) = CompatModel::from_tensors(&meta.config, ts.clone(), file)?;
-            no_extra_tensors(&extra, file)?;
-            let sha256 = r2r::manifest::sha256_file(file).map_err(|e| CompatError::io(file, e))?;
-            if let Some(j) = metas.iter().position(|m: &MemberMeta| m.sha256 == sha256) {
-                return Err(CompatError::Input(format!(
-                    "{} is member {j} already ({})",
-                    file.display(),
-                    metas[j].packed_from
-                )));
-            }
-            if let Some(first) = metas.first() {
-                if first.checkpoint.config != meta.config {
+        let mut metas: Vec<MemberMeta> = Vec::new();
+        for file in inputs {
+            for (source, member, ts) in read_members(file)? {
+                if let Some(j) = metas.iter().position(|m| m.sha256 == member.sha256) {
                     return Err(CompatError::Input(format!(
-                        "{} has another architecture than {}",
-                        file.display(),
-                        first.packed_from
+                        "{source} is member {j} already ({})",
+                        metas[j].packed_from
                     )));
                 }
+                if let Some(first) = metas.first() {
+                    if first.checkpoint.config != member.checkpoint.config {
+                        return Err(CompatError::Input(format!(
+                            "{source} has another architecture than {}",
+                            first.packed_from
+                        )));
+                    }
+                }
+                let i = metas.len();
+                tensors.extend(ts.into_iter().map(|(k, t)| (format!("member{i}.{k}"), t)));
+                metas.push(member);
             }
-            tensors.extend(ts.into_iter().map(|(k, t)| (format!("member{i}.{k}"), t)));
-            metas.push(MemberMeta {
-                packed_from: file.display().to_string(),
-                sha256,
-                checkpoint: meta,
-            });
         }
         if metas.is_empty() {
             return Err(CompatError::Input("an ensemble needs a member".into()));
@@ -243,12 +228,10 @@ impl Ensemble {
         let meta = EnsembleMeta {
             format: ENSEMBLE_FORMAT.into(),
             members: metas,
+            shards: Vec::new(),
             word_match: None,
         };
-        crate::model::write_checkpoint_files(out, &meta, |tmp| {
-            candle_core::safetensors::save(&tensors, tmp)
-        })?;
-        Ok(meta)
+        write_ensemble(out, meta, tensors, MAX_FILE_BYTES)
     }
 
     /// The members.
@@ -320,6 +303,84 @@ impl Ensemble {
     }
 }
 
+/// A member on its way into an ensemble: a name for messages, its record, its tensors.
+type PackedMember = (String, MemberMeta, HashMap<String, Tensor>);
+
+/// The members a checkpoint holds, each with a name for messages, its record and its
+/// tensors (without the `member<i>.` prefix), every one checked against its config. A
+/// single model is one member packed from `file`.
+fn read_members(file: &Path) -> Result<Vec<PackedMember>, CompatError> {
+    if checkpoint_format(file)? == FORMAT {
+        let (meta, ts) = read_checkpoint::<CheckpointMeta>(file, FORMAT)?;
+        // Building the model checks the tensors against the config.
+        let (_, extra) = CompatModel::from_tensors(&meta.config, ts.clone(), file)?;
+        no_extra_tensors(&extra, file)?;
+        let sha256 = r2r::manifest::sha256_file(file).map_err(|e| CompatError::io(file, e))?;
+        let member = MemberMeta {
+            packed_from: file.display().to_string(),
+            sha256,
+            checkpoint: meta,
+        };
+        return Ok(vec![(file.display().to_string(), member, ts)]);
+    }
+    let (meta, mut tensors) = read_ensemble(file)?;
+    take_word_match(&mut tensors, meta.word_match.is_some(), file)?;
+    let own = split_members(meta.members.len(), tensors, file)?;
+    let mut out = Vec::with_capacity(own.len());
+    for (i, (m, ts)) in meta.members.into_iter().zip(own).enumerate() {
+        member_model(i, &m.checkpoint.config, ts.clone(), file)?;
+        out.push((format!("{} (its member {i})", file.display()), m, ts));
+    }
+    Ok(out)
+}
+
+/// Each tensor of an ensemble checkpoint to the member its `member<i>.` prefix names (of
+/// `members`); a tensor that names none is an error naming `file`.
+fn split_members(
+    members: usize,
+    tensors: HashMap<String, Tensor>,
+    file: &Path,
+) -> Result<Vec<HashMap<String, Tensor>>, CompatError> {
+    if members == 0 {
+        return Err(CompatError::Checkpoint {
+            path: file.with_extension("json").display().to_string(),
+            msg: "lists no members".into(),
+        });
+    }
+    let mut own: Vec<HashMap<String, Tensor>> = vec![HashMap::new(); members];
+    let mut unclaimed = HashMap::new();
+    for (name, t) in tensors {
+        match member_of(&name).filter(|(i, _)| *i < members) {
+            Some((i, rest)) => {
+                let rest = rest.to_string();
+                own[i].insert(rest, t);
+            }
+            None => {
+                unclaimed.insert(name, t);
+            }
+        }
+    }
+    no_extra_tensors(&unclaimed, file)?;
+    Ok(own)
+}
+
+/// Member `i` of the ensemble checkpoint `file` built from its tensors; a tensor its config
+/// does not use is an error.
+fn member_model(
+    i: usize,
+    config: &ModelConfig,
+    tensors: HashMap<String, Tensor>,
+    file: &Path,
+) -> Result<CompatModel, CompatError> {
+    let (model, rest) = CompatModel::from_tensors(config, tensors, file)?;
+    let rest = rest
+        .into_iter()
+        .map(|(k, t)| (format!("member{i}.{k}"), t))
+        .collect();
+    no_extra_tensors(&rest, file)?;
+    Ok(model)
+}
+
 /// Takes the word-match head's tensors out of `tensors`: both or neither, and present
 /// exactly when the JSON records a head (`recorded`).
 fn take_word_match(
@@ -363,7 +424,7 @@ fn take_word_match(
 }
 
 /// `member<i>.<rest>` as `(i, rest)`.
-fn member_of(name: &str) -> Option<(usize, &str)> {
+pub(crate) fn member_of(name: &str) -> Option<(usize, &str)> {
     let (head, rest) = name.strip_prefix("member")?.split_once('.')?;
     Some((head.parse().ok()?, rest))
 }
@@ -606,6 +667,121 @@ mod tests {
         let again = tmp.path().join("again.safetensors");
         Ensemble::pack(&[&files[0], &files[1]], &again).unwrap();
         assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&again).unwrap());
+    }
+
+    /// Three members in `dir` and their ensemble, `all.safetensors`.
+    fn three_packed(dir: &Path) -> ([std::path::PathBuf; 3], std::path::PathBuf) {
+        let files = [member(dir, 1), member(dir, 2), member(dir, 3)];
+        let all = dir.join("all.safetensors");
+        Ensemble::pack(&[&files[0], &files[1], &files[2]], &all).unwrap();
+        (files, all)
+    }
+
+    #[test]
+    fn an_ensemble_packed_again_with_another_model_keeps_its_members() {
+        let (_dir, g) = graph();
+        let tmp = tempfile::tempdir().unwrap();
+        let (files, all) = three_packed(tmp.path());
+        let two = tmp.path().join("two.safetensors");
+        Ensemble::pack(&[&files[0], &files[1]], &two).unwrap();
+        // A head on the pair stays behind: it was fitted to two members.
+        let head = crate::word_match::WordMatch::new(vec![0; 10], [1.0; NUM_FEATURES]).unwrap();
+        let with_head = tmp.path().join("head.safetensors");
+        Ensemble::save_with_word_match(&two, &head, serde_json::json!({}), &with_head).unwrap();
+        let grown = tmp.path().join("grown.safetensors");
+        let meta = Ensemble::pack(&[&with_head, &files[2]], &grown).unwrap();
+        let shas: Vec<&str> = meta.members.iter().map(|m| m.sha256.as_str()).collect();
+        let direct = Ensemble::pack(&[&files[0], &files[1], &files[2]], &all).unwrap();
+        let expected: Vec<&str> = direct.members.iter().map(|m| m.sha256.as_str()).collect();
+        assert_eq!(shas, expected);
+        assert_eq!(meta.members[0].packed_from, files[0].display().to_string());
+        assert!(meta.word_match.is_none());
+        assert_eq!(
+            std::fs::read(&grown).unwrap(),
+            std::fs::read(&all).unwrap(),
+            "the same members in the same order: the same tensors"
+        );
+        let loaded = Ensemble::load(&grown).unwrap();
+        assert!(loaded.word_match().is_none());
+        let (paths, fs) = paths_and_features();
+        let inputs = inputs(&paths, &fs);
+        let tokens = [3u32, 4, 5];
+        let a = Ensemble::load(&all).unwrap();
+        assert_eq!(
+            loaded
+                .score(&loaded.embed_instruction(&tokens).unwrap(), &g, &inputs)
+                .unwrap(),
+            a.score(&a.embed_instruction(&tokens).unwrap(), &g, &inputs)
+                .unwrap()
+        );
+        // A member twice, once inside an ensemble, is refused by name.
+        let e = Ensemble::pack(&[&two, &files[1]], &grown)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("m2.safetensors") && e.contains("member 1"),
+            "{e}"
+        );
+        let e = Ensemble::pack(&[&files[0], &two], &grown)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("two.safetensors (its member 0)") && e.contains("member 0"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn an_ensemble_past_the_file_limit_is_cut_into_shards_that_load_as_one() {
+        let (_dir, g) = graph();
+        let tmp = tempfile::tempdir().unwrap();
+        let (_, one) = three_packed(tmp.path());
+        let (meta, tensors) = read_ensemble(&one).unwrap();
+        assert!(meta.shards.is_empty());
+        assert!(!std::fs::read_to_string(one.with_extension("json"))
+            .unwrap()
+            .contains("shards"));
+        // A limit one member fits under, two do not: one member per file.
+        let member_bytes: usize = tensors
+            .iter()
+            .filter(|(k, _)| k.starts_with("member0."))
+            .map(|(_, t)| t.elem_count() * 4 + 256)
+            .sum();
+        let cut = tmp.path().join("cut.safetensors");
+        let written = write_ensemble(&cut, meta, tensors, member_bytes * 3 / 2).unwrap();
+        let names: Vec<&str> = written.shards.iter().map(|s| s.file.as_str()).collect();
+        assert_eq!(names, ["cut.shard1.safetensors", "cut.shard2.safetensors"]);
+        let loaded = Ensemble::load(&cut).unwrap();
+        assert_eq!(loaded.shard_files().len(), 2);
+        let (paths, fs) = paths_and_features();
+        let inputs = inputs(&paths, &fs);
+        let tokens = [3u32, 4, 5];
+        let scores = |e: &Ensemble| {
+            e.score(&e.embed_instruction(&tokens).unwrap(), &g, &inputs)
+                .unwrap()
+        };
+        assert_eq!(scores(&loaded), scores(&Ensemble::load(&one).unwrap()));
+        // Packed again under the real limit, the members are one file, as before the cut.
+        let again = tmp.path().join("again.safetensors");
+        Ensemble::pack(&[&cut], &again).unwrap();
+        assert_eq!(std::fs::read(&again).unwrap(), std::fs::read(&one).unwrap());
+        // A shard of another ensemble, a missing one: errors naming it.
+        let shard = tmp.path().join("cut.shard2.safetensors");
+        let bytes = std::fs::read(&shard).unwrap();
+        std::fs::copy(tmp.path().join("cut.shard1.safetensors"), &shard).unwrap();
+        let e = Ensemble::load(&cut).unwrap_err().to_string();
+        assert!(
+            e.contains("cut.shard2.safetensors") && e.contains("sha256"),
+            "{e}"
+        );
+        std::fs::remove_file(&shard).unwrap();
+        let e = Ensemble::load(&cut).unwrap_err().to_string();
+        assert!(
+            e.contains("cut.shard2.safetensors") && e.contains("no such file"),
+            "{e}"
+        );
+        std::fs::write(&shard, bytes).unwrap();
+        assert!(Ensemble::load(&cut).is_ok());
     }
 
     #[test]

@@ -4,7 +4,8 @@
 //! - [`steps`]: what the trajectory encoder reads at each viewpoint (egocentric observation
 //!   sectors, the view in the direction of travel, heading/elevation change, step length).
 //! - [`model`]: the encoders (candle) and checkpoints of one network.
-//! - [`ensemble`]: several networks scored as one, the [`Scorer`] implementation.
+//! - [`ensemble`]: several networks scored as one, the [`Scorer`] implementation; [`shards`]:
+//!   its weights across files when one file would pass the size limit.
 //! - [`walks`]: random walks and the hard negatives of training.
 //! - [`distractors`]: the fixed-seed distractor sets of the evaluation, written and read back.
 //! - [`metrics`]: ranks, AUC and progress consistency from score lists.
@@ -16,6 +17,7 @@ pub mod ensemble;
 pub mod eval;
 pub mod metrics;
 pub mod model;
+pub mod shards;
 pub mod steps;
 pub mod train;
 pub mod walks;

@@ -49,6 +49,12 @@ impl Models {
         let compat_weights = file("compat.safetensors");
         file("compat.json");
         let compat = Ensemble::load(&compat_weights)?;
+        // A shard's name is its path beside `compat.safetensors`.
+        for shard in compat.shard_files() {
+            if let Some(name) = shard.file_name() {
+                file(&name.to_string_lossy());
+            }
+        }
         let world = if world_model {
             let sg = file("structure_gen.safetensors");
             file("structure_gen.json");

@@ -90,7 +90,9 @@ pub struct EnsembleArgs {
     /// Where to write the ensemble (and its .json beside it)
     #[arg(long, value_name = "FILE.safetensors")]
     out: PathBuf,
-    /// The member checkpoints (written by `vln-bench train compat`), at least two
+    /// The members: checkpoints written by `vln-bench train compat`, or packed ensembles,
+    /// whose members join (a packed ensemble's word-match head does not: `vln-bench train
+    /// compat-match` fits one for the new ensemble); at least two files
     #[arg(required = true, num_args = 2.., value_name = "MEMBER.safetensors")]
     members: Vec<PathBuf>,
 }
