@@ -64,7 +64,9 @@ pub(crate) fn read_ensemble(
                 weights.display()
             )));
         }
-        let sha256 = r2r::manifest::sha256_file(&path).map_err(|e| CompatError::io(&path, e))?;
+        // One read for both the hash and the tensors.
+        let bytes = std::fs::read(&path).map_err(|e| CompatError::io(&path, e))?;
+        let sha256 = r2r::manifest::sha256_bytes(&bytes);
         if sha256 != shard.sha256 {
             return Err(err(format!(
                 "sha256 {sha256}, but {} lists {}: a shard of another ensemble",
@@ -72,7 +74,7 @@ pub(crate) fn read_ensemble(
                 shard.sha256
             )));
         }
-        let part = candle_core::safetensors::load(&path, &Device::Cpu)
+        let part = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu)
             .map_err(|e| err(format!("unreadable ({e})")))?;
         agents::nn::check_finite(&part).map_err(err)?;
         for (name, t) in part {
@@ -105,19 +107,20 @@ pub(crate) fn write_ensemble(
             None => first.insert(name, t),
         };
     }
+    // Bytes in the last file so far.
+    let mut last_bytes: usize = first.values().map(size).sum();
     let mut files = vec![first];
-    let mut used = vec![files[0].values().map(size).sum::<usize>()];
     for group in members.into_values() {
         let bytes: usize = group.values().map(size).sum();
-        let (Some(last), Some(file)) = (used.last_mut(), files.last_mut()) else {
-            continue;
-        };
-        if *last + bytes > limit && !file.is_empty() {
-            files.push(group);
-            used.push(bytes);
-        } else {
-            *last += bytes;
-            file.extend(group);
+        match files.last_mut() {
+            Some(file) if file.is_empty() || last_bytes + bytes <= limit => {
+                file.extend(group);
+                last_bytes += bytes;
+            }
+            _ => {
+                files.push(group);
+                last_bytes = bytes;
+            }
         }
     }
     let stem = out
@@ -125,21 +128,22 @@ pub(crate) fn write_ensemble(
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
     let dir = out.parent().unwrap_or(Path::new(""));
+    let mut files = files.into_iter();
+    let head = files.next().unwrap_or_default();
     meta.shards.clear();
-    for (k, part) in files.iter().enumerate().skip(1) {
+    for (k, part) in (1..).zip(files) {
+        if k == 1 && !dir.as_os_str().is_empty() {
+            std::fs::create_dir_all(dir).map_err(|e| CompatError::io(dir, e))?;
+        }
         let file = format!("{stem}.shard{k}.safetensors");
         let path = dir.join(&file);
-        if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(d).map_err(|e| CompatError::io(d, e))?;
-        }
         r2r::fs::write_atomic_with(&path, |tmp| {
-            candle_core::safetensors::save(part, tmp).map_err(std::io::Error::other)
+            candle_core::safetensors::save(&part, tmp).map_err(std::io::Error::other)
         })
         .map_err(|e| CompatError::io(&path, e))?;
         let sha256 = r2r::manifest::sha256_file(&path).map_err(|e| CompatError::io(&path, e))?;
         meta.shards.push(ShardMeta { file, sha256 });
     }
-    let head = files.first().cloned().unwrap_or_default();
     write_checkpoint_files(out, &meta, |tmp| candle_core::safetensors::save(&head, tmp))?;
     Ok(meta)
 }
