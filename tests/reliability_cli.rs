@@ -84,7 +84,15 @@ fn journals_and_merges_refuse_what_does_not_belong_and_recompute_metrics() {
     assert_ok(&run_blank(&cache, &whole, "4", &[]));
     let a = tmp.path().join("a");
     let b = tmp.path().join("b");
-    assert_ok(&run_blank(&cache, &a, "4", &["--shard", "1/2"]));
+    let timed = run_blank(&cache, &a, "4", &["--shard", "1/2", "--timing"]);
+    assert_ok(&timed);
+    // --timing splits the planning time by plug point, on stderr (stdout stays JSON).
+    let err = stderr(&timed);
+    assert!(
+        err.contains("timing: planning 3 episodes took") && err.contains("compatibility scoring"),
+        "{err}"
+    );
+    serde_json::from_slice::<Value>(&timed.stdout).expect("--json output is JSON");
     assert_ok(&run_blank(&cache, &b, "4", &["--shard", "2/2"]));
     let merge = |dirs: &[&Path], out: &Path| {
         let mut args = vec!["merge"];
@@ -376,6 +384,28 @@ fn bad_numbers_are_refused_before_any_work() {
     let inside = file.join("x.safetensors");
     let line = assert_one_line_error(&vb(&cache, &["train", "compat", "--out", s(&inside)]));
     assert!(line.contains("a_file"), "{line}");
+    // A training log that stdout is redirected to (`train compat … > seed1.log`, the log's
+    // default path) is refused before training: the two used to overwrite each other.
+    let member = tmp.path().join("seed1.safetensors");
+    let log = tmp.path().join("seed1.log");
+    let redirected = bin()
+        .args([
+            "--data-dir",
+            s(&real_data()),
+            "train",
+            "compat",
+            "--out",
+            s(&member),
+        ])
+        .stdout(std::fs::File::create(&log).unwrap())
+        .output()
+        .unwrap();
+    let line = assert_one_line_error(&redirected);
+    assert!(
+        line.contains("seed1.log") && line.contains("stdout"),
+        "{line}"
+    );
+    assert!(!member.exists());
 }
 
 /// Defects 11, 12, 13 and the cosmetic ones.

@@ -18,7 +18,9 @@ use crate::models::Models;
 use crate::planner::sources::{
     BlankSource, GroundTruthSource, ObservationSource, RepeatedSource, WorldModelSource,
 };
-use crate::planner::{memo, plan_episode, MemoSource, PlanSettings, SourceKind};
+use crate::planner::{
+    memo, plan_episode, MemoSource, Phase, PhaseClock, PlanSettings, SourceKind, Timed,
+};
 use crate::progress::episodes as progress;
 use crate::runs::journal::Journal;
 use crate::runs::record::EpisodeRecord;
@@ -149,32 +151,48 @@ impl Experiment {
         plan: PlanSettings,
         gold: bool,
     ) -> Result<EpisodeRecord> {
+        self.plan_timed(ep, source, plan, gold, &PhaseClock::default())
+    }
+
+    /// [`plan`](Self::plan), its phases added to `clock`.
+    fn plan_timed(
+        &self,
+        ep: &Episode<'_>,
+        source: &dyn ObservationSource,
+        plan: PlanSettings,
+        gold: bool,
+        clock: &PhaseClock,
+    ) -> Result<EpisodeRecord> {
         let graph = self
             .graphs
             .get(&ep.path.scan)
             .with_context(|| format!("no graph for scan {}", ep.path.scan))?;
         let tokens = self.models.tokens(ep.instruction())?;
-        plan_episode(
-            ep,
-            graph,
-            &tokens,
-            &self.truth,
-            self.models.proposer(),
-            self.models.scorer(),
-            source,
-            plan,
-            gold,
-        )
+        clock.time(Phase::Episode, || {
+            plan_episode(
+                ep,
+                graph,
+                &tokens,
+                &self.truth,
+                &Timed::new(self.models.proposer(), clock),
+                &Timed::new(self.models.scorer(), clock),
+                &Timed::new(source, clock),
+                plan,
+                gold,
+            )
+        })
     }
 
     /// Plans every episode of `episodes` not yet in the journal at `dir`, appending each as
-    /// it finishes, and returns the records of all of `episodes` in their order.
+    /// it finishes, and returns the records of all of `episodes` in their order. The
+    /// episodes planned now add their phases to `clock`.
     pub fn run_cell(
         &self,
         config: &RunConfig,
         episodes: &[Episode<'_>],
         dir: &Path,
         label: &str,
+        clock: &PhaseClock,
     ) -> Result<Vec<EpisodeRecord>> {
         let journal = Journal::open(dir, config)?;
         let source = self.source(config.obs, &self.truth)?;
@@ -188,7 +206,7 @@ impl Experiment {
         let new: Vec<EpisodeRecord> = todo
             .par_iter()
             .map(|ep| -> Result<EpisodeRecord> {
-                let record = self.plan(ep, &source, config.plan, gold)?;
+                let record = self.plan_timed(ep, &source, config.plan, gold, clock)?;
                 journal.append(&record)?;
                 bar.inc(1);
                 Ok(record)

@@ -32,6 +32,13 @@ impl Timer {
         self.last = now;
     }
 
+    /// Prints `line` as it is (what a phase found out about itself).
+    pub fn note(&self, line: &str) {
+        if self.enabled {
+            eprintln!("timing: {line}");
+        }
+    }
+
     /// Prints the total.
     pub fn total(&self) {
         if self.enabled {

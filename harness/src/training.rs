@@ -3,8 +3,11 @@
 //! such as the tokenizer), the thread count and the wall time. The records' layouts are
 //! each model's own; the facts come from here.
 
+use std::fs::File;
 use std::path::Path;
 use std::time::Instant;
+
+use anyhow::{bail, Context};
 
 use r2r::manifest::sha256_file;
 use r2r::DataDir;
@@ -79,4 +82,50 @@ pub fn with_facts(mut record: Value, facts: Map<String, Value>) -> Value {
         }
     }
     record
+}
+
+/// Opens a training log for writing (from its end when `append`, else emptied), refusing a
+/// file that this program's stdout or stderr already writes to: with `train … > x.log` and
+/// the log at `x.log`, the two would write over each other from their own offsets and leave
+/// neither whole.
+pub fn open_log(path: &Path, append: bool) -> anyhow::Result<File> {
+    if let Some(stream) = std_stream_writing_to(path) {
+        bail!(
+            "the log {} is the file {stream} is redirected to: the two would overwrite each other; redirect {stream} elsewhere or give the log another path with --log",
+            path.display()
+        );
+    }
+    std::fs::OpenOptions::new()
+        .create(true)
+        .write(true)
+        .append(append)
+        .truncate(!append)
+        .open(path)
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// `"stdout"` or `"stderr"` if that stream goes to the regular file at `path`.
+#[cfg(unix)]
+fn std_stream_writing_to(path: &Path) -> Option<&'static str> {
+    use std::os::fd::AsFd;
+    use std::os::unix::fs::MetadataExt;
+    let target = std::fs::metadata(path).ok().filter(|m| m.is_file())?;
+    let same = |fd: std::os::fd::BorrowedFd<'_>| {
+        fd.try_clone_to_owned()
+            .ok()
+            .and_then(|fd| File::from(fd).metadata().ok())
+            .is_some_and(|m| m.dev() == target.dev() && m.ino() == target.ino())
+    };
+    if same(std::io::stdout().as_fd()) {
+        Some("stdout")
+    } else if same(std::io::stderr().as_fd()) {
+        Some("stderr")
+    } else {
+        None
+    }
+}
+
+#[cfg(not(unix))]
+fn std_stream_writing_to(_path: &Path) -> Option<&'static str> {
+    None
 }

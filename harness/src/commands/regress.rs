@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use harness::experiment::{default_plan, seconds, Experiment};
-use harness::planner::SourceKind;
+use harness::planner::{PhaseClock, SourceKind};
 use harness::runs::record::EpisodeRecord;
 use harness::runs::shard::Shard;
 use r2r::Split;
@@ -49,7 +49,11 @@ pub fn run(g: &Globals, args: RegressArgs) -> Result<()> {
         let plan = default_plan(h);
         let config = exp.config(obs, plan, Shard::ALL);
         let name = format!("{}-h{h}", obs.name());
-        let records = exp.run_cell(&config, &episodes, &scratch.join(&name), &name)?;
+        let clock = PhaseClock::default();
+        let records = exp.run_cell(&config, &episodes, &scratch.join(&name), &name, &clock)?;
+        if g.timing {
+            eprintln!("timing: {name}: {}", clock.report());
+        }
         let table = table(&records);
         let file = args.dir.join(format!("{name}.csv"));
         if args.update {

@@ -7,9 +7,10 @@ use anyhow::{bail, Result};
 use harness::experiment::{
     default_dir, Experiment, RunConfig, DEFAULT_BEAM, DEFAULT_FOLLOWER_WEIGHT, MAX_MOVES,
 };
-use harness::planner::{PlanSettings, SourceKind};
+use harness::planner::{PhaseClock, PlanSettings, SourceKind};
 use harness::runs::finish_run;
 use harness::runs::shard::Shard;
+use harness::timing::Timer;
 
 use super::args::{
     count_in, non_negative, Globals, Limit, MetricsJson, ModelsDir, SplitOrUnseen, MAX_BEAM,
@@ -55,6 +56,7 @@ pub struct RunArgs {
 
 pub fn run(g: &Globals, args: RunArgs) -> Result<()> {
     let start = Instant::now();
+    let mut timer = Timer::new(g.timing);
     let limit = args.limit.limit;
     let data = g.data()?;
     let exp = Experiment::load(
@@ -91,7 +93,11 @@ pub fn run(g: &Globals, args: RunArgs) -> Result<()> {
         );
     }
     let label = format!("{} h={}", args.obs.name(), plan.plan_steps);
-    let records = exp.run_cell(&config, &episodes, &dir, &label)?;
+    timer.phase("load data and models");
+    let clock = PhaseClock::default();
+    let records = exp.run_cell(&config, &episodes, &dir, &label, &clock)?;
+    timer.phase("plan");
+    timer.note(&clock.report());
     finish_run(
         &dir,
         split,
@@ -99,5 +105,8 @@ pub fn run(g: &Globals, args: RunArgs) -> Result<()> {
         args.submit.as_deref(),
         args.json.json,
         start,
-    )
+    )?;
+    timer.phase("write summary");
+    timer.total();
+    Ok(())
 }

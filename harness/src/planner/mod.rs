@@ -10,6 +10,7 @@
 
 pub mod episode;
 pub mod memo;
+pub mod phase_clock;
 pub mod sources;
 
 #[cfg(test)]
@@ -17,4 +18,5 @@ mod no_leak_tests;
 
 pub use episode::{plan_episode, PlanSettings};
 pub use memo::MemoSource;
+pub use phase_clock::{Phase, PhaseClock, Timed};
 pub use sources::{target, Imagined, ObservationSource, SourceKind, Visited};

@@ -13,7 +13,7 @@ use harness::experiment::{
     DEFAULT_FOLLOWER_WEIGHT, MAX_MOVES,
 };
 use harness::markdown::{Align, Table};
-use harness::planner::SourceKind;
+use harness::planner::{PhaseClock, SourceKind};
 use harness::report::pct;
 use harness::runs::shard::Shard;
 use harness::table3::{paper, table, Cell, Difference, Run, Setting, Table3};
@@ -79,7 +79,11 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
             let dir = default_dir(&SplitSource::Split(split), obs, h, Shard::ALL);
             let label = format!("{} h={h}", obs.name());
             let cell_start = Instant::now();
-            let records = exp.run_cell(&config, &episodes, &dir, &label)?;
+            let clock = PhaseClock::default();
+            let records = exp.run_cell(&config, &episodes, &dir, &label, &clock)?;
+            if g.timing {
+                eprintln!("timing: {label}: {}", clock.report());
+            }
             let wall = seconds(cell_start);
             eprintln!(
                 "{label}: SR {:.1} ({wall:.0} s)",

@@ -21,7 +21,7 @@ use anyhow::{bail, Context, Result};
 use harness::agent_eval::{keep_candle_elementwise_serial, with_gold};
 use harness::progress::TrainingBar;
 use harness::report::{create_parent, pct, write_json};
-use harness::training::{sha256_of, with_facts, TrainingRun};
+use harness::training::{open_log, sha256_of, with_facts, TrainingRun};
 use r2r::connectivity::load_graphs;
 use r2r::manifest::sha256_file;
 use r2r::metrics::Summary;
@@ -452,13 +452,7 @@ fn train(
         }
         None => (0, 0.0, Vec::new()),
     };
-    let mut log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(args.resume)
-        .write(true)
-        .truncate(!args.resume)
-        .open(&files.log)
-        .with_context(|| format!("cannot write {}", files.log.display()))?;
+    let mut log = open_log(&files.log, args.resume)?;
     let mut best = history
         .iter()
         .filter(|h| h.best)

@@ -18,7 +18,7 @@ use compat_model::ModelConfig;
 use harness::agent_eval::fixed_observations;
 use harness::progress::TrainingBar;
 use harness::report::{create_parent, write_json};
-use harness::training::{sha256_of, with_facts, TrainingRun};
+use harness::training::{open_log, sha256_of, with_facts, TrainingRun};
 use r2r::connectivity::load_graphs;
 use r2r::{Dataset, Split};
 
@@ -154,8 +154,7 @@ pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
         .unwrap_or_else(|| out.with_extension("log"));
     create_parent(&out)?;
     create_parent(&log_file)?;
-    let mut log = std::fs::File::create(&log_file)
-        .with_context(|| format!("cannot create {}", log_file.display()))?;
+    let mut log = open_log(&log_file, false)?;
     let tokenizer = InstructionTokenizer::load(&args.tokenizer.tokenizer)?;
     let data = g.data()?;
     let record = Record {

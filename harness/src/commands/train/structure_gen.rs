@@ -9,7 +9,7 @@ use agents::nn::Progress;
 use anyhow::{Context, Result};
 use harness::progress::TrainingBar;
 use harness::report::write_json;
-use harness::training::{with_facts, TrainingRun};
+use harness::training::{open_log, with_facts, TrainingRun};
 use harness::world_eval::World;
 use r2r::observation::store::ObsSettings;
 use r2r::Split;
@@ -125,9 +125,7 @@ fn run_training(
     cfg: &TrainConfig,
 ) -> Result<(Trained, Option<StepLog>)> {
     let mut log_file = match &args.log {
-        Some(p) => Some(std::io::BufWriter::new(
-            std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
-        )),
+        Some(p) => Some(std::io::BufWriter::new(open_log(p, false)?)),
         None => None,
     };
     let bar = TrainingBar::new("training {bar:40} {pos}/{len}, eta {eta}");
