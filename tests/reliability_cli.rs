@@ -127,7 +127,17 @@ fn journals_and_merges_refuse_what_does_not_belong_and_recompute_metrics() {
     let merged = tmp.path().join("merged");
     assert_ok(&merge(&[&a, &b], &merged));
     assert_eq!(records(&merged).len(), 4);
-    assert_ok(&merge(&[&a], &merged));
+    // A command without phases of its own still honours the global --timing.
+    let timed = vb(
+        &cache,
+        &["merge", s(&a), "--out", s(&merged), "--json", "--timing"],
+    );
+    assert_ok(&timed);
+    assert!(
+        stderr(&timed).contains("timing: total: "),
+        "{}",
+        stderr(&timed)
+    );
     assert_eq!(records(&merged).len(), records(&a).len());
     assert_eq!(summary(&merged)["episodes"], records(&a).len());
     // ... and a shard is never its own output.

@@ -171,7 +171,6 @@ fn eval(g: &Globals, args: EvalArgs) -> Result<()> {
                 path.display()
             );
         }
-        timer.total();
         return Ok(());
     }
     let scored = score_walks(&eps, &walks);
@@ -181,7 +180,6 @@ fn eval(g: &Globals, args: EvalArgs) -> Result<()> {
         write_per_episode(path, scored.iter().map(|(id, m)| (id.clone(), m)))?;
     }
     print_summary(&args.label(&split), &summary, args.json.format())?;
-    timer.total();
     Ok(())
 }
 

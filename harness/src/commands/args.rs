@@ -20,7 +20,7 @@ pub struct Globals {
     /// (~/.cache/vln-bench/data on Linux), filled on first use from the pinned sources]
     #[arg(long, global = true, value_name = "DIR")]
     pub data_dir: Option<PathBuf>,
-    /// Print the wall time of each phase on stderr
+    /// Print the wall time on stderr: in all, and of each phase where the command has them
     #[arg(long, global = true)]
     pub timing: bool,
 }

@@ -186,7 +186,6 @@ fn run_eval(g: &Globals, args: EvalArgs) -> Result<()> {
             s.gold_over_minus_one, s.minus_one_over_minus_two, s.gold_over_overshoot
         );
     }
-    timer.total();
     Ok(())
 }
 

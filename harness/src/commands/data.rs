@@ -94,7 +94,6 @@ fn r4r_cmd(g: &Globals, split: Split, out: &Path, json: bool) -> Result<()> {
         println!("R4R from R2R {split} -> {}", out.display());
         println!("{}", built.summary);
     }
-    timer.total();
     Ok(())
 }
 
@@ -105,7 +104,6 @@ fn fetch_cmd(g: &Globals, from: Option<&str>) -> Result<()> {
     let report = fetch(target.root(), &Source::from_arg(from))?;
     timer.phase("fetch");
     println!("{}", report.summary(target.root()));
-    timer.total();
     Ok(())
 }
 
@@ -201,7 +199,6 @@ fn stats(g: &Globals, json: bool) -> Result<()> {
             stats.annotated_objects, stats.object_annotations, stats.unmapped_object_names
         );
     }
-    timer.total();
     Ok(())
 }
 

@@ -85,7 +85,6 @@ pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
         write_per_episode(path, scored.iter().map(|(id, m)| (id.clone(), m)))?;
     }
     print_summary(&split, &summary, args.format)?;
-    timer.total();
     std::mem::forget((scored, resolved, predictions, graphs));
     Ok(())
 }

@@ -104,6 +104,8 @@ pub fn run(cli: Cli) -> Result<()> {
         // CANDLE_NUM_THREADS wins.
         std::env::set_var("CANDLE_NUM_THREADS", "1");
     }
+    // Every command takes --timing: those with phases print them, and all the total.
+    let timer = harness::timing::Timer::new(g.timing);
     match cli.command {
         Command::Eval(args) => eval::run(g, args),
         Command::Data(cmd) => data::run(g, cmd),
@@ -118,5 +120,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Run(args) => run::run(g, args),
         Command::Merge(args) => merge::run(g, args),
         Command::Regress(args) => regress::run(g, args),
-    }
+    }?;
+    timer.total();
+    Ok(())
 }

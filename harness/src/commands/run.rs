@@ -107,6 +107,5 @@ pub fn run(g: &Globals, args: RunArgs) -> Result<()> {
         start,
     )?;
     timer.phase("write summary");
-    timer.total();
     Ok(())
 }

@@ -100,7 +100,6 @@ pub fn run(g: &Globals, split: Split, json: bool) -> Result<()> {
         }
         print!("{t}");
     }
-    timer.total();
     Ok(())
 }
 

@@ -135,6 +135,5 @@ pub fn run(g: &Globals, json: bool, method: Method) -> Result<()> {
         println!("built in {build_seconds:.3} s");
         layers::print(&layer_stats);
     }
-    timer.total();
     Ok(())
 }

@@ -54,6 +54,5 @@ pub fn run(g: &Globals, args: BoundsArgs) -> Result<()> {
             || markdown(&report),
         )?;
     }
-    timer.total();
     Ok(())
 }

@@ -71,7 +71,6 @@ pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
             ),
             || format!("{}\n{}", language_table(&rows), language_per_step_table(&rows)),
         )?;
-        timer.total();
         return Ok(());
     }
     // The structure layer needs no View Generator, so none is read.
@@ -91,6 +90,5 @@ pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
         },
         || format!("{}\n{}", markdown_table(&rows, None), per_step_table(&rows)),
     )?;
-    timer.total();
     Ok(())
 }
