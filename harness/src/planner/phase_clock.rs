@@ -35,7 +35,12 @@ pub enum Phase {
     Score,
 }
 
-/// Nanoseconds per [`Phase`], summed over every call on every thread.
+thread_local! {
+    /// Per phase, how many timed calls of it the thread is inside.
+    static DEPTH: std::cell::Cell<[u32; 4]> = const { std::cell::Cell::new([0; 4]) };
+}
+
+/// Nanoseconds per [`Phase`], summed over the outermost calls on every thread.
 #[derive(Debug, Default)]
 pub struct PhaseClock {
     nanos: [AtomicU64; 4],
@@ -47,14 +52,29 @@ impl PhaseClock {
         &self.nanos[phase as usize]
     }
 
-    /// Runs `f`, adding its wall time to `phase`.
+    /// Runs `f`, adding its wall time to `phase` unless the thread is already inside that
+    /// phase: an observation that asks for its prefix's (a source's `earlier`) is timed
+    /// once, as one stretch of imagining.
     pub fn time<T>(&self, phase: Phase, f: impl FnOnce() -> T) -> T {
+        let outermost = DEPTH.with(|d| {
+            let mut depth = d.get();
+            depth[phase as usize] = depth[phase as usize].saturating_add(1);
+            d.set(depth);
+            depth[phase as usize] == 1
+        });
         let start = Instant::now();
         let out = f();
         let ns = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
-        self.slot(phase).fetch_add(ns, Ordering::Relaxed);
-        if phase == Phase::Episode {
-            self.episodes.fetch_add(1, Ordering::Relaxed);
+        DEPTH.with(|d| {
+            let mut depth = d.get();
+            depth[phase as usize] = depth[phase as usize].saturating_sub(1);
+            d.set(depth);
+        });
+        if outermost {
+            self.slot(phase).fetch_add(ns, Ordering::Relaxed);
+            if phase == Phase::Episode {
+                self.episodes.fetch_add(1, Ordering::Relaxed);
+            }
         }
         out
     }
@@ -150,6 +170,20 @@ mod tests {
         assert_eq!(clock.time(Phase::Score, || 7), 7);
         clock.time(Phase::Episode, || clock.time(Phase::Imagine, sleep));
         assert!(clock.seconds(Phase::Imagine) >= 0.005);
+        // A call inside a call of the same phase is not counted again.
+        let once = PhaseClock::default();
+        once.time(Phase::Episode, || once.time(Phase::Episode, || ()));
+        assert!(
+            once.report().starts_with("planning 1 episodes"),
+            "{}",
+            once.report()
+        );
+        once.time(Phase::Episode, || ());
+        assert!(
+            once.report().starts_with("planning 2 episodes"),
+            "{}",
+            once.report()
+        );
         assert!(clock.seconds(Phase::Episode) >= clock.seconds(Phase::Imagine));
         assert_eq!(clock.seconds(Phase::Propose), 0.0);
         let line = clock.report();
