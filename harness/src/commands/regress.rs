@@ -10,6 +10,7 @@ use harness::experiment::{default_plan, seconds, Experiment};
 use harness::planner::{PhaseClock, SourceKind};
 use harness::runs::record::EpisodeRecord;
 use harness::runs::shard::Shard;
+use harness::timing::Timer;
 use r2r::Split;
 
 use super::args::{Globals, ModelsDir};
@@ -51,9 +52,7 @@ pub fn run(g: &Globals, args: RegressArgs) -> Result<()> {
         let name = format!("{}-h{h}", obs.name());
         let clock = PhaseClock::default();
         let records = exp.run_cell(&config, &episodes, &scratch.join(&name), &name, &clock)?;
-        if g.timing {
-            eprintln!("timing: {name}: {}", clock.report());
-        }
+        Timer::new(g.timing).note(&format!("{name}: {}", clock.report()));
         let table = table(&records);
         let file = args.dir.join(format!("{name}.csv"));
         if args.update {

@@ -17,6 +17,7 @@ use harness::planner::{PhaseClock, SourceKind};
 use harness::report::pct;
 use harness::runs::shard::Shard;
 use harness::table3::{paper, table, Cell, Difference, Run, Setting, Table3};
+use harness::timing::Timer;
 use r2r::episode_file::SplitSource;
 use r2r::Split;
 
@@ -81,9 +82,7 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
             let cell_start = Instant::now();
             let clock = PhaseClock::default();
             let records = exp.run_cell(&config, &episodes, &dir, &label, &clock)?;
-            if g.timing {
-                eprintln!("timing: {label}: {}", clock.report());
-            }
+            Timer::new(g.timing).note(&format!("{label}: {}", clock.report()));
             let wall = seconds(cell_start);
             eprintln!(
                 "{label}: SR {:.1} ({wall:.0} s)",
