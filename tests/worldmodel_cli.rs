@@ -240,6 +240,11 @@ fn synthetic_world_trains_evaluates_dreams_and_reproduces() {
     let b: Value = serde_json::from_str(&stdout(&out)).unwrap();
     assert!(b["matmul_peak_gflops"].as_f64().unwrap() > 0.0);
     assert_eq!(b["throughput"].as_array().unwrap().len(), 6);
+    let inv = b["batch_invariance"].as_array().unwrap();
+    assert_eq!(inv.len(), 4, "{inv:?}");
+    for row in inv {
+        assert!(row["identical"].as_u64().unwrap() <= row["batch"].as_u64().unwrap());
+    }
     let walks = dir.path().join("walks.json");
     let out = run(&[
         "--data-dir",

@@ -1,6 +1,6 @@
 //! How fast the world model runs on this machine (`worldmodel bench`): predictions per
-//! second at batch 1 and 16 beside a matmul peak, and the time of the point cloud's
-//! re-projection.
+//! second at batch 1 and 16 beside a matmul peak, the time of the point cloud's
+//! re-projection, and whether batching changes a prediction's bits.
 
 use std::time::Instant;
 
@@ -30,6 +30,21 @@ pub struct Throughput {
     pub gflops: Option<f64>,
 }
 
+/// Whether a batch predicts what each of its targets alone predicts, bit for bit.
+///
+/// Why: the planner's memo hands one prediction to every episode that asks for the same
+/// future, so a planner that batched its requests would keep its records only if a
+/// prediction did not depend on the batch it was made in.
+#[derive(Debug, Serialize)]
+pub struct BatchInvariance {
+    /// Predictions per call.
+    pub batch: usize,
+    /// Of them, those bit-identical (structure and language) to the same target at batch 1.
+    pub identical: usize,
+    /// The largest absolute difference of a class probability or word probability.
+    pub max_abs_diff: f32,
+}
+
 /// The measurements.
 #[derive(Debug, Serialize)]
 pub struct Report {
@@ -53,6 +68,50 @@ pub struct Report {
     pub clone_and_add_predicted_ms_median: f64,
     /// Every model at batch 1 and 16.
     pub throughput: Vec<Throughput>,
+    /// Both stages at batch 2, 4, 8 and 16 against batch 1.
+    pub batch_invariance: Vec<BatchInvariance>,
+}
+
+/// Compares `model`'s predictions for the first 2, 4, 8 and 16 of `guidance` (as many as
+/// there are) with its predictions one target at a time.
+fn batch_invariance(model: &dyn WorldModel, guidance: &[Guidance]) -> Result<Vec<BatchInvariance>> {
+    let single = guidance
+        .iter()
+        .map(|g| {
+            model
+                .imagine(std::slice::from_ref(g))?
+                .pop()
+                .ok_or_else(|| anyhow::anyhow!("the world model returned no prediction"))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    [2usize, 4, 8, 16]
+        .into_iter()
+        .filter(|&b| b <= guidance.len())
+        .map(|batch| {
+            let batched = model.imagine(&guidance[..batch])?;
+            let mut identical = 0;
+            let mut max_abs_diff = 0f32;
+            for (a, o) in batched.iter().zip(&single) {
+                if a.structure == o.structure && a.language == o.language {
+                    identical += 1;
+                }
+                let pairs = a
+                    .structure
+                    .probs
+                    .iter()
+                    .zip(&o.structure.probs)
+                    .chain(a.language.iter().zip(&o.language));
+                for (x, y) in pairs {
+                    max_abs_diff = max_abs_diff.max((x - y).abs());
+                }
+            }
+            Ok(BatchInvariance {
+                batch,
+                identical,
+                max_abs_diff,
+            })
+        })
+        .collect()
 }
 
 /// Repeats `f` for about `seconds` (at least `min` times) and returns the per-call times.
@@ -147,6 +206,7 @@ pub fn measure(world: &World, model: &Pathdreamer, seconds: f64) -> Result<Repor
         std::hint::black_box(c2.guidance(*p));
         Ok(())
     })?;
+    let invariance = batch_invariance(model, &guidance)?;
     let flops = sg.net().flops_per_prediction();
     let vg_flops = model.views.as_ref().map(|v| v.net().flops_per_prediction());
     let mut throughput = Vec::new();
@@ -201,5 +261,61 @@ pub fn measure(world: &World, model: &Pathdreamer, seconds: f64) -> Result<Repor
         reprojection_ms_p90: 1e3 * at(&mut rp, 0.9),
         clone_and_add_predicted_ms_median: 1e3 * at(&mut ca, 0.5),
         throughput,
+        batch_invariance: invariance,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use r2r::observation::pano::{PanoSize, SoftPano};
+    use worldmodel::WorldModelError;
+
+    /// Predicts probabilities that depend on the batch's size, as a batched kernel's rounding
+    /// can.
+    struct BatchDependent;
+
+    impl WorldModel for BatchDependent {
+        fn predict(&self, guidance: &[Guidance]) -> Result<Vec<SoftPano>, WorldModelError> {
+            let n = guidance.len() as f32;
+            Ok(guidance
+                .iter()
+                .map(|g| {
+                    let mut p = worldmodel::baselines::one_hot(g.size, &g.class, &g.depth);
+                    if n > 2.0 {
+                        p.probs.iter_mut().for_each(|x| *x += 1e-7 * n);
+                    }
+                    p
+                })
+                .collect())
+        }
+    }
+
+    #[test]
+    fn batch_invariance_tells_a_batch_dependent_model_apart() {
+        let size = PanoSize {
+            height: 4,
+            width: 8,
+        };
+        let guidance: Vec<Guidance> = (0..16)
+            .map(|i| PointCloud::new(size).guidance([i as f64, 0.0, 1.5]))
+            .collect();
+        let exact = batch_invariance(&GuidanceOnly, &guidance).unwrap();
+        let rows: Vec<(usize, usize, f32)> = exact
+            .iter()
+            .map(|b| (b.batch, b.identical, b.max_abs_diff))
+            .collect();
+        assert_eq!(rows, [(2, 2, 0.0), (4, 4, 0.0), (8, 8, 0.0), (16, 16, 0.0)]);
+        let off = batch_invariance(&BatchDependent, &guidance).unwrap();
+        assert_eq!((off[0].identical, off[0].max_abs_diff), (2, 0.0));
+        assert_eq!(off[1].identical, 0);
+        assert!((off[3].max_abs_diff - 1.6e-6).abs() < 1e-7, "{:?}", off[3]);
+        // Fewer targets than the largest batch: only the batches there are.
+        assert_eq!(
+            batch_invariance(&GuidanceOnly, &guidance[..5])
+                .unwrap()
+                .len(),
+            2
+        );
+    }
 }

@@ -86,5 +86,11 @@ pub fn run(g: &Globals, args: BenchArgs) -> Result<()> {
         ]);
     }
     print!("{t}");
+    for b in &report.batch_invariance {
+        println!(
+            "both stages at batch {}: {} of {} predictions bit-identical to batch 1 (largest difference {:.1e})",
+            b.batch, b.identical, b.batch, b.max_abs_diff
+        );
+    }
     Ok(())
 }

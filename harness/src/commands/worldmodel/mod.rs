@@ -20,8 +20,8 @@ pub enum WorldmodelCommand {
     /// Best-of-k mIOU of prior samples at step 1: how much real alternatives the noise
     /// carries
     Diversity(diversity::DiversityArgs),
-    /// Predictions per second at batch 1 and 16, achieved GFLOP/s beside a matmul peak, and
-    /// the re-projection time
+    /// Predictions per second at batch 1 and 16, achieved GFLOP/s beside a matmul peak, the
+    /// re-projection time, and whether a batch predicts bit for bit what its targets alone do
     Bench(bench::BenchArgs),
     /// Write random walks over a split's scans as an R2R-format file (for `eval --paths`)
     Walks(walks::WalksArgs),
