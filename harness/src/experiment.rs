@@ -53,8 +53,12 @@ pub const MAX_MOVES: usize = 15;
 /// it a one-step look-ahead ranks single moves by the compatibility model alone and falls far
 /// below the greedy follower (18.0 vs 35.0 SR for gt at 1 step). Checked again, the same
 /// way, when the ensemble got its word-match head and the follower its 10-epoch training:
-/// mean SR 48.75 at weight 2, 48.92 at 4, 48.08 at 8.
-pub const DEFAULT_FOLLOWER_WEIGHT: f64 = 4.0;
+/// mean SR 48.75 at weight 2, 48.92 at 4, 48.08 at 8. Chosen again on 2026-12-24, on all
+/// 1,021 val_seen instructions by the same criterion, for the five-seed ensemble and its
+/// refitted head: 50.18 at weight 1, 51.37 at 1.5, 51.39 at 2, 50.44 at 3, 49.62 at 4, 48.38
+/// at 6 (3,074, 3,147, 3,148, 3,090, 3,040 and 2,964 successes over the six cells), so 2.
+/// The beam width was not chosen again at this weight.
+pub const DEFAULT_FOLLOWER_WEIGHT: f64 = 2.0;
 
 /// The planner's default search for a horizon of `plan_steps`.
 pub fn default_plan(plan_steps: usize) -> PlanSettings {
