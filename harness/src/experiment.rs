@@ -31,7 +31,8 @@ pub use crate::runs::summarize;
 pub const RUN_FORMAT_VERSION: u32 = 3;
 
 /// The default beam width of the follower's proposals. Chosen on all of val_seen by the
-/// follower weight's criterion, the mean SR of gt, repeated and blank at 1 and 3 plan steps:
+/// follower weight's criterion, the mean SR of gt, repeated and blank at 1 and 3 plan steps
+/// (at follower weight 4, with the three-seed ensemble):
 /// 48.99 at width 5, 49.41 at 8, 49.43 at 12, 49.45 at 16 (the 1-step cells have the same SR
 /// at every width: from 5 to 16, 2 of 1,021 gt trajectories change, the move taken being
 /// nearly always among the follower's five likeliest). Each step wider than 8 gains under 0.02
