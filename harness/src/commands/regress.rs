@@ -46,13 +46,14 @@ pub fn run(g: &Globals, args: RegressArgs) -> Result<()> {
     let episodes = exp.episodes(Shard::ALL, Some(REGRESSION_EPISODES));
     let scratch = tempfile_dir()?;
     let mut changed = Vec::new();
+    let timer = Timer::new(g.timing);
     for (obs, h) in cells() {
         let plan = default_plan(h);
         let config = exp.config(obs, plan, Shard::ALL);
         let name = format!("{}-h{h}", obs.name());
         let clock = PhaseClock::default();
         let records = exp.run_cell(&config, &episodes, &scratch.join(&name), &name, &clock)?;
-        Timer::new(g.timing).note(&format!("{name}: {}", clock.report()));
+        timer.note(&format!("{name}: {}", clock.report()));
         let table = table(&records);
         let file = args.dir.join(format!("{name}.csv"));
         if args.update {

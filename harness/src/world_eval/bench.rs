@@ -41,7 +41,8 @@ pub struct BatchInvariance {
     pub batch: usize,
     /// Of them, those bit-identical (structure and language) to the same target at batch 1.
     pub identical: usize,
-    /// The largest absolute difference of a class probability or word probability.
+    /// The largest absolute difference of any predicted number (class probability, depth,
+    /// word probability).
     pub max_abs_diff: f32,
 }
 
@@ -100,6 +101,7 @@ fn batch_invariance(model: &dyn WorldModel, guidance: &[Guidance]) -> Result<Vec
                     .probs
                     .iter()
                     .zip(&o.structure.probs)
+                    .chain(a.structure.depth.iter().zip(&o.structure.depth))
                     .chain(a.language.iter().zip(&o.language));
                 for (x, y) in pairs {
                     max_abs_diff = max_abs_diff.max((x - y).abs());

@@ -74,6 +74,7 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
         })
         .collect();
     let baselines = runs.len();
+    let timer = Timer::new(g.timing);
     for h in 1..=3 {
         for obs in SourceKind::ALL {
             let config = exp.config(obs, default_plan(h), Shard::ALL);
@@ -82,7 +83,7 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
             let cell_start = Instant::now();
             let clock = PhaseClock::default();
             let records = exp.run_cell(&config, &episodes, &dir, &label, &clock)?;
-            Timer::new(g.timing).note(&format!("{label}: {}", clock.report()));
+            timer.note(&format!("{label}: {}", clock.report()));
             let wall = seconds(cell_start);
             eprintln!(
                 "{label}: SR {:.1} ({wall:.0} s)",
