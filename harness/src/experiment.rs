@@ -39,8 +39,15 @@ pub const RUN_FORMAT_VERSION: u32 = 3;
 /// points, about one episode of the six cells' 6,126, while every planning cell grows with the
 /// width (the six cells: 128 s, 140 s, 151 s, 157 s), so 8 is kept. (It was first chosen on
 /// the first 150 val_unseen instructions by the ground-truth–repeated gap, a choice on the
-/// split the table reports; this re-check replaces it.)
-pub const DEFAULT_BEAM: usize = 8;
+/// split the table reports; this re-check replaces it.) Chosen again on 2026-12-24 by the same
+/// criterion after the follower weight fell to 2 (five-seed ensemble, refitted head), where the
+/// compatibility model weighs more and wider beams pay: 50.72 at width 5, 51.39 at 8, 51.62 at
+/// 12, 51.57 at 16 (3,107, 3,148, 3,162 and 3,159 successes over the six cells), so 12. At
+/// width 12 the weight was checked once more: 51.59 at 1.5, 51.62 at 2, 50.72 at 3, so it stays.
+/// The wider beam costs time, since each look-ahead decision imagines and scores half as many
+/// candidates again (`reproduce vln`: 2,258 s against 1,573 s at width 8); `--beam 8` is the
+/// quicker setting.
+pub const DEFAULT_BEAM: usize = 12;
 
 /// R2R's usual move limit.
 pub const MAX_MOVES: usize = 15;
@@ -58,7 +65,7 @@ pub const MAX_MOVES: usize = 15;
 /// 1,021 val_seen instructions by the same criterion, for the five-seed ensemble and its
 /// refitted head: 50.18 at weight 1, 51.37 at 1.5, 51.39 at 2, 50.44 at 3, 49.62 at 4, 48.38
 /// at 6 (3,074, 3,147, 3,148, 3,090, 3,040 and 2,964 successes over the six cells), so 2.
-/// The beam width was not chosen again at this weight.
+/// The beam width was then chosen again at this weight (`DEFAULT_BEAM`).
 pub const DEFAULT_FOLLOWER_WEIGHT: f64 = 2.0;
 
 /// The planner's default search for a horizon of `plan_steps`.
