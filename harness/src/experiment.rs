@@ -44,9 +44,9 @@ pub const RUN_FORMAT_VERSION: u32 = 3;
 /// compatibility model weighs more and wider beams pay: 50.72 at width 5, 51.39 at 8, 51.62 at
 /// 12, 51.57 at 16 (3,107, 3,148, 3,162 and 3,159 successes over the six cells), so 12. At
 /// width 12 the weight was checked once more: 51.59 at 1.5, 51.62 at 2, 50.72 at 3, so it stays.
-/// The wider beam costs time, since each look-ahead decision imagines and scores half as many
-/// candidates again (`reproduce vln`: 2,258 s against 1,573 s at width 8); `--beam 8` is the
-/// quicker setting.
+/// The wider beam costs time, since each look-ahead decision imagines and scores more
+/// candidates: Pathdreamer at 3 plan steps on val_seen took 328 s against 258 s at width 8, on
+/// the same machine the same day. `--beam 8` is the quicker setting.
 pub const DEFAULT_BEAM: usize = 12;
 
 /// R2R's usual move limit.
