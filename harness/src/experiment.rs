@@ -17,6 +17,7 @@ use crate::agent_eval::{follower_walks, Decoding};
 use crate::models::Models;
 use crate::planner::sources::{
     BlankSource, GroundTruthSource, ObservationSource, RepeatedSource, WorldModelSource,
+    SHOWN_WORDS,
 };
 use crate::planner::{
     memo, plan_episode, MemoSource, Phase, PhaseClock, PlanSettings, SourceKind, Timed,
@@ -98,6 +99,10 @@ pub struct RunConfig {
     pub limit: Option<usize>,
     /// The ground-truth observation settings.
     pub observations: ObsSettings,
+    /// The share of a predicted view's words the agents are shown (`SHOWN_WORDS`), for the
+    /// sources that predict views only: a journal planned with another share is refused.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shown_words: Option<f32>,
     /// sha256 of every model file used.
     pub models: BTreeMap<String, String>,
 }
@@ -150,6 +155,7 @@ impl Experiment {
             shard,
             limit: None,
             observations: self.truth.settings(),
+            shown_words: obs.needs_world_model().then_some(SHOWN_WORDS),
             models: self.models.fingerprints(obs.needs_world_model()),
         }
     }

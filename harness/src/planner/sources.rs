@@ -291,12 +291,19 @@ impl ObservationSource for BlankSource {
 /// The share of a predicted view's expected word count that the agents are shown of it,
 /// its most likely words first, under both world-model sources (`pathdreamer` and
 /// `guidance` read predictions the same way, so that they differ only in the generators):
-/// a word the view does not hold matches the instruction as readily as one it does. Chosen on val_seen (Pathdreamer, 3 plan steps, SR %) among 0,
-/// 0.5, 0.7, 1, 1.5 and 2: 49.3, 49.9, 50.5, 49.1, 48.2, 49.5 (showing the probabilities
-/// themselves: 49.3). Against 1, also on val_seen: Pathdreamer at 1 step 47.6 against 47.1,
-/// re-projection only at 3 steps 49.0 against 49.6. These differences are within the noise
-/// of a split of 1,021 instructions; the shown words do not yet change planning much.
-pub const SHOWN_WORDS: f32 = 0.7;
+/// a word the view does not hold matches the instruction as readily as one it does.
+///
+/// Chosen on val_seen, last on 2026-12-24 at the follower weight and beam width of that day
+/// (2 and 12, [`crate::experiment`]), with the five-seed compatibility ensemble. Pathdreamer at
+/// 3 plan steps, SR % for the shares 0, 0.5, 0.7, 1, 1.25, 1.5 and 2: 51.52, 50.93, 50.64,
+/// 51.91, 52.20, 50.93, 50.83. Of the three best by that cell (0.7, the value before, 1 and
+/// 1.25) the choice is by the mean SR of the cells the share changes, Pathdreamer and
+/// re-projection only at 1 and 3 plan steps: 49.00 for 0.7 (47.40, 50.64, 47.21, 50.73),
+/// 49.19 for 1 (47.01, 51.91, 47.31, 50.54) and 49.07 for 1.25 (46.43, 52.20, 47.70, 49.95).
+/// Every difference here is within the noise of a split of 1,021 instructions (0.2 points
+/// is two episodes a cell); at 1 the agents see a predicted view decoded as the language
+/// metrics decode it. (Chosen first at weight 4 and width 8 among 0 to 2: 0.7.)
+pub const SHOWN_WORDS: f32 = 1.0;
 
 /// A world model's prediction from the real panoramas (and captions) of the visited
 /// viewpoints and its own earlier predictions along the candidate: both stages when the

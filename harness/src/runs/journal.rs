@@ -181,12 +181,12 @@ pub fn read_records(path: &Path) -> Result<BTreeMap<String, EpisodeRecord>> {
 pub fn describe_difference<C: Serialize>(old: &C, new: &C) -> String {
     let (a, b) = (serde_json::to_value(old), serde_json::to_value(new));
     if let (Ok(serde_json::Value::Object(a)), Ok(serde_json::Value::Object(b))) = (a, b) {
-        for (k, v) in &a {
-            if b.get(k) != Some(v) {
-                let shown = |x: Option<&serde_json::Value>| {
-                    x.map_or("nothing".to_string(), |v| v.to_string())
-                };
-                return format!("{k}: {} there, {} now", shown(Some(v)), shown(b.get(k)));
+        let shown =
+            |x: Option<&serde_json::Value>| x.map_or("nothing".to_string(), |v| v.to_string());
+        // A key on either side only (a setting a newer version records) differs too.
+        for k in a.keys().chain(b.keys()) {
+            if a.get(k) != b.get(k) {
+                return format!("{k}: {} there, {} now", shown(a.get(k)), shown(b.get(k)));
             }
         }
     }
@@ -242,6 +242,34 @@ mod tests {
         };
         let err = Journal::open(tmp.path(), &other).err().unwrap().to_string();
         assert!(err.contains("obs") && err.contains("\"gt\" there"), "{err}");
+    }
+
+    #[test]
+    fn a_setting_recorded_on_one_side_only_is_named() {
+        #[derive(Serialize)]
+        struct Newer {
+            obs: String,
+            #[serde(skip_serializing_if = "Option::is_none")]
+            shown: Option<f32>,
+        }
+        let (old, new) = (
+            Newer {
+                obs: "pathdreamer".into(),
+                shown: None,
+            },
+            Newer {
+                obs: "pathdreamer".into(),
+                shown: Some(1.0),
+            },
+        );
+        assert_eq!(
+            describe_difference(&old, &new),
+            "shown: nothing there, 1.0 now"
+        );
+        assert_eq!(
+            describe_difference(&new, &old),
+            "shown: 1.0 there, nothing now"
+        );
     }
 
     #[test]
