@@ -129,6 +129,36 @@ fn environment_dropout_is_recorded_and_changes_what_is_learned() {
 }
 
 #[test]
+fn structure_and_matmul_cache_are_recorded() {
+    let tmp = tempfile::tempdir().unwrap();
+    let world = tmp.path().join("world");
+    r2r::synthetic::write(&world, 1).unwrap();
+    let w = world.to_string_lossy().into_owned();
+    let record = |extra: &[&str], name: &str| -> Value {
+        let m = train_member_with(&w, &tmp.path().join(name), 1, extra);
+        let text = std::fs::read_to_string(Path::new(&m).with_extension("json")).unwrap();
+        serde_json::from_str(&text).unwrap()
+    };
+    let v2 = record(&["--structure-only"], "v2/compat.safetensors");
+    let before = record(
+        &["--structure-only", "--annotations-only"],
+        "a/compat.safetensors",
+    );
+    assert_eq!(
+        v2["training"]["structure"],
+        "annotations and detections (observations v2)"
+    );
+    assert_eq!(
+        before["training"]["structure"],
+        "annotations only (before observations v2)"
+    );
+    // Whether a rerun elsewhere should give the same bytes depends on the L1 data cache
+    // the matrix products block for; the record says what it was.
+    let l1 = v2["training"]["matmul_l1d"].as_str().unwrap_or_default();
+    assert!(l1.ends_with("-way") && l1.contains(" KiB, "), "{v2}");
+}
+
+#[test]
 fn train_eval_distractors_and_bench_on_the_synthetic_world() {
     let tmp = tempfile::tempdir().unwrap();
     let (w, m) = synthetic_model(tmp.path());

@@ -10,8 +10,9 @@ use agents::observations::{ObservationKind, Observations};
 use agents::tokenizer::InstructionTokenizer;
 use agents::{EpisodeState, Follower};
 use anyhow::{Context, Result};
+use r2r::categories::Categories;
 use r2r::metrics::{collapse, score, EpisodeMetrics};
-use r2r::observation::store::GroundTruth;
+use r2r::observation::store::{default_cache_dir, GroundTruth, ObsSettings};
 use r2r::{DataDir, Dataset, Episode, NavGraph, Node};
 use rayon::prelude::*;
 
@@ -46,10 +47,23 @@ pub fn fixed_observations(
     kind: ObservationKind,
     graphs: &BTreeMap<String, NavGraph>,
 ) -> Result<Observations> {
+    fixed_observations_with(data, kind, graphs, ObsSettings::default())
+}
+
+/// The same with the ground truth painted with `settings` (e.g.
+/// `ObsSettings::default().annotations_only()`, the structure layer of before v2).
+pub fn fixed_observations_with(
+    data: &DataDir,
+    kind: ObservationKind,
+    graphs: &BTreeMap<String, NavGraph>,
+    settings: ObsSettings,
+) -> Result<Observations> {
     if !kind.needs_ground_truth() {
         return Ok(Observations::blank());
     }
-    let gt = GroundTruth::load_default(data)?;
+    let categories = Categories::load(data)?;
+    let (gt, _) =
+        GroundTruth::load_or_build(data, &categories, settings, default_cache_dir().as_deref())?;
     Ok(Observations::new(kind, Some(&gt), graphs)?)
 }
 

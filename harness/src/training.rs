@@ -13,6 +13,16 @@ use r2r::manifest::sha256_file;
 use r2r::DataDir;
 use serde_json::{Map, Value};
 
+/// What a record says of the structure layer a model was trained on: the annotations alone
+/// (`--annotations-only`, the panoramas of before observations v2) or with the detections.
+pub fn structure_record(annotations_only: bool) -> &'static str {
+    if annotations_only {
+        "annotations only (before observations v2)"
+    } else {
+        "annotations and detections (observations v2)"
+    }
+}
+
 /// A training run, from its start.
 #[derive(Debug, Clone)]
 pub struct TrainingRun {
@@ -41,8 +51,8 @@ impl TrainingRun {
         self.start.elapsed().as_secs_f64()
     }
 
-    /// The facts every record holds: `command`, `data_manifest_sha256` and `threads`, to
-    /// merge into a record's JSON object.
+    /// The facts every record holds: `command`, `data_manifest_sha256`, `threads` and
+    /// `matmul_l1d` (see [`matmul_l1d`]), to merge into a record's JSON object.
     pub fn facts(&self) -> Map<String, Value> {
         let mut m = Map::new();
         m.insert("command".into(), Value::from(self.command.clone()));
@@ -53,8 +63,20 @@ impl TrainingRun {
                 .map_or(Value::Null, Value::from),
         );
         m.insert("threads".into(), Value::from(rayon::current_num_threads()));
+        m.insert("matmul_l1d".into(), Value::from(matmul_l1d()));
         m
     }
+}
+
+/// The L1 data cache as the matrix products see it, e.g. "48 KiB, 12-way".
+///
+/// gemm (under candle) sizes the depth blocks of a product from it, so a long sum over
+/// the depth is added in an order that follows this cache: two machines whose L1d reads
+/// the same give a training run's checkpoint to the bit (the thread count does not
+/// matter), while others differ in the last bits, which training then grows.
+pub fn matmul_l1d() -> String {
+    let l1 = gemm_common::cache::CACHE_INFO[0];
+    format!("{} KiB, {}-way", l1.cache_bytes / 1024, l1.associativity)
 }
 
 /// The program's command line as users call it: `vln-bench` and the arguments.

@@ -15,11 +15,12 @@ use compat_model::model::{save_checkpoint, CheckpointMeta, FORMAT};
 use compat_model::steps::{STEP_DIM, STEP_DIM_V2};
 use compat_model::train::{train, EpochReport, Event, TrainConfig, TrainData};
 use compat_model::ModelConfig;
-use harness::agent_eval::fixed_observations;
+use harness::agent_eval::fixed_observations_with;
 use harness::progress::TrainingBar;
 use harness::report::{create_parent, write_json};
-use harness::training::{open_log, sha256_of, with_facts, TrainingRun};
+use harness::training::{open_log, sha256_of, structure_record, with_facts, TrainingRun};
 use r2r::connectivity::load_graphs;
+use r2r::observation::store::ObsSettings;
 use r2r::{Dataset, Split};
 
 use crate::commands::args::{
@@ -72,6 +73,10 @@ pub struct CompatArgs {
     /// of the direction-of-travel view
     #[arg(long)]
     structure_only: bool,
+    /// Train on the structure layer of before observations v2: the annotations alone,
+    /// without the detections
+    #[arg(long)]
+    annotations_only: bool,
 }
 
 impl CompatArgs {
@@ -95,6 +100,7 @@ struct Record {
     run: TrainingRun,
     cfg: TrainConfig,
     obs: ObservationKind,
+    annotations_only: bool,
     tokenizer_sha: Option<String>,
 }
 
@@ -104,6 +110,7 @@ impl Record {
         let record = serde_json::json!({
             "data": "R2R train instructions with their gold paths; val_seen for the choice of epoch",
             "obs": self.obs.name(),
+            "structure": structure_record(self.annotations_only),
             "seed": self.cfg.seed,
             "train_config": self.cfg,
             "tokenizer_sha256": self.tokenizer_sha,
@@ -161,6 +168,7 @@ pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
         run: TrainingRun::start(&data),
         cfg: args.config(),
         obs: args.obs,
+        annotations_only: args.annotations_only,
         tokenizer_sha: sha256_of(&args.tokenizer.tokenizer),
     };
     let train_set = Dataset::load(&data, Split::Train)?;
@@ -170,7 +178,12 @@ pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
     scans.sort();
     scans.dedup();
     let graphs = load_graphs(&data, &scans)?;
-    let obs = fixed_observations(&data, args.obs, &graphs)?;
+    let settings = if args.annotations_only {
+        ObsSettings::default().annotations_only()
+    } else {
+        ObsSettings::default()
+    };
+    let obs = fixed_observations_with(&data, args.obs, &graphs, settings)?;
     let val_set = DistractorSet::generate(&val, &graphs, DEFAULT_SEED, DEFAULT_COUNT)?;
     let model_config = ModelConfig {
         step_dim: if args.structure_only {

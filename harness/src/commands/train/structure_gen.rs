@@ -9,7 +9,7 @@ use agents::nn::Progress;
 use anyhow::{Context, Result};
 use harness::progress::TrainingBar;
 use harness::report::write_json;
-use harness::training::{open_log, with_facts, TrainingRun};
+use harness::training::{open_log, structure_record, with_facts, TrainingRun};
 use harness::world_eval::World;
 use r2r::observation::store::ObsSettings;
 use r2r::Split;
@@ -230,7 +230,7 @@ pub fn run(g: &Globals, args: StructureGenArgs) -> Result<()> {
         "seed": cfg.seed,
         "train": cfg,
         "train_scans": train_scans,
-        "structure": if args.annotations_only { "annotations only (before observations v2)" } else { "annotations and detections (observations v2)" },
+        "structure": structure_record(args.annotations_only),
         "wall_time_s": run.elapsed_s(),
         "train_time_s": train_secs,
         "final_step": last,
