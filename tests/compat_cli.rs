@@ -114,18 +114,17 @@ fn environment_dropout_is_recorded_and_changes_what_is_learned() {
         std::fs::read(&dropped).unwrap()
     );
     // A rate that would hide everything is refused.
-    let out = run(&[
-        "--data-dir",
-        &w,
-        "train",
-        "compat",
-        "--env-dropout",
-        "1",
-        "--out",
-        &tmp.path().join("x/compat.safetensors").to_string_lossy(),
-    ]);
-    let line = assert_one_line_error(&out);
+    let line = train_refused(&w, &["--env-dropout", "1"], tmp.path());
     assert!(line.contains("[0, 1)"), "{line}");
+}
+
+/// The one-line error of `train compat` with `extra` options on the world `w`.
+fn train_refused(w: &str, extra: &[&str], tmp: &Path) -> String {
+    let out = tmp.join("refused/compat.safetensors");
+    let out = out.to_string_lossy();
+    let mut args = vec!["--data-dir", w, "train", "compat", "--out", &out];
+    args.extend_from_slice(extra);
+    assert_one_line_error(&run(&args))
 }
 
 #[test]
@@ -152,6 +151,9 @@ fn structure_and_matmul_cache_are_recorded() {
         before["training"]["structure"],
         "annotations only (before observations v2)"
     );
+    // The v2 layout's other layers have no "before v2": the flag needs --structure-only.
+    let line = train_refused(&w, &["--annotations-only"], tmp.path());
+    assert!(line.contains("--structure-only"), "{line}");
     // Whether a rerun elsewhere should give the same bytes depends on the L1 data cache
     // the matrix products block for; the record says what it was.
     let l1 = v2["training"]["matmul_l1d"].as_str().unwrap_or_default();

@@ -74,8 +74,9 @@ pub struct CompatArgs {
     #[arg(long)]
     structure_only: bool,
     /// Train on the structure layer of before observations v2: the annotations alone,
-    /// without the detections
-    #[arg(long)]
+    /// without the detections (what members 1-3 of the shipped ensemble read). Only with
+    /// --structure-only: the v2 layout's other layers have no "before v2"
+    #[arg(long, requires = "structure_only")]
     annotations_only: bool,
 }
 
