@@ -75,11 +75,16 @@ fn train_member_with(w: &str, model: &Path, seed: u64, extra: &[&str]) -> String
     m
 }
 
+/// Writes the synthetic world of `seed` under `tmp`; returns its directory.
+fn synthetic_world(tmp: &Path, seed: u64) -> String {
+    let world = tmp.join("world");
+    r2r::synthetic::write(&world, seed).unwrap();
+    world.to_string_lossy().into_owned()
+}
+
 /// Trains a one-epoch model on the synthetic world; returns (world dir, checkpoint).
 fn synthetic_model(tmp: &Path) -> (String, String) {
-    let world = tmp.join("world");
-    r2r::synthetic::write(&world, 1).unwrap();
-    let w = world.to_string_lossy().into_owned();
+    let w = synthetic_world(tmp, 1);
     let m = train_member(&w, &tmp.join("m/compat.safetensors"), 1);
     (w, m)
 }
@@ -130,9 +135,7 @@ fn train_refused(w: &str, extra: &[&str], tmp: &Path) -> String {
 #[test]
 fn structure_and_matmul_cache_are_recorded() {
     let tmp = tempfile::tempdir().unwrap();
-    let world = tmp.path().join("world");
-    r2r::synthetic::write(&world, 1).unwrap();
-    let w = world.to_string_lossy().into_owned();
+    let w = synthetic_world(tmp.path(), 1);
     let record = |extra: &[&str], name: &str| -> Value {
         let m = train_member_with(&w, &tmp.path().join(name), 1, extra);
         let text = std::fs::read_to_string(Path::new(&m).with_extension("json")).unwrap();
@@ -347,9 +350,7 @@ fn train_eval_distractors_and_bench_on_the_synthetic_world() {
 #[test]
 fn bad_checkpoints_tokenizers_and_flags_are_one_line_errors() {
     let tmp = tempfile::tempdir().unwrap();
-    let world = tmp.path().join("world");
-    r2r::synthetic::write(&world, 2).unwrap();
-    let w = world.to_string_lossy().into_owned();
+    let w = synthetic_world(tmp.path(), 2);
     let t = tokenizer();
     let eval = |model: &str, tok: &str, extra: &[&str]| {
         let mut args = vec![

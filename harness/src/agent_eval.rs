@@ -10,9 +10,8 @@ use agents::observations::{ObservationKind, Observations};
 use agents::tokenizer::InstructionTokenizer;
 use agents::{EpisodeState, Follower};
 use anyhow::{Context, Result};
-use r2r::categories::Categories;
 use r2r::metrics::{collapse, score, EpisodeMetrics};
-use r2r::observation::store::{default_cache_dir, GroundTruth, ObsSettings};
+use r2r::observation::store::{GroundTruth, ObsSettings};
 use r2r::{DataDir, Dataset, Episode, NavGraph, Node};
 use rayon::prelude::*;
 
@@ -61,9 +60,7 @@ pub fn fixed_observations_with(
     if !kind.needs_ground_truth() {
         return Ok(Observations::blank());
     }
-    let categories = Categories::load(data)?;
-    let (gt, _) =
-        GroundTruth::load_or_build(data, &categories, settings, default_cache_dir().as_deref())?;
+    let gt = GroundTruth::load(data, settings)?;
     Ok(Observations::new(kind, Some(&gt), graphs)?)
 }
 

@@ -147,10 +147,15 @@ impl GroundTruth {
     /// The ground truth with the default settings, through the cache in
     /// `$VLN_BENCH_CACHE` when it is set: what every command that observes uses.
     pub fn load_default(data: &DataDir) -> Result<Self> {
+        Self::load(data, ObsSettings::default())
+    }
+
+    /// The ground truth with `settings` (e.g. the annotation-only structure of before v2),
+    /// through the same cache.
+    pub fn load(data: &DataDir, settings: ObsSettings) -> Result<Self> {
         let categories = Categories::load(data)?;
         let cache = default_cache_dir();
-        let (gt, _) =
-            Self::load_or_build(data, &categories, ObsSettings::default(), cache.as_deref())?;
+        let (gt, _) = Self::load_or_build(data, &categories, settings, cache.as_deref())?;
         Ok(gt)
     }
 
