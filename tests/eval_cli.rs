@@ -187,21 +187,44 @@ fn gold_predictions(dataset: &Dataset) -> Vec<Value> {
         .collect()
 }
 
-#[test]
-fn gold_paths_on_val_unseen_score_perfectly() {
+/// Writes the predictions of a split.
+type Maker = fn(&Dataset) -> Vec<Value>;
+
+/// The real data's root and, in a temporary folder, one predictions file of val_unseen per
+/// `(name, maker)`.
+fn val_unseen_files(
+    makers: &[(&str, Maker)],
+) -> (
+    std::path::PathBuf,
+    tempfile::TempDir,
+    Vec<std::path::PathBuf>,
+) {
     let data_root = real_data();
     let data = DataDir::open(&data_root).unwrap();
     let dataset = Dataset::load(&data, Split::ValUnseen).unwrap();
     let tmp = tempfile::tempdir().unwrap();
-    let f = tmp.path().join("gold.json");
-    std::fs::write(&f, serde_json::to_vec(&gold_predictions(&dataset)).unwrap()).unwrap();
+    let files = makers
+        .iter()
+        .map(|(name, make)| {
+            let f = tmp.path().join(name);
+            std::fs::write(&f, serde_json::to_vec(&make(&dataset)).unwrap()).unwrap();
+            f
+        })
+        .collect();
+    (data_root, tmp, files)
+}
+
+#[test]
+fn gold_paths_on_val_unseen_score_perfectly() {
+    let (data_root, _tmp, files) = val_unseen_files(&[("gold.json", gold_predictions)]);
+    let f = files[0].as_path();
     let out = run(&[
         "--data-dir",
         path_str(&data_root),
         "eval",
         "--split",
         "val_unseen",
-        path_str(&f),
+        path_str(f),
     ]);
     assert!(out.status.success());
     let v: Value = serde_json::from_str(&stdout(&out)).unwrap();
@@ -219,7 +242,7 @@ fn gold_paths_on_val_unseen_score_perfectly() {
         "eval",
         "--split",
         "val_unseen",
-        path_str(&f),
+        path_str(f),
         "--format",
         "md",
     ]);
@@ -271,6 +294,14 @@ impl World {
         ])
     }
 
+    /// Runs eval on val_seen with `f` and `--baseline baseline`.
+    fn eval_against(&self, f: &Path, baseline: &Path, extra: &[&str]) -> std::process::Output {
+        let mut args = vec!["--data-dir", self.data(), "eval", "--split", "val_seen"];
+        args.extend([path_str(f), "--baseline", path_str(baseline)]);
+        args.extend(extra);
+        run(&args)
+    }
+
     fn eval(&self, preds: &[Value]) -> std::process::Output {
         self.eval_text(&serde_json::to_string(preds).unwrap(), &[])
     }
@@ -285,15 +316,20 @@ impl World {
 fn synthetic_gold_submission_scores_perfectly() {
     let w = World::new();
     let out = w.eval(&w.preds);
+    let v = ok_json(&out);
+    assert_eq!(v["success_rate"], 1.0);
+    assert_eq!(v["spl"], 1.0);
+    assert_eq!(v["episodes"], 12);
+}
+
+/// The JSON a successful run printed.
+fn ok_json(out: &std::process::Output) -> Value {
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: Value = serde_json::from_str(&stdout(&out)).unwrap();
-    assert_eq!(v["success_rate"], 1.0);
-    assert_eq!(v["spl"], 1.0);
-    assert_eq!(v["episodes"], 12);
+    serde_json::from_str(&stdout(out)).unwrap()
 }
 
 fn expect_error(out: &std::process::Output, needles: &[&str]) {
@@ -492,7 +528,7 @@ fn missing_or_unreadable_predictions_file_is_an_error() {
         "/nonexistent/p.json",
     ]);
     expect_error(&out, &["/nonexistent/p.json", "does not exist"]);
-    // A directory cannot be read as a file.
+    // A directory is read as a run directory, which needs a journal.
     let out = run(&[
         "--data-dir",
         w.data(),
@@ -501,7 +537,10 @@ fn missing_or_unreadable_predictions_file_is_an_error() {
         "val_seen",
         w.data(),
     ]);
-    expect_error(&out, &[w.data(), "cannot read"]);
+    expect_error(
+        &out,
+        &[w.data(), "without episodes.jsonl", "not a run directory"],
+    );
 }
 
 #[test]
@@ -566,7 +605,7 @@ fn per_episode_csv_has_the_documented_header() {
 #[test]
 fn nonsense_flags_are_one_line_errors() {
     for (args, needle) in [
-        (vec!["eval", "--split", "val_seen"], "<PREDICTIONS>"),
+        (vec!["eval", "--split", "val_seen"], "<PREDICTIONS|RUN_DIR>"),
         (
             vec!["eval", "--split", "val_seen", "p.json", "--format", "xml"],
             "'xml'",
@@ -579,4 +618,104 @@ fn nonsense_flags_are_one_line_errors() {
     }
     let help = run(&["eval", "--help"]);
     assert!(help.status.success() && stdout(&help).contains("--per-episode"));
+}
+
+/// Every trajectory stops where it starts: the gold trajectories' first steps.
+fn stop_predictions(dataset: &Dataset) -> Vec<Value> {
+    gold_predictions(dataset)
+        .into_iter()
+        .map(|mut p| {
+            p["trajectory"] = json!([p["trajectory"][0].clone()]);
+            p
+        })
+        .collect()
+}
+
+#[test]
+fn a_baseline_gets_paired_differences_on_real_data() {
+    let (data_root, _tmp, files) = val_unseen_files(&[
+        ("gold.json", gold_predictions),
+        ("stop.json", stop_predictions),
+    ]);
+    let (gold, stop) = (&files[0], &files[1]);
+    let eval = |extra: &[&str]| {
+        let mut args = vec![
+            "--data-dir",
+            path_str(&data_root),
+            "eval",
+            "--split",
+            "val_unseen",
+            path_str(gold),
+            "--baseline",
+            path_str(stop),
+        ];
+        args.extend(extra);
+        run(&args)
+    };
+    let out = eval(&[]);
+    let v = ok_json(&out);
+    // The plain summary's keys stay where they were.
+    assert_eq!(v["success_rate"], 1.0);
+    let p = &v["paired"];
+    assert_eq!(p["instructions"], 2349);
+    assert_eq!(p["paths"], 783);
+    let base_sr = p["baseline"]["success_rate"].as_f64().unwrap();
+    assert!(base_sr < 0.05, "stopping at the start rarely succeeds: {p}");
+    let d = &p["difference"]["success_rate"];
+    let value = d["value"].as_f64().unwrap();
+    assert!((value - (1.0 - base_sr)).abs() < 1e-12, "{d}");
+    let (lo, hi) = (d["ci"][0].as_f64().unwrap(), d["ci"][1].as_f64().unwrap());
+    assert!(lo <= value && value <= hi && hi - lo < 0.05, "{d}");
+    // Gold paths are never longer than the path walked to the goal: SPL rises as much.
+    assert!(
+        p["difference"]["spl"]["value"].as_f64().unwrap() > 0.9,
+        "{p}"
+    );
+    let md = stdout(&eval(&["--format", "md"]));
+    assert!(md.contains("| success_rate | 100.0 |"), "{md}");
+    assert!(md.contains("| 95% CI |"), "{md}");
+}
+
+#[test]
+fn a_run_directory_is_read_like_a_leaderboard_file_and_pairs_must_match() {
+    let w = World::new();
+    // A run directory whose journal holds the gold trajectories, one record per line.
+    let dir = w.dir.path().join("run");
+    std::fs::create_dir(&dir).unwrap();
+    let lines: String = w
+        .preds
+        .iter()
+        .map(|p| {
+            let mut r = p.clone();
+            r["decisions"] = json!([]);
+            format!("{r}\n")
+        })
+        .collect();
+    std::fs::write(dir.join("episodes.jsonl"), lines).unwrap();
+    let out = w.eval_file(&dir);
+    let v = ok_json(&out);
+    assert_eq!(
+        (v["episodes"].clone(), v["success_rate"].clone()),
+        (json!(12), json!(1.0))
+    );
+    // Compared with itself: every difference is 0, its interval too.
+    let out = w.eval_against(&dir, &dir, &[]);
+    let v: Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(
+        v["paired"]["difference"]["success_rate"],
+        json!({"value": 0.0, "ci": [0.0, 0.0]})
+    );
+    // A baseline without one of the instructions is refused, naming it.
+    let fewer = w.dir.path().join("fewer.json");
+    std::fs::write(&fewer, serde_json::to_vec(&w.preds[1..]).unwrap()).unwrap();
+    let first = w.preds[0]["instr_id"].as_str().unwrap();
+    let out = w.eval_against(&dir, &fewer, &["--allow-missing"]);
+    expect_error(
+        &out,
+        &[
+            "fewer.json has no trajectory for",
+            first,
+            "same instructions",
+        ],
+    );
 }

@@ -18,9 +18,9 @@
 //! command records).
 //!
 //! Results: [`report`] (metric summaries), [`markdown`] (tables), [`table3`] (the paper's
-//! Table 3 beside ours), [`bootstrap`] (paired intervals), [`draw`] (panoramas and plots as
-//! PNGs), [`progress`] (bars), [`timing`] (`--timing`), and [`fetch`] (filling a data
-//! directory).
+//! Table 3 beside ours), [`bootstrap`] (paired intervals), [`paired`] (two agents compared
+//! on the same instructions), [`draw`] (panoramas and plots as PNGs), [`progress`] (bars),
+//! [`timing`] (`--timing`), and [`fetch`] (filling a data directory).
 
 pub mod agent_eval;
 pub mod bootstrap;
@@ -30,6 +30,7 @@ pub mod experiment;
 pub mod fetch;
 pub mod markdown;
 pub mod models;
+pub mod paired;
 pub mod planner;
 pub mod progress;
 pub mod report;

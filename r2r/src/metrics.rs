@@ -232,6 +232,34 @@ impl Summary {
             cls: mean(s[8]),
         }
     }
+
+    /// The names of [`Summary::values`], as the summary's JSON keys.
+    pub const NAMES: [&'static str; 9] = [
+        "nav_error",
+        "oracle_error",
+        "success_rate",
+        "oracle_success_rate",
+        "spl",
+        "length",
+        "ndtw",
+        "sdtw",
+        "cls",
+    ];
+
+    /// The means in the order of [`EpisodeMetrics::values`].
+    pub fn values(&self) -> [f64; 9] {
+        [
+            self.nav_error,
+            self.oracle_error,
+            self.success_rate,
+            self.oracle_success_rate,
+            self.spl,
+            self.length,
+            self.ndtw,
+            self.sdtw,
+            self.cls,
+        ]
+    }
 }
 
 impl EpisodeMetrics {

@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use harness::experiment::RunConfig;
-use harness::runs::journal::{describe_difference, scan_records, Journal};
+use harness::runs::journal::{describe_difference, scan_records, Journal, JOURNAL_FILE};
 use harness::runs::record::EpisodeRecord;
 use harness::runs::shard::{select, Shard};
 use harness::runs::{finish_run, rescore};
@@ -65,7 +65,7 @@ pub fn run(g: &Globals, args: MergeArgs) -> Result<()> {
             }
             Some(_) => {}
         }
-        let journal = dir.join("episodes.jsonl");
+        let journal = dir.join(JOURNAL_FILE);
         let lines = scan_records(&journal)?;
         if lines.torn {
             eprintln!(
@@ -149,7 +149,7 @@ fn replace_run(dir: &Path, config: &RunConfig, records: &[EpisodeRecord]) -> Res
         lines.push_str(&serde_json::to_string(r)?);
         lines.push('\n');
     }
-    let journal = dir.join("episodes.jsonl");
+    let journal = dir.join(JOURNAL_FILE);
     r2r::fs::write_atomic(&journal, lines.as_bytes())
         .with_context(|| format!("cannot write {}", journal.display()))?;
     r2r::fs::write_atomic(

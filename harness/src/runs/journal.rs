@@ -17,6 +17,9 @@ use serde::Serialize;
 
 use super::record::EpisodeRecord;
 
+/// The journal's file in a run directory: one JSON line per finished episode.
+pub const JOURNAL_FILE: &str = "episodes.jsonl";
+
 /// The journal of one run directory, open for appending.
 pub struct Journal {
     dir: PathBuf,
@@ -33,7 +36,7 @@ impl Journal {
     ) -> Result<Self> {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         let config_file = dir.join("config.json");
-        let path = dir.join("episodes.jsonl");
+        let path = dir.join(JOURNAL_FILE);
         if !config_file.is_file() && !read_records(&path)?.is_empty() {
             // config.json is written (atomically) before the first episode, so episodes
             // without it were written with settings nobody can tell any more: resuming them
@@ -98,12 +101,7 @@ impl Journal {
         // One write call per line, so a kill leaves whole lines and at most one partial one.
         f.write_all(line.as_bytes())
             .and_then(|_| f.flush())
-            .with_context(|| {
-                format!(
-                    "cannot append to {}",
-                    self.dir.join("episodes.jsonl").display()
-                )
-            })
+            .with_context(|| format!("cannot append to {}", self.dir.join(JOURNAL_FILE).display()))
     }
 }
 

@@ -16,6 +16,7 @@ use r2r::metrics::Summary;
 use r2r::submission::{write_predictions, Prediction};
 
 use crate::report::{print_summary, Format};
+use journal::JOURNAL_FILE;
 use record::EpisodeRecord;
 
 /// The metrics of records (those of the test split have none), summed in instr_id order so
@@ -24,6 +25,26 @@ pub fn summarize(records: &[EpisodeRecord]) -> Summary {
     let mut sorted: Vec<&EpisodeRecord> = records.iter().collect();
     sorted.sort_by(|a, b| a.instr_id.cmp(&b.instr_id));
     Summary::of(sorted.iter().filter_map(|r| r.metrics.as_ref()))
+}
+
+/// The trajectories of a run directory's journal, as predictions (`vln-bench eval` reads a
+/// run like a leaderboard file); a partial last line is left out and the file left as it is.
+pub fn predictions_of_run(dir: &Path) -> Result<Vec<Prediction>> {
+    let journal = dir.join(JOURNAL_FILE);
+    if !journal.is_file() {
+        bail!(
+            "{} is a directory without {JOURNAL_FILE}: not a run directory of `vln-bench run`",
+            dir.display()
+        );
+    }
+    Ok(journal::scan_records(&journal)?
+        .records
+        .into_iter()
+        .map(|r| Prediction {
+            instr_id: r.instr_id,
+            trajectory: r.trajectory,
+        })
+        .collect())
 }
 
 /// Checks records written by runs against the split they claim to belong to and recomputes
