@@ -691,7 +691,13 @@ fn a_run_directory_is_read_like_a_leaderboard_file_and_pairs_must_match() {
             format!("{r}\n")
         })
         .collect();
-    std::fs::write(dir.join("episodes.jsonl"), lines).unwrap();
+    // A journal can hold an instruction twice (two processes planning into one directory at
+    // once); the first record counts, as when a run resumes.
+    let again = format!(
+        "{}\n",
+        json!({"instr_id": w.preds[0]["instr_id"], "trajectory": [], "decisions": []})
+    );
+    std::fs::write(dir.join("episodes.jsonl"), lines + &again).unwrap();
     let out = w.eval_file(&dir);
     let v = ok_json(&out);
     assert_eq!(

@@ -28,7 +28,8 @@ pub fn summarize(records: &[EpisodeRecord]) -> Summary {
 }
 
 /// The trajectories of a run directory's journal, as predictions (`vln-bench eval` reads a
-/// run like a leaderboard file); a partial last line is left out and the file left as it is.
+/// run like a leaderboard file): of an instruction recorded twice the first record, as a
+/// resumed run reads it; a partial last line is left out and the file left as it is.
 pub fn predictions_of_run(dir: &Path) -> Result<Vec<Prediction>> {
     let journal = dir.join(JOURNAL_FILE);
     if !journal.is_file() {
@@ -37,9 +38,11 @@ pub fn predictions_of_run(dir: &Path) -> Result<Vec<Prediction>> {
             dir.display()
         );
     }
+    let mut seen = std::collections::HashSet::new();
     Ok(journal::scan_records(&journal)?
         .records
         .into_iter()
+        .filter(|r| seen.insert(r.instr_id.clone()))
         .map(|r| Prediction {
             instr_id: r.instr_id,
             trajectory: r.trajectory,
