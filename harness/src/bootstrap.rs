@@ -5,9 +5,31 @@
 //! instructions together. Every cell is scored on the same resampled paths, so differences
 //! and ratios between cells get paired intervals.
 
+use std::collections::BTreeMap;
+
 use r2r::stats::quantile_of_sorted;
+use r2r::Episode;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+
+/// Paired-bootstrap resamples, wherever the project reports an interval.
+pub const RESAMPLES: usize = 2000;
+/// Their seed (fixed, so that the same runs give the same intervals).
+pub const SEED: u64 = 2021;
+
+/// Per-path index of each episode (paths numbered in order of first appearance) and the
+/// number of paths, so that the three instructions of a path are resampled together.
+pub fn path_indices(episodes: &[Episode<'_>]) -> (Vec<usize>, usize) {
+    let mut path_index = BTreeMap::new();
+    let path_of: Vec<usize> = episodes
+        .iter()
+        .map(|e| {
+            let n = path_index.len();
+            *path_index.entry(e.path.path_id).or_insert(n)
+        })
+        .collect();
+    (path_of, path_index.len())
+}
 
 /// Per-path sums of a per-episode quantity for several cells.
 #[derive(Debug, Clone)]

@@ -8,17 +8,13 @@
 
 use std::collections::{BTreeMap, HashMap};
 
-use anyhow::{bail, Result};
+use anyhow::Result;
 use r2r::metrics::{EpisodeMetrics, Summary};
+use r2r::Episode;
 use serde::Serialize;
 
-use crate::bootstrap::{interval95, PathSums};
+use crate::bootstrap::{interval95, path_indices, PathSums, RESAMPLES, SEED};
 use crate::markdown::Table;
-
-/// Bootstrap resamples of the paths.
-pub const RESAMPLES: usize = 2000;
-/// The resampling seed (fixed, so that the same files give the same intervals).
-pub const SEED: u64 = 2021;
 
 /// One metric's difference, these episodes minus the baseline's.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -46,68 +42,58 @@ pub struct Paired {
     pub seed: u64,
 }
 
-/// The R2R path of an instruction id `"<path_id>_<k>"`.
-fn path_of(instr_id: &str) -> &str {
-    instr_id.rsplit_once('_').map_or(instr_id, |(p, _)| p)
+/// Each episode's metrics by instruction id.
+fn by_id<'m>(v: &'m [(Episode<'_>, EpisodeMetrics)]) -> HashMap<String, &'m EpisodeMetrics> {
+    v.iter().map(|(e, m)| (e.instr_id(), m)).collect()
 }
 
-/// Compares `scored` with `baseline`, both per instruction; they must score the same
+/// The error for instruction `id`, which `has` scores and `lacking` does not.
+fn unpaired(lacking: &str, id: &str, has: &str) -> anyhow::Error {
+    anyhow::anyhow!(
+        "{lacking} has no trajectory for {id}, which {has} has: a paired comparison needs the same instructions in both"
+    )
+}
+
+/// Compares `scored` with `baseline`, both per episode; they must score the same
 /// instructions (`what` and `baseline_what` name them in the error).
 pub fn compare(
-    scored: &[(String, EpisodeMetrics)],
-    baseline: &[(String, EpisodeMetrics)],
+    scored: &[(Episode<'_>, EpisodeMetrics)],
+    baseline: &[(Episode<'_>, EpisodeMetrics)],
     what: &str,
     baseline_what: &str,
 ) -> Result<Paired> {
-    let base: HashMap<&str, &EpisodeMetrics> =
-        baseline.iter().map(|(id, m)| (id.as_str(), m)).collect();
-    if let Some((id, _)) = scored
-        .iter()
-        .find(|(id, _)| !base.contains_key(id.as_str()))
-    {
-        bail!(
-            "{baseline_what} has no trajectory for {id}, which {what} has: a paired comparison needs the same instructions in both"
-        );
-    }
-    if baseline.len() != scored.len() {
-        let ours: std::collections::HashSet<&str> =
-            scored.iter().map(|(id, _)| id.as_str()).collect();
-        let extra = baseline
-            .iter()
-            .find(|(id, _)| !ours.contains(id.as_str()))
-            .map_or("one", |(id, _)| id.as_str());
-        bail!(
-            "{what} has no trajectory for {extra}, which {baseline_what} has: a paired comparison needs the same instructions in both"
-        );
-    }
-    let mut paths: Vec<&str> = scored.iter().map(|(id, _)| path_of(id)).collect();
-    paths.sort_unstable();
-    paths.dedup();
-    let index: HashMap<&str, usize> = paths.iter().enumerate().map(|(i, p)| (*p, i)).collect();
-    let path_ix: Vec<usize> = scored
-        .iter()
-        .map(|(id, _)| index.get(path_of(id)).copied().unwrap_or(0))
-        .collect();
-    let pairs: Vec<(&EpisodeMetrics, &EpisodeMetrics)> = scored
-        .iter()
-        .filter_map(|(id, m)| base.get(id.as_str()).map(|b| (m, *b)))
-        .collect();
+    let base = by_id(baseline);
     // Cells 2k and 2k + 1: metric k of these episodes and of the baseline's.
-    let mut cells = vec![Vec::with_capacity(pairs.len()); 2 * Summary::NAMES.len()];
-    for (m, b) in &pairs {
-        for (k, (x, y)) in m.values().iter().zip(b.values()).enumerate() {
-            cells[2 * k].push(*x);
+    let mut cells = vec![Vec::with_capacity(scored.len()); 2 * Summary::NAMES.len()];
+    for (e, m) in scored {
+        let id = e.instr_id();
+        let b = base
+            .get(&id)
+            .ok_or_else(|| unpaired(baseline_what, &id, what))?;
+        for (k, (x, y)) in m.values().into_iter().zip(b.values()).enumerate() {
+            cells[2 * k].push(x);
             cells[2 * k + 1].push(y);
         }
     }
-    let draws = PathSums::new(&cells, &path_ix, paths.len()).resample(RESAMPLES, SEED);
-    let ours = Summary::of(pairs.iter().map(|(m, _)| *m));
-    let theirs = Summary::of(pairs.iter().map(|(_, b)| *b));
+    let ours = by_id(scored);
+    if let Some((e, _)) = baseline
+        .iter()
+        .find(|(e, _)| !ours.contains_key(&e.instr_id()))
+    {
+        return Err(unpaired(what, &e.instr_id(), baseline_what));
+    }
+    let episodes: Vec<Episode<'_>> = scored.iter().map(|(e, _)| *e).collect();
+    let (path_of, paths) = path_indices(&episodes);
+    let draws = PathSums::new(&cells, &path_of, paths).resample(RESAMPLES, SEED);
+    // In the baseline's own order, so that its summary sums as a plain eval of it does.
+    let theirs = Summary::of(baseline.iter().map(|(_, m)| m));
+    let mine = Summary::of(scored.iter().map(|(_, m)| m)).values();
+    let their_values = theirs.values();
     let difference = Summary::NAMES
         .iter()
         .enumerate()
         .map(|(k, &name)| {
-            let value = ours.values()[k] - theirs.values()[k];
+            let value = mine[k] - their_values[k];
             let d: Vec<f64> = draws.iter().map(|c| c[2 * k] - c[2 * k + 1]).collect();
             let ci = interval95(&d).unwrap_or([value; 2]);
             (name, Difference { value, ci })
@@ -116,8 +102,8 @@ pub fn compare(
     Ok(Paired {
         baseline: theirs,
         difference,
-        instructions: pairs.len(),
-        paths: paths.len(),
+        instructions: scored.len(),
+        paths,
         resamples: RESAMPLES,
         seed: SEED,
     })
@@ -153,6 +139,7 @@ pub fn table(ours: &Summary, paired: &Paired) -> Table {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use r2r::{Dataset, R2rPath, Split};
 
     fn metrics(success: f64) -> EpisodeMetrics {
         EpisodeMetrics {
@@ -168,16 +155,33 @@ mod tests {
         }
     }
 
-    fn episodes(successes: &[f64]) -> Vec<(String, EpisodeMetrics)> {
-        successes
-            .iter()
-            .enumerate()
-            .map(|(i, &s)| (format!("{}_{}", i / 3, i % 3), metrics(s)))
+    /// A split of `paths` R2R paths with three instructions each.
+    fn dataset(paths: u64) -> Dataset {
+        let paths = (0..paths)
+            .map(|path_id| R2rPath {
+                scan: "s".into(),
+                path_id,
+                path: vec!["a".into()],
+                heading: 0.0,
+                distance: None,
+                instructions: vec![String::new(); 3],
+            })
+            .collect();
+        Dataset::from_paths(Split::ValSeen, paths).unwrap()
+    }
+
+    /// The first `successes.len()` episodes of `d` with those outcomes.
+    fn episodes<'a>(d: &'a Dataset, successes: &[f64]) -> Vec<(Episode<'a>, EpisodeMetrics)> {
+        d.episodes()
+            .zip(successes)
+            .map(|(e, &s)| (e, metrics(s)))
             .collect()
     }
 
     #[test]
     fn the_difference_and_its_interval_are_paired() {
+        let d60 = dataset(60);
+        let episodes = |s: &[f64]| episodes(&d60, s);
         // 60 paths of 3; the new agent succeeds on every episode the baseline does, and on
         // one more per path: +1/3 SR with an interval that is a single point.
         let base: Vec<f64> = (0..180).map(|i| f64::from(i % 3 == 0)).collect();
@@ -202,8 +206,9 @@ mod tests {
 
     #[test]
     fn different_instructions_are_refused() {
-        let a = episodes(&[1.0, 0.0, 1.0]);
-        let b = episodes(&[1.0, 0.0]);
+        let d = dataset(1);
+        let a = episodes(&d, &[1.0, 0.0, 1.0]);
+        let b = episodes(&d, &[1.0, 0.0]);
         let e = compare(&a, &b, "new.json", "old.json").unwrap_err();
         assert!(
             e.to_string().contains("old.json has no trajectory for 0_2"),

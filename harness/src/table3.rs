@@ -9,15 +9,10 @@ use std::collections::BTreeMap;
 use r2r::Episode;
 use serde::Serialize;
 
-use crate::bootstrap::{interval95, PathSums};
+use crate::bootstrap::{interval95, path_indices, PathSums, RESAMPLES, SEED};
 use crate::experiment::summarize;
 use crate::planner::SourceKind;
 use crate::runs::record::EpisodeRecord;
-
-/// Paired-bootstrap resamples.
-pub const RESAMPLES: usize = 2000;
-/// Their seed.
-pub const SEED: u64 = 2021;
 
 /// The paper's Table 3 (R2R val_unseen): source, plan steps, NE, SR, SPL, nDTW, sDTW.
 const PAPER: [(SourceKind, usize, [f64; 5]); 12] = [
@@ -157,20 +152,6 @@ pub struct Setting {
     pub models: BTreeMap<String, String>,
     /// Wall time so far.
     pub wall_seconds: f64,
-}
-
-/// Per-path index of each episode, so that the three instructions of a path are resampled
-/// together.
-fn path_indices(episodes: &[Episode<'_>]) -> (Vec<usize>, usize) {
-    let mut path_index = BTreeMap::new();
-    let path_of: Vec<usize> = episodes
-        .iter()
-        .map(|e| {
-            let n = path_index.len();
-            *path_index.entry(e.path.path_id).or_insert(n)
-        })
-        .collect();
-    (path_of, path_index.len())
 }
 
 /// The share of the gap between `r` and `t` that `p` closes (undefined unless `t > r`).

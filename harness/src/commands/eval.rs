@@ -11,7 +11,7 @@ use harness::runs::predictions_of_run;
 use harness::timing::Timer;
 use r2r::metrics::{score, EpisodeMetrics, Summary};
 use r2r::submission::{read_predictions, resolve, Prediction};
-use r2r::{Dataset, NavGraph};
+use r2r::{Dataset, Episode, NavGraph};
 use rayon::prelude::*;
 
 use super::args::{Globals, GoldSplit};
@@ -54,22 +54,22 @@ fn read_any(path: &Path) -> Result<Vec<Prediction>> {
 
 /// The metrics of every trajectory of `predictions` (read from `path`) on `dataset`, and
 /// how many instructions have none; checking and scoring are `timer` phases.
-fn score_all(
+fn score_all<'a>(
     path: &Path,
     predictions: &[Prediction],
-    dataset: &Dataset,
+    dataset: &'a Dataset,
     graphs: &BTreeMap<String, NavGraph>,
     allow_missing: bool,
     timer: &mut Timer,
-) -> Result<(Vec<(String, EpisodeMetrics)>, usize)> {
+) -> Result<(Vec<(Episode<'a>, EpisodeMetrics)>, usize)> {
     let resolved = resolve(path, predictions, dataset, graphs, allow_missing)?;
     timer.phase(&format!("check trajectories of {}", path.display()));
-    let scored: Vec<(String, EpisodeMetrics)> = resolved
+    let scored: Vec<(Episode<'a>, EpisodeMetrics)> = resolved
         .entries
         .par_iter()
         .map(|r| {
             let graph = &graphs[&r.episode.path.scan];
-            (r.episode.instr_id(), score(graph, &r.reference, &r.nodes))
+            (r.episode, score(graph, &r.reference, &r.nodes))
         })
         .collect();
     timer.phase(&format!("score {}", path.display()));
@@ -125,7 +125,7 @@ pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
     }
     let summary = Summary::of(scored.iter().map(|(_, m)| m));
     if let Some(path) = &args.per_episode {
-        write_per_episode(path, scored.iter().map(|(id, m)| (id.clone(), m)))?;
+        write_per_episode(path, scored.iter().map(|(e, m)| (e.instr_id(), m)))?;
     }
     let (Some(base_path), Some(base)) = (&args.baseline, baseline) else {
         print_summary(&split, &summary, args.format)?;
