@@ -302,7 +302,10 @@ impl ObservationSource for BlankSource {
 /// 49.19 for 1 (47.01, 51.91, 47.31, 50.54) and 49.07 for 1.25 (46.43, 52.20, 47.70, 49.95).
 /// Every difference here is within the noise of a split of 1,021 instructions (0.2 points
 /// is two episodes a cell); at 1 the agents see a predicted view decoded as the language
-/// metrics decode it. (Chosen first at weight 4 and width 8 among 0 to 2: 0.7.)
+/// metrics decode it. (Chosen first at weight 4 and width 8 among 0 to 2: 0.7.) Showing
+/// the bag's other words too, each at its predicted probability (or its square), tried on
+/// 2026-12-24 in an uncommitted build: 52.01 SR in that cell either way, one episode more
+/// than 51.91, so predictions are still shown as words.
 pub const SHOWN_WORDS: f32 = 1.0;
 
 /// A world model's prediction from the real panoramas (and captions) of the visited
