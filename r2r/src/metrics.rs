@@ -322,6 +322,29 @@ mod tests {
     }
 
     #[test]
+    fn summary_names_are_its_json_keys_in_the_order_of_its_values() {
+        let s = Summary {
+            episodes: 3,
+            nav_error: 1.0,
+            oracle_error: 2.0,
+            success_rate: 3.0,
+            oracle_success_rate: 4.0,
+            spl: 5.0,
+            length: 6.0,
+            ndtw: 7.0,
+            sdtw: 8.0,
+            cls: 9.0,
+        };
+        let json = serde_json::to_value(s).unwrap();
+        let object = json.as_object().unwrap();
+        // Every key but the episode count is a metric, named once.
+        assert_eq!(object.len(), Summary::NAMES.len() + 1);
+        for (name, value) in Summary::NAMES.iter().zip(s.values()) {
+            assert_eq!(object[*name].as_f64(), Some(value), "{name}");
+        }
+    }
+
+    #[test]
     fn following_the_reference_is_perfect() {
         let g = line();
         let m = score(&g, &[0, 1, 2], &[0, 1, 2]);
