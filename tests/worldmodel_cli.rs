@@ -126,7 +126,7 @@ fn synthetic_world_trains_evaluates_dreams_and_reproduces() {
     );
 
     // eval --json for every model, two contexts.
-    for model in ["guidance", "nn", "sg", "sg-tf"] {
+    for model in ["guidance", "nn", "boxes", "sg", "sg-tf"] {
         let out = run(&[
             "--data-dir",
             s(&data),
@@ -303,11 +303,12 @@ fn synthetic_world_trains_evaluates_dreams_and_reproduces() {
     )
     .unwrap();
     let rows = v["rows"].as_array().unwrap();
-    assert_eq!(rows.len(), 12);
+    assert_eq!(rows.len(), 15);
     let names: Vec<&str> = rows.iter().map(|r| r["model"].as_str().unwrap()).collect();
     for name in [
         "Guidance only",
         "Nearest Neighbor",
+        "Boxes filled",
         "Structure Generator (teacher forcing)",
         "Structure Generator (recurrent)",
     ] {
@@ -472,6 +473,15 @@ fn real_data_paths_file_and_shipped_checkpoint() {
     let guidance = eval("guidance");
     let nn = eval("nn");
     assert!(guidance["step1"].as_f64().unwrap() > 10.0, "{guidance}");
+    // Our panoramas are painted from boxes, so filling each guided object's box recovers
+    // part of what the shear of re-projection loses.
+    let boxes = eval("boxes");
+    for key in ["step1", "steps1to6"] {
+        assert!(
+            boxes[key].as_f64().unwrap() > guidance[key].as_f64().unwrap(),
+            "{key}: {boxes} vs {guidance}"
+        );
+    }
     if shipped().is_file() {
         // One step ahead the shipped model fills guidance holes better than either baseline.
         // Over 1–6 steps it is level with guidance alone (results/worldmodel_val_unseen.md),

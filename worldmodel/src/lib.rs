@@ -4,7 +4,8 @@
 //!
 //! - [`cloud`]: the point-cloud memory of an episode ([`PointCloud`]) and its re-projection
 //!   into a target viewpoint ([`Guidance`]).
-//! - [`baselines`]: the paper's guidance-only and nearest-neighbour baselines.
+//! - [`baselines`]: the paper's guidance-only and nearest-neighbour baselines, and the
+//!   filled boxes of the guided objects.
 //! - [`structure_gen`]: the Structure Generator (candle) — its network
 //!   ([`structure_gen::net`]), inference and checkpoints.
 //! - [`train`]: training on random walks over the train scans, teacher forcing then
@@ -37,7 +38,7 @@ pub mod train;
 pub mod view_gen;
 pub mod walks;
 
-pub use baselines::{GuidanceOnly, NearestNeighbor};
+pub use baselines::{BoxFill, GuidanceOnly, NearestNeighbor};
 pub use cloud::{Guidance, PointCloud};
 pub use pathdreamer::Pathdreamer;
 pub use structure_gen::{Stage, StructureGenerator};

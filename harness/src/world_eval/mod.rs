@@ -23,7 +23,7 @@ use serde::Serialize;
 use worldmodel::eval::{evaluate, EvalWorld, Row, Sequence};
 use worldmodel::miou::Confusion;
 use worldmodel::{
-    GuidanceOnly, NearestNeighbor, Pathdreamer, Stage, StructureGenerator, ViewGenerator,
+    BoxFill, GuidanceOnly, NearestNeighbor, Pathdreamer, Stage, StructureGenerator, ViewGenerator,
     WorldModel,
 };
 
@@ -44,6 +44,9 @@ pub enum ModelChoice {
     /// Nearest-neighbour fill of the guidance holes (pixels, and views from the nearest
     /// guided view)
     Nn,
+    /// Each guided object's bounding box filled (a rule for panoramas painted from boxes;
+    /// views as the guidance's)
+    Boxes,
     /// Structure Generator, recurrent-stage weights (the shipped model; its structure
     /// stage alone)
     Sg,
@@ -61,10 +64,12 @@ pub enum ModelChoice {
 }
 
 impl ModelChoice {
-    /// The four rows of the paper's Table 1, in its order.
-    pub const ALL: [ModelChoice; 4] = [
+    /// The rows of Table 1: the paper's in its order, with two it does not have, guidance
+    /// only first and filled boxes after its nearest neighbour.
+    pub const ALL: [ModelChoice; 5] = [
         ModelChoice::Guidance,
         ModelChoice::Nn,
+        ModelChoice::Boxes,
         ModelChoice::SgTf,
         ModelChoice::Sg,
     ];
@@ -83,6 +88,7 @@ impl ModelChoice {
         match self {
             ModelChoice::Guidance => "Guidance only",
             ModelChoice::Nn => "Nearest Neighbor",
+            ModelChoice::Boxes => "Boxes filled",
             ModelChoice::SgTf => "Structure Generator (teacher forcing)",
             ModelChoice::Sg | ModelChoice::Pathdreamer | ModelChoice::PathdreamerTf => {
                 "Structure Generator (recurrent)"
@@ -169,6 +175,7 @@ impl ModelChoice {
         Ok(match self {
             ModelChoice::Guidance => Box::new(GuidanceOnly),
             ModelChoice::Nn => Box::new(NearestNeighbor),
+            ModelChoice::Boxes => Box::new(BoxFill),
             ModelChoice::Sg => Box::new(load_stage(checkpoint, Stage::Recurrent)?),
             ModelChoice::SgTf => Box::new(load_stage(checkpoint, Stage::TeacherForcing)?),
             ModelChoice::Pathdreamer => view_stage(Stage::Recurrent)?,

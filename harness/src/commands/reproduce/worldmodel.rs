@@ -297,7 +297,7 @@ fn write_tables(
     let mut md = format!("# {title}\n\n{paths} paths. mIOU in percent over the classes present in the ground truth or the prediction; \"void excluded\" (the headline) leaves void out of the mean but keeps its pixels (an object predicted where nothing is annotated is a false positive), \"void incl.\" adds void's IoU to the mean. Context = ground-truth viewpoints given; every later step is predicted from the point cloud of the context and the earlier predictions.\n\n");
     md.push_str(&markdown_table(rows, split));
     if split.is_some() {
-        md.push_str("\nThe paper's panoramas are dense Habitat renders, ours are painted from REVERIE's object boxes and the detector's boxes (most pixels still void), so the absolute numbers are not comparable; the ordering and the margins are. The paper has no guidance-only row.\n");
+        md.push_str("\nThe paper's panoramas are dense Habitat renders, ours are painted from REVERIE's object boxes and the detector's boxes (most pixels still void), so the absolute numbers are not comparable; the ordering and the margins are. The paper has no guidance-only row and no filled-boxes row (each guided object's bounding box filled with its class at its mean depth: a rule, no learning, that undoes part of the shear a box suffers in re-projection).\n");
     }
     md.push_str("\nPer step (void excluded; sequences reaching the step in brackets):\n\n");
     md.push_str(&per_step_table(rows));
@@ -363,7 +363,8 @@ fn plot(title: String, rows: &[Row]) -> RgbImage {
                 .replace("(teacher forcing)", "TF")
                 .replace("(recurrent)", "rec.")
                 .replace("Guidance only", "Guidance")
-                .replace("Nearest Neighbor", "NN");
+                .replace("Nearest Neighbor", "NN")
+                .replace("Boxes filled", "Boxes");
             Series {
                 name: format!("{short}, ctx {}", r.context),
                 color: color(model),
