@@ -13,7 +13,9 @@ use worldmodel::structure_gen::net::matmul_peak_gflops;
 
 use worldmodel::language::dense;
 use worldmodel::structure_gen::Latent;
-use worldmodel::{Guidance, GuidanceOnly, NearestNeighbor, Pathdreamer, PointCloud, WorldModel};
+use worldmodel::{
+    BoxFill, Guidance, GuidanceOnly, NearestNeighbor, Pathdreamer, PointCloud, WorldModel,
+};
 
 use super::World;
 
@@ -246,6 +248,10 @@ pub fn measure(world: &World, model: &Pathdreamer, seconds: f64) -> Result<Repor
     }
     time("Nearest Neighbor", None, &|b| {
         NearestNeighbor.imagine(&guidance[..b])?;
+        Ok(())
+    })?;
+    time("Boxes filled", None, &|b| {
+        BoxFill.imagine(&guidance[..b])?;
         Ok(())
     })?;
     time("Guidance only", None, &|b| {
