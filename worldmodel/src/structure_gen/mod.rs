@@ -314,6 +314,15 @@ impl StructureGenerator {
         self.void_offset
     }
 
+    /// The same network with another void offset (the checkpoint's is calibrated on
+    /// train-scan walks by mIOU; diagnostics ask what another one would change).
+    pub fn with_void_offset(self, void_offset: f32) -> Self {
+        StructureGenerator {
+            void_offset,
+            ..self
+        }
+    }
+
     /// Loads the recurrent-stage weights of a checkpoint.
     pub fn load(path: &Path) -> Result<Self, WorldModelError> {
         Self::load_stage(path, Stage::Recurrent)
