@@ -239,7 +239,16 @@ fn synthetic_world_trains_evaluates_dreams_and_reproduces() {
     assert_ok(&out);
     let b: Value = serde_json::from_str(&stdout(&out)).unwrap();
     assert!(b["matmul_peak_gflops"].as_f64().unwrap() > 0.0);
-    assert_eq!(b["throughput"].as_array().unwrap().len(), 6);
+    // Two batch sizes each of the Structure Generator and the three baselines (the
+    // synthetic world has no View Generator).
+    let names: Vec<&str> = b["throughput"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["model"].as_str().unwrap())
+        .collect();
+    assert_eq!(names.len(), 8, "{names:?}");
+    assert_eq!(names.iter().filter(|n| **n == "Boxes filled").count(), 2);
     let inv = b["batch_invariance"].as_array().unwrap();
     assert_eq!(inv.len(), 4, "{inv:?}");
     for row in inv {
