@@ -13,8 +13,8 @@ use super::Globals;
 #[derive(Debug, clap::Subcommand)]
 pub enum ReproduceCommand {
     /// The paper's Table 1: world-model mIOU on val_seen and val_unseen (Guidance only,
-    /// Nearest Neighbor, Boxes filled, Structure Generator teacher forcing and recurrent, context 1–3),
-    /// plots, best-of-k diversity and random walks over the unseen test scans
+    /// Nearest Neighbor, Boxes filled, Structure Generator teacher forcing and recurrent,
+    /// context 1–3), plots, best-of-k diversity and random walks over the unseen test scans
     Worldmodel(worldmodel::WorldmodelArgs),
     /// The paper's Table 3: look-ahead planning with each observation source at 1–3 plan
     /// steps, beside the follower without look-ahead, with paired-bootstrap intervals
