@@ -22,9 +22,8 @@ use clap::Parser;
 use harness::world_eval::World;
 use r2r::observation::features::{view_features, CLASS_FEATURES, FEATURES_PER_VIEW};
 use r2r::{DataDir, Split};
-use worldmodel::{
-    BoxFill, GuidanceOnly, NearestNeighbor, PointCloud, Stage, StructureGenerator, WorldModel,
-};
+use worldmodel::language::eval::context_cloud;
+use worldmodel::{BoxFill, GuidanceOnly, NearestNeighbor, Stage, StructureGenerator, WorldModel};
 
 #[derive(Parser)]
 struct Args {
@@ -128,6 +127,7 @@ fn main() -> Result<()> {
     let world = World::load(&data)?;
     let (sequences, label) = world.sequences(Some(args.split), None)?;
     let gt = world.gt();
+    let eval_world = world.eval_world();
     println!(
         "{label}, {} paths, one real viewpoint; the structure features of each view of the most likely predicted panorama against the truth's\n",
         sequences.len()
@@ -145,11 +145,7 @@ fn main() -> Result<()> {
                 gt.pano(&s.scan, n)
                     .ok_or_else(|| anyhow!("no ground truth for node {n} of {}", s.scan))
             };
-            let Some(&first) = s.nodes.first() else {
-                continue;
-            };
-            let mut cloud = PointCloud::new(gt.settings().size);
-            cloud.add_observed(graph.position(first), pano(first)?);
+            let mut cloud = context_cloud(&eval_world, s, 1)?;
             for (sum, &n) in sums.iter_mut().zip(s.nodes.iter().skip(1)) {
                 let guidance = cloud.guidance(graph.position(n));
                 let prediction = model
