@@ -15,15 +15,15 @@
 //! cargo run --release -p harness --example structure_features -- --void-offset 2 models/structure_gen.safetensors
 //! ```
 
-use std::path::PathBuf;
+use std::path::Path;
 
 use anyhow::{anyhow, Context, Result};
-use clap::Parser;
-use harness::world_eval::World;
+use clap::{Parser, ValueEnum};
+use harness::world_eval::{load_stage, ModelChoice, World, DEFAULT_CHECKPOINT};
 use r2r::observation::features::{view_features, CLASS_FEATURES, FEATURES_PER_VIEW};
 use r2r::{DataDir, Split};
 use worldmodel::language::eval::context_cloud;
-use worldmodel::{BoxFill, GuidanceOnly, NearestNeighbor, Stage, StructureGenerator, WorldModel};
+use worldmodel::{Stage, WorldModel};
 
 #[derive(Parser)]
 struct Args {
@@ -98,21 +98,19 @@ impl Sums {
     }
 }
 
-fn load(spec: &str, void_offset: Option<f32>) -> Result<Box<dyn WorldModel>> {
-    Ok(match spec {
-        "guidance" => Box::new(GuidanceOnly),
-        "nn" => Box::new(NearestNeighbor),
-        "boxes" => Box::new(BoxFill),
-        path => {
-            let sg = StructureGenerator::load_stage(&PathBuf::from(path), Stage::Recurrent)
-                .with_context(|| {
-                    format!("model {path}: not guidance, nn, boxes or a checkpoint")
-                })?;
-            match void_offset {
-                Some(o) => Box::new(sg.with_void_offset(o)),
-                None => Box::new(sg),
-            }
+/// A baseline by its `worldmodel eval --model` name, else the recurrent stage of the
+/// Structure Generator checkpoint at `spec` (with `void_offset` when given).
+fn load(spec: &str, void_offset: Option<f32>) -> Result<Box<dyn WorldModel + Send>> {
+    if let Ok(choice) = ModelChoice::from_str(spec, true) {
+        if !choice.needs_structure_gen() {
+            return choice.load(Path::new(DEFAULT_CHECKPOINT));
         }
+    }
+    let sg = load_stage(Path::new(spec), Stage::Recurrent)
+        .with_context(|| format!("model {spec}: not guidance, nn, boxes or a checkpoint"))?;
+    Ok(match void_offset {
+        Some(o) => Box::new(sg.with_void_offset(o)),
+        None => Box::new(sg),
     })
 }
 
