@@ -704,6 +704,10 @@ fn a_run_directory_is_read_like_a_leaderboard_file_and_pairs_must_match() {
         (v["episodes"].clone(), v["success_rate"].clone()),
         (json!(12), json!(1.0))
     );
+    // Its journal named instead of the directory reads the same run (it is JSON Lines, not
+    // a leaderboard file).
+    let out = w.eval_file(&dir.join("episodes.jsonl"));
+    assert_eq!(ok_json(&out), v);
     // Compared with itself: every difference is 0, its interval too.
     let out = w.eval_against(&dir, &dir, &[]);
     let v: Value = serde_json::from_str(&stdout(&out)).unwrap();

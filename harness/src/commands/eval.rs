@@ -2,11 +2,13 @@
 //! and with `--baseline` their differences from another agent's on the same instructions.
 
 use std::collections::BTreeMap;
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Result};
 use harness::paired;
 use harness::report::{print_summary, summary_table, write_per_episode, Format};
+use harness::runs::journal::JOURNAL_FILE;
 use harness::runs::predictions_of_run;
 use harness::timing::Timer;
 use r2r::metrics::{score, EpisodeMetrics, Summary};
@@ -24,7 +26,7 @@ pub struct EvalArgs {
     split: GoldSplit,
     /// Predictions in the leaderboard format
     /// `[{"instr_id": "<path_id>_<k>", "trajectory": [[viewpoint, heading, elevation], ...]}]`,
-    /// or a run directory of `vln-bench run`
+    /// or a run directory of `vln-bench run` (or its `episodes.jsonl`)
     #[arg(value_name = "PREDICTIONS|RUN_DIR")]
     predictions: PathBuf,
     /// Another agent's predictions (file or run directory) on the same instructions: also
@@ -43,13 +45,20 @@ pub struct EvalArgs {
     allow_missing: bool,
 }
 
-/// A leaderboard file, or the trajectories of a run directory.
+/// A leaderboard file, or the trajectories of a run directory (given as the directory or as
+/// its journal, which is JSON Lines and would otherwise fail as "not JSON").
 fn read_any(path: &Path) -> Result<Vec<Prediction>> {
     if path.is_dir() {
-        predictions_of_run(path)
-    } else {
-        Ok(read_predictions(path)?)
+        return predictions_of_run(path);
     }
+    if path.file_name() == Some(OsStr::new(JOURNAL_FILE)) && path.is_file() {
+        let dir = match path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d,
+            _ => Path::new("."),
+        };
+        return predictions_of_run(dir);
+    }
+    Ok(read_predictions(path)?)
 }
 
 /// The metrics of every trajectory of `predictions` (read from `path`) on `dataset`, and
