@@ -52,11 +52,8 @@ fn read_any(path: &Path) -> Result<Vec<Prediction>> {
         return predictions_of_run(path);
     }
     if path.file_name() == Some(OsStr::new(JOURNAL_FILE)) && path.is_file() {
-        let dir = match path.parent() {
-            Some(d) if !d.as_os_str().is_empty() => d,
-            _ => Path::new("."),
-        };
-        return predictions_of_run(dir);
+        let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
+        return predictions_of_run(dir.unwrap_or(Path::new(".")));
     }
     Ok(read_predictions(path)?)
 }
