@@ -347,6 +347,10 @@ impl ObservationSource for WorldModelSource<'_> {
         // caption bags. So they see the most likely panorama and each view's predicted
         // bag decoded to words (its most likely words, `SHOWN_WORDS` of as many as it
         // expects); the soft prediction goes into the point cloud for later steps.
+        // Features of the soft panorama instead (each class's expected coverage) cost 3.2
+        // SR points on val_seen, Pathdreamer at 3 plan steps (497 of 1,021 against 530,
+        // paired 95% interval -5.6 to -1.1; 2026-12-25, an uncommitted build): the agents
+        // never saw such spread-out coverage.
         // Detections are not predicted: that block stays blank.
         let structure = view_features(&prediction.structure.argmax(), self.truth.frusta());
         let features = if prediction.language.len() == VIEW_BAGS {
