@@ -305,7 +305,11 @@ impl ObservationSource for BlankSource {
 /// metrics decode it. (Chosen first at weight 4 and width 8 among 0 to 2: 0.7.) Showing
 /// the bag's other words too, each at its predicted probability (or its square), tried on
 /// 2026-12-24 in an uncommitted build: 52.01 SR in that cell either way, one episode more
-/// than 51.91, so predictions are still shown as words.
+/// than 51.91, so predictions are still shown as words. The same number of words ranked by
+/// lift instead, the predicted probability over the share of the train scans' views whose
+/// caption has the word (to the power 0.5 or 1), so that telling words go before ones most
+/// views hold, tried on 2026-12-25 in an uncommitted build: 51.42 SR in that cell at both
+/// powers (525 of 1,021 against 530; paired 95% intervals -2.6 to +1.7 and -3.3 to +2.5).
 pub const SHOWN_WORDS: f32 = 1.0;
 
 /// A world model's prediction from the real panoramas (and captions) of the visited
