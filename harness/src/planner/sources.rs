@@ -310,6 +310,8 @@ impl ObservationSource for BlankSource {
 /// caption has the word (to the power 0.5 or 1), so that telling words go before ones most
 /// views hold, tried on 2026-12-25 in an uncommitted build: 51.42 SR in that cell at both
 /// powers (525 of 1,021 against 530; paired 95% intervals -2.6 to +1.7 and -3.3 to +2.5).
+/// The share belongs to the View Generator it was chosen with: one trained on eight times
+/// the walks does best at 0.7 (`models/README.md`, `view_gen`, "more walks").
 pub const SHOWN_WORDS: f32 = 1.0;
 
 /// A world model's prediction from the real panoramas (and captions) of the visited
