@@ -293,26 +293,30 @@ impl ObservationSource for BlankSource {
 /// `guidance` read predictions the same way, so that they differ only in the generators):
 /// a word the view does not hold matches the instruction as readily as one it does.
 ///
-/// Chosen on val_seen, last on 2026-12-24 at the follower weight and beam width of that day
-/// (2 and 12, [`crate::experiment`]), with the five-seed compatibility ensemble. Pathdreamer at
-/// 3 plan steps, SR % for the shares 0, 0.5, 0.7, 1, 1.25, 1.5 and 2: 51.52, 50.93, 50.64,
-/// 51.91, 52.20, 50.93, 50.83. Of the three best by that cell (0.7, the value before, 1 and
-/// 1.25) the choice is by the mean SR of the cells the share changes, Pathdreamer and
-/// re-projection only at 1 and 3 plan steps: 49.00 for 0.7 (47.40, 50.64, 47.21, 50.73),
-/// 49.19 for 1 (47.01, 51.91, 47.31, 50.54) and 49.07 for 1.25 (46.43, 52.20, 47.70, 49.95).
+/// The share belongs to the View Generator it was chosen with. Chosen on val_seen on
+/// 2026-12-25 for the shipped one (2,400 + 1,200 walks at β 4, `models/README.md`), at
+/// follower weight 2 and beam width 12 ([`crate::experiment`]), with the five-seed
+/// compatibility ensemble, by the mean SR of the cells the share changes, Pathdreamer and
+/// re-projection only at 1 and 3 plan steps (successes of 1,021 at 1 / 3 steps):
+/// 0.5: Pathdreamer 474 / 534, guidance 477 / 514, mean 48.95;
+/// 0.7: Pathdreamer 476 / 537, guidance 482 / 518, mean 49.29;
+/// 1: Pathdreamer 473 / 523, guidance 483 / 516, mean 48.85.
 /// Every difference here is within the noise of a split of 1,021 instructions (0.2 points
-/// is two episodes a cell); at 1 the agents see a predicted view decoded as the language
-/// metrics decode it. (Chosen first at weight 4 and width 8 among 0 to 2: 0.7.) Showing
-/// the bag's other words too, each at its predicted probability (or its square), tried on
-/// 2026-12-24 in an uncommitted build: 52.01 SR in that cell either way, one episode more
-/// than 51.91, so predictions are still shown as words. The same number of words ranked by
-/// lift instead, the predicted probability over the share of the train scans' views whose
-/// caption has the word (to the power 0.5 or 1), so that telling words go before ones most
-/// views hold, tried on 2026-12-25 in an uncommitted build: 51.42 SR in that cell at both
-/// powers (525 of 1,021 against 530; paired 95% intervals -2.6 to +1.7 and -3.3 to +2.5).
-/// The share belongs to the View Generator it was chosen with: one trained on eight times
-/// the walks does best at 0.7 (`models/README.md`, `view_gen`, "more walks").
-pub const SHOWN_WORDS: f32 = 1.0;
+/// is two episodes a cell). At 1 the agents would see a predicted view decoded as the
+/// language metrics decode it.
+///
+/// With the View Generator before it (300 + 150 walks at β 1) the same criterion chose 1:
+/// Pathdreamer at 3 plan steps, SR % for the shares 0, 0.5, 0.7, 1, 1.25, 1.5 and 2: 51.52,
+/// 50.93, 50.64, 51.91, 52.20, 50.93, 50.83, and by the four cells 49.00 for 0.7, 49.19 for
+/// 1 and 49.07 for 1.25. With that one, showing the bag's other words too, each at its
+/// predicted probability (or its square), tried on 2026-12-24 in an uncommitted build: 52.01
+/// SR in that cell either way, one episode more than 51.91, so predictions are still shown
+/// as words. The same number of words ranked by lift instead, the predicted probability
+/// over the share of the train scans' views whose caption has the word (to the power 0.5 or
+/// 1), so that telling words go before ones most views hold, tried on 2026-12-25 in an
+/// uncommitted build: 51.42 SR in that cell at both powers (525 of 1,021 against 530;
+/// paired 95% intervals -2.6 to +1.7 and -3.3 to +2.5).
+pub const SHOWN_WORDS: f32 = 0.7;
 
 /// A world model's prediction from the real panoramas (and captions) of the visited
 /// viewpoints and its own earlier predictions along the candidate: both stages when the

@@ -71,13 +71,13 @@ impl Default for TrainConfig {
         TrainConfig {
             net: NetConfig::default(),
             seed: 1,
-            tf_walks: 300,
-            rec_walks: 150,
+            tf_walks: 2400,
+            rec_walks: 1200,
             tf_epochs: 3,
             rec_epochs: 2,
             batch: 256,
             lr: 1e-3,
-            beta: 1.0,
+            beta: 4.0,
             min_len: 5,
             max_len: 8,
         }
