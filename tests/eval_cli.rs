@@ -248,7 +248,7 @@ fn gold_paths_on_val_unseen_score_perfectly() {
     ]);
     let text = stdout(&md);
     assert!(
-        text.contains("| val_unseen | 2349 |") && text.contains("| 99.8 |"),
+        text.contains("| gold | 2349 |") && text.contains("| 99.8 |"),
         "{text}"
     );
 }
@@ -728,4 +728,285 @@ fn a_run_directory_is_read_like_a_leaderboard_file_and_pairs_must_match() {
             "same instructions",
         ],
     );
+}
+
+/// Runs `eval --split val_unseen` on the real data with `args` after the split.
+fn eval_val_unseen(data_root: &Path, args: &[&str]) -> std::process::Output {
+    let mut all = vec![
+        "--data-dir",
+        path_str(data_root),
+        "eval",
+        "--split",
+        "val_unseen",
+    ];
+    all.extend(args);
+    run(&all)
+}
+
+/// Random val_unseen predictions of the real data, with three entries broken in three
+/// different ways: a start elsewhere (the NaviLLM val_seen case), an unknown viewpoint, and a
+/// step that is not a step. Returns the file, the same file without those three, and their
+/// instr_ids.
+fn three_invalid(tmp: &Path) -> (std::path::PathBuf, std::path::PathBuf, Vec<String>) {
+    let data = DataDir::open(real_data()).unwrap();
+    let dataset = Dataset::load(&data, Split::ValUnseen).unwrap();
+    let graphs = load_graphs(&data, &dataset.scans()).unwrap();
+    let mut preds = random_predictions(&dataset, &graphs, 54, 1);
+    let (a, b, c) = (17, 400, 2000);
+    let id = |p: &Value| p["instr_id"].as_str().unwrap().to_string();
+    let ids = vec![id(&preds[a]), id(&preds[b]), id(&preds[c])];
+    // Starts at a neighbour of the episode's start.
+    let ep = dataset.episode(&ids[0]).unwrap();
+    let g = &graphs[&ep.path.scan];
+    let start = g.node(&ep.path.path[0]).unwrap();
+    let elsewhere = g.id(g.neighbors(start)[0]).to_string();
+    preds[a]["trajectory"] = json!([[elsewhere, 0.0, 0.0]]);
+    preds[b]["trajectory"].as_array_mut().unwrap().push(json!([
+        "0123456789abcdef0123456789abcdef",
+        0.0,
+        0.0
+    ]));
+    preds[c]["trajectory"][0] = json!({"viewpoint": "x"});
+    let bad = tmp.join("three_invalid.json");
+    std::fs::write(&bad, serde_json::to_vec(&preds).unwrap()).unwrap();
+    let kept: Vec<&Value> = preds
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| ![a, b, c].contains(i))
+        .map(|(_, p)| p)
+        .collect();
+    let removed = tmp.join("three_removed.json");
+    std::fs::write(&removed, serde_json::to_vec(&kept).unwrap()).unwrap();
+    (bad, removed, ids)
+}
+
+#[test]
+fn every_invalid_entry_is_listed_and_skip_invalid_scores_the_rest() {
+    let data_root = real_data();
+    let tmp = tempfile::tempdir().unwrap();
+    let (bad, removed, ids) = three_invalid(tmp.path());
+    // Without the flag: exit 2, the count, then one line for each, in file order.
+    let out = eval_val_unseen(&data_root, &[path_str(&bad)]);
+    assert_eq!(out.status.code(), Some(2), "{}", common::stderr(&out));
+    let err = common::stderr(&out);
+    assert!(!err.contains("panicked"), "{err}");
+    let lines: Vec<&str> = err.lines().collect();
+    assert_eq!(lines.len(), 4, "{err}");
+    assert!(
+        lines[0].starts_with("error: ") && lines[0].contains("3 of 2349 entries are invalid"),
+        "{err}"
+    );
+    for (line, (entry, (id, what))) in
+        lines[1..]
+            .iter()
+            .zip(
+                [17, 400, 2000].iter().zip(ids.iter().zip([
+                    "starts at",
+                    "not a viewpoint",
+                    "found an object",
+                ])),
+            )
+    {
+        assert!(
+            line.starts_with("  ")
+                && line.contains(&format!("entry {entry} "))
+                && line.contains(id.as_str())
+                && line.contains(what),
+            "{line}"
+        );
+    }
+    // With it: the metrics of the file without the three, and the three named.
+    let skipped = eval_val_unseen(&data_root, &[path_str(&bad), "--skip-invalid"]);
+    let mut got = ok_json(&skipped);
+    let err = common::stderr(&skipped);
+    assert!(err.contains("skipped 3 invalid entries"), "{err}");
+    for id in &ids {
+        assert!(err.contains(id.as_str()), "{err}");
+    }
+    let listed: Vec<&str> = got["skipped"]["entries"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["instr_id"].as_str().unwrap())
+        .collect();
+    assert_eq!(listed, ids.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(got["skipped"]["count"], 3);
+    got.as_object_mut().unwrap().remove("skipped");
+    let want = ok_json(&eval_val_unseen(
+        &data_root,
+        &[path_str(&removed), "--allow-missing"],
+    ));
+    assert_eq!(got, want);
+    assert_eq!(want["episodes"], 2346);
+}
+
+#[test]
+fn more_than_ten_invalid_entries_end_with_how_many_more() {
+    let w = World::new();
+    let mut p = w.preds.clone();
+    for e in p.iter_mut() {
+        e["trajectory"] = json!([]);
+    }
+    let out = w.eval(&p);
+    assert_eq!(out.status.code(), Some(2));
+    let err = common::stderr(&out);
+    let lines: Vec<&str> = err.lines().collect();
+    assert_eq!(lines.len(), 12, "{err}");
+    assert!(lines[0].contains("12 of 12 entries are invalid"), "{err}");
+    assert_eq!(lines[11], "  … and 2 more", "{err}");
+    // Skipping all of them leaves nothing to score: an error, not a table of zeros.
+    let out = w.eval_text(&serde_json::to_string(&p).unwrap(), &["--skip-invalid"]);
+    let line = assert_one_line_error(&out);
+    assert!(line.contains("no trajectory to score"), "{line}");
+}
+
+#[test]
+fn one_element_steps_score_as_steps_with_angles() {
+    let data_root = real_data();
+    let data = DataDir::open(&data_root).unwrap();
+    let dataset = Dataset::load(&data, Split::ValUnseen).unwrap();
+    let graphs = load_graphs(&data, &dataset.scans()).unwrap();
+    let preds = random_predictions(&dataset, &graphs, 55, 1);
+    let tmp = tempfile::tempdir().unwrap();
+    let reshaped = |step: fn(&Value) -> Value| -> Vec<Value> {
+        preds
+            .iter()
+            .map(|p| {
+                let steps: Vec<Value> = p["trajectory"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(step)
+                    .collect();
+                json!({"instr_id": p["instr_id"], "trajectory": steps})
+            })
+            .collect()
+    };
+    let with_angles = reshaped(|s| json!([s[0], 0.0, 0.0]));
+    let one = reshaped(|s| json!([s[0]]));
+    let (fa, fo) = (tmp.path().join("angles.json"), tmp.path().join("one.json"));
+    std::fs::write(&fa, serde_json::to_vec(&with_angles).unwrap()).unwrap();
+    std::fs::write(&fo, serde_json::to_vec(&one).unwrap()).unwrap();
+    let (ca, co) = (tmp.path().join("a.csv"), tmp.path().join("o.csv"));
+    let a = eval_val_unseen(&data_root, &[path_str(&fa), "--per-episode", path_str(&ca)]);
+    let o = eval_val_unseen(&data_root, &[path_str(&fo), "--per-episode", path_str(&co)]);
+    assert_eq!(ok_json(&a), ok_json(&o));
+    assert_eq!(ok_json(&o)["episodes"], 2349);
+    assert_eq!(
+        std::fs::read_to_string(ca).unwrap(),
+        std::fs::read_to_string(co).unwrap()
+    );
+    // Mixed shapes in one trajectory read too; two items are still an error.
+    let w = World::new();
+    let mut p = w.preds.clone();
+    p[0]["trajectory"][0] = json!([p[0]["trajectory"][0][0]]);
+    ok_json(&w.eval(&p));
+    p[0]["trajectory"][0] = json!([p[0]["trajectory"][0][0], 0.0]);
+    expect_error(&w.eval(&p), &["entry 0", "step 0", "list of 2 items"]);
+}
+
+#[test]
+fn markdown_rows_are_labelled_by_the_predictions_file() {
+    let w = World::new();
+    let dir = w.dir.path();
+    let mut rows = Vec::new();
+    for name in ["agent_a.json", "agent_b.json"] {
+        let f = dir.join(name);
+        std::fs::write(&f, serde_json::to_vec(&w.preds).unwrap()).unwrap();
+        let out = run(&[
+            "--data-dir",
+            w.data(),
+            "eval",
+            "--split",
+            "val_seen",
+            path_str(&f),
+            "--format",
+            "md",
+        ]);
+        assert!(out.status.success(), "{}", common::stderr(&out));
+        let text = stdout(&out);
+        let row = text
+            .lines()
+            .find(|l| l.starts_with("| agent_"))
+            .unwrap_or_else(|| panic!("no labelled row: {text}"))
+            .to_string();
+        rows.push(row);
+    }
+    assert!(rows[0].starts_with("| agent_a | 12 |"), "{rows:?}");
+    assert!(rows[1].starts_with("| agent_b | 12 |"), "{rows:?}");
+}
+
+#[test]
+fn merge_lists_every_invalid_record_and_skips_them_on_request() {
+    let data_root = real_data();
+    let tmp = tempfile::tempdir().unwrap();
+    let models = common::shipped_models();
+    let shard = |i: &str| {
+        let dir = tmp.path().join(format!("s{}", &i[..1]));
+        let out = run(&[
+            "--data-dir",
+            path_str(&data_root),
+            "run",
+            "--obs",
+            "blank",
+            "--plan-steps",
+            "1",
+            "--limit",
+            "6",
+            "--shard",
+            i,
+            "--models",
+            path_str(&models),
+            "--out",
+            path_str(&dir),
+            "--json",
+        ]);
+        assert!(out.status.success(), "{}", common::stderr(&out));
+        dir
+    };
+    let (a, b) = (shard("1/2"), shard("2/2"));
+    // Two records of shard b broken in two ways: a foreign instruction, a jump.
+    let journal = b.join("episodes.jsonl");
+    let mut recs: Vec<Value> = std::fs::read_to_string(&journal)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert!(recs.len() >= 3);
+    recs[0]["instr_id"] = json!("999999999_0");
+    let far = json!(["0123456789abcdef0123456789abcdef", 0.0, 0.0]);
+    recs[2]["trajectory"].as_array_mut().unwrap().push(far);
+    let bad_id = recs[2]["instr_id"].as_str().unwrap().to_string();
+    let text: String = recs.iter().map(|r| format!("{r}\n")).collect();
+    std::fs::write(&journal, text).unwrap();
+    let merge = |extra: &[&str]| {
+        let out_dir = tmp.path().join("merged");
+        let mut args = vec![
+            "--data-dir",
+            path_str(&data_root),
+            "merge",
+            path_str(&a),
+            path_str(&b),
+            "--out",
+        ];
+        args.push(path_str(&out_dir));
+        args.push("--json");
+        args.extend(extra);
+        run(&args)
+    };
+    let out = merge(&[]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = common::stderr(&out);
+    assert!(err.contains("2 of"), "{err}");
+    assert!(
+        err.contains("999999999_0") && err.contains(&bad_id),
+        "{err}"
+    );
+    let out = merge(&["--skip-invalid"]);
+    assert!(out.status.success(), "{}", common::stderr(&out));
+    let err = common::stderr(&out);
+    assert!(err.contains("skipped 2 invalid records"), "{err}");
+    let merged = std::fs::read_to_string(tmp.path().join("merged/episodes.jsonl")).unwrap();
+    assert_eq!(merged.lines().count(), 6 - 2);
+    assert!(!merged.contains(&bad_id) && !merged.contains("999999999_0"));
 }

@@ -236,7 +236,9 @@ fn malformed_inputs_are_errors_or_sound_results_never_panics() {
                 .map(|r| (file.clone(), r))
                 .collect();
             let allowed: Vec<_> = dataset.episodes().collect();
-            if let Ok(rescored) = harness::runs::rescore(records, &allowed, &dataset, &graphs) {
+            if let Ok((rescored, _)) =
+                harness::runs::rescore(records, &allowed, &dataset, &graphs, false)
+            {
                 for r in rescored {
                     let m = r.metrics.expect("val_seen has gold paths");
                     assert!(m.nav_error.is_finite());

@@ -14,11 +14,7 @@ pub fn to_steps(graph: &NavGraph, walk: &[Node], start_heading: f64) -> Vec<Step
             if i > 0 {
                 heading = graph.heading(walk[i - 1], n);
             }
-            Step {
-                viewpoint: graph.id(n).to_string(),
-                heading,
-                elevation: 0.0,
-            }
+            Step::new(graph.id(n), heading, 0.0)
         })
         .collect()
 }

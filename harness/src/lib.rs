@@ -17,6 +17,8 @@
 //! [`agent_eval`], [`compat_eval`], [`world_eval`], and [`training`] (what every `train`
 //! command records).
 //!
+//! Scoring predictions: [`evaluation`] (what `vln-bench eval` and Python's `evaluate` share).
+//!
 //! Results: [`report`] (metric summaries), [`markdown`] (tables), [`table3`] (the paper's
 //! Table 3 beside ours), [`bootstrap`] (paired intervals), [`paired`] (two agents compared
 //! on the same instructions), [`draw`] (panoramas and plots as PNGs), [`progress`] (bars),
@@ -26,6 +28,7 @@ pub mod agent_eval;
 pub mod bootstrap;
 pub mod compat_eval;
 pub mod draw;
+pub mod evaluation;
 pub mod experiment;
 pub mod fetch;
 pub mod markdown;
@@ -39,3 +42,29 @@ pub mod table3;
 pub mod timing;
 pub mod training;
 pub mod world_eval;
+
+/// The error and its causes on one line. A cause that the message before it already quotes
+/// (a context that formats its source, like `cannot read X: {e}`) is not repeated, so an
+/// error such as "No such file or directory (os error 2)" appears once. An error that lists
+/// items (every invalid entry of a predictions file) keeps them on indented lines below.
+pub fn error_line(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if line.contains(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&text);
+    }
+    let mut out = String::with_capacity(line.len());
+    for (i, piece) in line.split('\n').enumerate() {
+        if i > 0 {
+            out.push(if piece.starts_with("  ") { '\n' } else { ' ' });
+        }
+        out.push_str(piece);
+    }
+    out
+}

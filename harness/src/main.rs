@@ -24,7 +24,7 @@ fn main() {
         }
     };
     if let Err(e) = commands::run(cli) {
-        eprintln!("error: {}", one_line(&e));
+        eprintln!("error: {}", harness::error_line(&e));
         std::process::exit(2);
     }
 }
@@ -58,22 +58,4 @@ fn clap_one_line(e: &clap::Error) -> String {
     } else {
         format!("error: {line}")
     }
-}
-
-/// The error and its causes on one line. A cause that the message before it already quotes
-/// (a context that formats its source, like `cannot read X: {e}`) is not repeated, so an
-/// error such as "No such file or directory (os error 2)" appears once.
-fn one_line(e: &anyhow::Error) -> String {
-    let mut line = String::new();
-    for cause in e.chain() {
-        let text = cause.to_string();
-        if line.contains(&text) {
-            continue;
-        }
-        if !line.is_empty() {
-            line.push_str(": ");
-        }
-        line.push_str(&text);
-    }
-    line.replace('\n', " ")
 }

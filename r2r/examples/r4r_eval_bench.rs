@@ -70,11 +70,7 @@ fn main() -> Result<(), Box<dyn Error>> {
                 instr_id: e.instr_id(),
                 trajectory: ids
                     .into_iter()
-                    .map(|viewpoint| Step {
-                        viewpoint,
-                        heading: 0.0,
-                        elevation: 0.0,
-                    })
+                    .map(|viewpoint| Step::new(viewpoint, 0.0, 0.0))
                     .collect(),
             })
         })

@@ -24,6 +24,14 @@ pub enum Error {
         /// The file that was looked for.
         path: PathBuf,
     },
+    /// A file named by the user (not a data file) does not exist.
+    #[error("{}: {what} does not exist", path.display())]
+    NotFound {
+        /// The file.
+        path: PathBuf,
+        /// What it was to be ("predictions file").
+        what: &'static str,
+    },
     /// A file could not be read or written.
     #[error("cannot access {}: {source}", path.display())]
     Io {
@@ -64,6 +72,17 @@ pub enum Error {
         path: PathBuf,
         /// What was wrong, naming the entry.
         msg: String,
+    },
+    /// A predictions file some of whose entries cannot be scored: every one of them, with
+    /// what is wrong ([`crate::submission::describe_invalid`] says how they are listed).
+    #[error("{}", crate::submission::describe_invalid(path, *entries, invalid))]
+    InvalidEntries {
+        /// The predictions file (or run journal).
+        path: PathBuf,
+        /// How many entries it holds.
+        entries: usize,
+        /// The invalid ones, in file order.
+        invalid: Vec<crate::submission::InvalidEntry>,
     },
     /// A request that cannot be answered with the data (e.g. scoring the test split).
     #[error("{0}")]

@@ -1,20 +1,14 @@
 //! `vln-bench eval`: the official R2R metrics of a leaderboard-format file or a run directory,
 //! and with `--baseline` their differences from another agent's on the same instructions.
 
-use std::collections::BTreeMap;
-use std::ffi::OsStr;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::{bail, Result};
+use anyhow::Result;
+use harness::evaluation::{evaluate, label, read_any};
 use harness::paired;
 use harness::report::{print_summary, summary_table, write_per_episode, Format};
-use harness::runs::journal::JOURNAL_FILE;
-use harness::runs::predictions_of_run;
 use harness::timing::Timer;
-use r2r::metrics::{score, EpisodeMetrics, Summary};
-use r2r::submission::{read_predictions, resolve, Prediction};
-use r2r::{Dataset, Episode, NavGraph};
-use rayon::prelude::*;
+use r2r::submission::CheckOptions;
 
 use super::args::{Globals, GoldSplit};
 
@@ -43,45 +37,10 @@ pub struct EvalArgs {
     /// Score a subset: instructions without a prediction are left out (and counted)
     #[arg(long)]
     allow_missing: bool,
-}
-
-/// A leaderboard file, or the trajectories of a run directory (given as the directory or as
-/// its journal, which is JSON Lines and would otherwise fail as "not JSON").
-fn read_any(path: &Path) -> Result<Vec<Prediction>> {
-    if path.is_dir() {
-        return predictions_of_run(path);
-    }
-    if path.file_name() == Some(OsStr::new(JOURNAL_FILE)) && path.is_file() {
-        let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
-        return predictions_of_run(dir.unwrap_or(Path::new(".")));
-    }
-    Ok(read_predictions(path)?)
-}
-
-/// The metrics of every trajectory of `predictions` (read from `path`) on `dataset`, and
-/// how many instructions have none; checking and scoring are `timer` phases.
-fn score_all<'a>(
-    path: &Path,
-    predictions: &[Prediction],
-    dataset: &'a Dataset,
-    graphs: &BTreeMap<String, NavGraph>,
-    allow_missing: bool,
-    timer: &mut Timer,
-) -> Result<(Vec<(Episode<'a>, EpisodeMetrics)>, usize)> {
-    let resolved = resolve(path, predictions, dataset, graphs, allow_missing)?;
-    timer.phase(&format!("check trajectories of {}", path.display()));
-    let scored: Vec<(Episode<'a>, EpisodeMetrics)> = resolved
-        .entries
-        .par_iter()
-        .map(|r| {
-            let graph = &graphs[&r.episode.path.scan];
-            (r.episode, score(graph, &r.reference, &r.nodes))
-        })
-        .collect();
-    timer.phase(&format!("score {}", path.display()));
-    let missing = resolved.missing.len();
-    std::mem::forget(resolved);
-    Ok((scored, missing))
+    /// Score the valid entries and list the invalid ones (on stderr, and in the JSON under
+    /// `skipped`) instead of refusing the file
+    #[arg(long)]
+    skip_invalid: bool,
 }
 
 pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
@@ -108,65 +67,54 @@ pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
     let predictions = predictions?;
     let baseline = baseline?;
     timer.phase("load split, graphs and predictions");
-    let (scored, missing) = score_all(
-        &args.predictions,
-        &predictions,
-        &dataset,
-        &graphs,
-        args.allow_missing,
-        &mut timer,
-    )?;
-    let split = dataset.label();
-    if scored.is_empty() {
-        bail!(
-            "{}: no trajectory to score (it holds no prediction for an instruction of {split})",
-            args.predictions.display()
-        );
+    let options = CheckOptions {
+        allow_missing: args.allow_missing,
+        skip_invalid: args.skip_invalid,
+    };
+    let ours = evaluate(&args.predictions, &predictions, &dataset, &graphs, options)?;
+    timer.phase(&format!("check and score {}", args.predictions.display()));
+    if let Some(note) = ours.note(&args.predictions, &dataset) {
+        eprintln!("{note}");
     }
-    if missing > 0 {
-        eprintln!(
-            "note: {missing} of {} instructions of {split} have no prediction and were not scored",
-            dataset.num_instructions()
-        );
-    }
-    let summary = Summary::of(scored.iter().map(|(_, m)| m));
+    let summary = ours.summary();
     if let Some(path) = &args.per_episode {
-        write_per_episode(path, scored.iter().map(|(e, m)| (e.instr_id(), m)))?;
+        write_per_episode(path, ours.scored.iter().map(|(e, m)| (e.instr_id(), m)))?;
     }
+    let name = label(&args.predictions);
     let (Some(base_path), Some(base)) = (&args.baseline, baseline) else {
-        print_summary(&split, &summary, args.format)?;
-        std::mem::forget((scored, predictions, graphs));
+        match args.format {
+            Format::Json => println!("{}", ours.to_json(options)?),
+            Format::Md => print_summary(&name, &summary, args.format)?,
+        }
+        std::mem::forget((ours, predictions, graphs));
         return Ok(());
     };
-    let (base_scored, _) = score_all(
-        base_path,
-        &base,
-        &dataset,
-        &graphs,
-        args.allow_missing,
-        &mut timer,
-    )?;
+    let theirs = evaluate(base_path, &base, &dataset, &graphs, options)?;
+    timer.phase(&format!("check and score {}", base_path.display()));
+    if let Some(note) = theirs.skipped_note(base_path) {
+        eprintln!("{note}");
+    }
     let paired = paired::compare(
-        &scored,
-        &base_scored,
+        &ours.scored,
+        &theirs.scored,
         &args.predictions.display().to_string(),
         &base_path.display().to_string(),
     )?;
     timer.phase("paired comparison");
     match args.format {
         Format::Json => {
-            let mut out = serde_json::to_value(summary)?;
+            let mut out: serde_json::Value = serde_json::from_str(&ours.to_json(options)?)?;
             if let Some(map) = out.as_object_mut() {
                 map.insert("paired".into(), serde_json::to_value(&paired)?);
             }
             println!("{out}");
         }
         Format::Md => {
-            print!("{}", summary_table(&split, &summary));
+            print!("{}", summary_table(&name, &summary));
             println!();
             print!("{}", paired::table(&summary, &paired));
         }
     }
-    std::mem::forget((scored, base_scored, predictions, base, graphs));
+    std::mem::forget((ours, theirs, predictions, base, graphs));
     Ok(())
 }

@@ -9,6 +9,7 @@ use harness::runs::journal::{describe_difference, scan_records, Journal, JOURNAL
 use harness::runs::record::EpisodeRecord;
 use harness::runs::shard::{select, Shard};
 use harness::runs::{finish_run, rescore};
+use r2r::submission::{InvalidEntry, LISTED_INVALID};
 
 use super::args::{Globals, MetricsJson};
 
@@ -26,6 +27,10 @@ pub struct MergeArgs {
     submit: Option<PathBuf>,
     #[command(flatten)]
     json: MetricsJson,
+    /// Merge the valid records and list the invalid ones (on stderr) instead of refusing
+    /// the shards
+    #[arg(long)]
+    skip_invalid: bool,
 }
 
 pub fn run(g: &Globals, args: MergeArgs) -> Result<()> {
@@ -85,15 +90,18 @@ pub fn run(g: &Globals, args: MergeArgs) -> Result<()> {
     for (c, journal, records) in read {
         let allowed = select(&dataset, c.shard, c.limit);
         let own: Vec<_> = records.into_iter().map(|r| (journal.clone(), r)).collect();
-        let rescored = rescore(own, &allowed, &dataset, &graphs)?;
+        let (rescored, skipped) = rescore(own, &allowed, &dataset, &graphs, args.skip_invalid)?;
+        note_skipped(&journal, &skipped);
         checked.extend(rescored.into_iter().map(|r| (journal.clone(), r)));
     }
-    let records = rescore(
+    let (records, skipped) = rescore(
         checked,
         &select(&dataset, Shard::ALL, config.limit),
         &dataset,
         &graphs,
+        args.skip_invalid,
     )?;
+    note_skipped(&args.out, &skipped);
     if records.is_empty() {
         bail!(
             "the run directories hold no finished episodes ({})",
@@ -123,6 +131,24 @@ pub fn run(g: &Globals, args: MergeArgs) -> Result<()> {
         args.json.json,
         start,
     )
+}
+
+/// Says on stderr which records of `what` were left out as invalid.
+fn note_skipped(what: &Path, skipped: &[InvalidEntry]) {
+    if skipped.is_empty() {
+        return;
+    }
+    eprintln!(
+        "note: skipped {} invalid records of {}:",
+        skipped.len(),
+        what.display()
+    );
+    for e in skipped.iter().take(LISTED_INVALID) {
+        eprintln!("  {e}");
+    }
+    if skipped.len() > LISTED_INVALID {
+        eprintln!("  … and {} more", skipped.len() - LISTED_INVALID);
+    }
 }
 
 /// A path made absolute where it exists, to tell whether two names are one directory.

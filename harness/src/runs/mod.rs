@@ -13,7 +13,7 @@ use std::collections::BTreeMap;
 use anyhow::{anyhow, bail, Context, Result};
 use r2r::episode_file::SplitSource;
 use r2r::metrics::Summary;
-use r2r::submission::{write_predictions, Prediction};
+use r2r::submission::{write_predictions, CheckOptions, InvalidEntry, Prediction, PredictionFile};
 
 use crate::report::{print_summary, Format};
 use journal::JOURNAL_FILE;
@@ -56,20 +56,33 @@ pub fn predictions_of_run(dir: &Path) -> Result<Vec<Prediction>> {
 /// `records` come with the file they were read from (for the messages). Every instr_id must
 /// be one of `allowed` (the episodes the run was to plan: its split, shard and limit), each
 /// trajectory a walk of its scan's graph from the episode's start; an instr_id recorded
-/// twice must be recorded the same way both times. Returns one record per instr_id, in
-/// instr_id order, with the metrics of its trajectory against the gold path (none when the
-/// split has no gold paths).
+/// twice must be recorded the same way both times. Every record that breaks a rule is named
+/// in one error, or with `skip_invalid` left out and returned beside the rest (`entry` is
+/// its position in `records`). Returns one record per instr_id, in instr_id order, with the
+/// metrics of its trajectory against the gold path (none when the split has no gold paths).
 pub fn rescore(
     records: Vec<(PathBuf, EpisodeRecord)>,
     allowed: &[r2r::Episode<'_>],
     dataset: &r2r::Dataset,
     graphs: &BTreeMap<String, r2r::NavGraph>,
-) -> Result<Vec<EpisodeRecord>> {
+    skip_invalid: bool,
+) -> Result<(Vec<EpisodeRecord>, Vec<InvalidEntry>)> {
     let allowed: BTreeMap<String, ()> = allowed.iter().map(|e| (e.instr_id(), ())).collect();
-    let mut by_id: BTreeMap<String, (PathBuf, EpisodeRecord)> = BTreeMap::new();
-    for (file, r) in records {
+    let total = records.len();
+    // Messages name the first file read (each reason names its own).
+    let label = records.first().map(|(f, _)| f.clone()).unwrap_or_default();
+    let mut invalid = Vec::new();
+    let mut by_id: BTreeMap<String, (usize, PathBuf, EpisodeRecord)> = BTreeMap::new();
+    for (i, (file, r)) in records.into_iter().enumerate() {
+        let mut bad = |reason: String| {
+            invalid.push(InvalidEntry {
+                entry: i,
+                instr_id: Some(r.instr_id.clone()),
+                reason,
+            })
+        };
         if !allowed.contains_key(&r.instr_id) {
-            bail!(
+            bad(format!(
                 "{}: episode {} is not one of the episodes this run plans ({}{})",
                 file.display(),
                 r.instr_id,
@@ -79,50 +92,95 @@ pub fn rescore(
                 } else {
                     ""
                 }
-            );
+            ));
+            continue;
         }
         match by_id.get(&r.instr_id) {
-            Some((first, old)) if old != &r => bail!(
+            Some((_, first, old)) if old != &r => bad(format!(
                 "episode {} is recorded differently in {} and {}",
                 r.instr_id,
                 first.display(),
                 file.display()
-            ),
+            )),
             Some(_) => {}
             None => {
-                by_id.insert(r.instr_id.clone(), (file, r));
+                by_id.insert(r.instr_id.clone(), (i, file, r));
             }
         }
     }
-    let predictions: Vec<Prediction> = by_id
-        .values()
-        .map(|(_, r)| Prediction {
-            instr_id: r.instr_id.clone(),
-            trajectory: r.trajectory.clone(),
-        })
+    let file = PredictionFile {
+        predictions: by_id
+            .values()
+            .map(|(_, _, r)| Prediction {
+                instr_id: r.instr_id.clone(),
+                trajectory: r.trajectory.clone(),
+            })
+            .collect(),
+        positions: by_id.values().map(|(i, _, _)| *i).collect(),
+        malformed: Vec::new(),
+    };
+    // Every trajectory is checked, so that one error lists the bad records of every kind.
+    let options = CheckOptions {
+        allow_missing: true,
+        skip_invalid: true,
+    };
+    let resolved = r2r::submission::check(&label, &file, dataset, graphs, options)?;
+    invalid.extend(resolved.skipped);
+    invalid.sort_by_key(|e| e.entry);
+    if !invalid.is_empty() && !skip_invalid {
+        return Err(r2r::Error::InvalidEntries {
+            path: label,
+            entries: total,
+            invalid,
+        }
+        .into());
+    }
+    let mut checked: BTreeMap<String, r2r::submission::Resolved<'_>> = resolved
+        .entries
+        .into_iter()
+        .map(|e| (e.episode.instr_id(), e))
         .collect();
-    let label = by_id
-        .values()
-        .next()
-        .map(|(f, _)| f.clone())
-        .unwrap_or_default();
-    let resolved = r2r::submission::resolve(&label, &predictions, dataset, graphs, true)?;
     let gold = dataset.source().has_gold();
-    by_id
-        .into_values()
-        .zip(resolved.entries)
-        .map(|((_, mut r), entry)| {
-            r.metrics = if gold {
-                let graph = graphs
-                    .get(&entry.episode.path.scan)
-                    .ok_or_else(|| anyhow!("no graph for scan {}", entry.episode.path.scan))?;
-                Some(r2r::metrics::score(graph, &entry.reference, &entry.nodes))
-            } else {
-                None
-            };
-            Ok(r)
-        })
-        .collect()
+    let mut kept = Vec::with_capacity(checked.len());
+    for (id, (_, _, mut r)) in by_id {
+        // Records whose trajectory was skipped as invalid are not in `checked`.
+        let Some(entry) = checked.remove(&id) else {
+            continue;
+        };
+        r.metrics = if gold {
+            let graph = graphs
+                .get(&entry.episode.path.scan)
+                .ok_or_else(|| anyhow!("no graph for scan {}", entry.episode.path.scan))?;
+            Some(r2r::metrics::score(graph, &entry.reference, &entry.nodes))
+        } else {
+            None
+        };
+        kept.push(r);
+    }
+    Ok((kept, invalid))
+}
+
+/// Writes `summary.json` of a run directory (none on the test split, whose summary would
+/// be zeros that look like results) and returns the summary.
+pub fn write_summary(
+    dir: &Path,
+    split: &SplitSource,
+    records: &[EpisodeRecord],
+) -> Result<Summary> {
+    if records.is_empty() {
+        bail!("{} holds no finished episodes to summarise", dir.display());
+    }
+    let summary = summarize(records);
+    if split.has_gold() {
+        crate::report::write_json(&dir.join("summary.json"), &summary)?;
+    } else {
+        let stale = dir.join("summary.json");
+        if stale.is_file() {
+            std::fs::remove_file(&stale)
+                .with_context(|| format!("cannot remove {}", stale.display()))?;
+        }
+    }
+    Ok(summary)
 }
 
 /// Closes a run directory (`run`, `merge`): writes `summary.json` (and a leaderboard file
@@ -135,20 +193,7 @@ pub fn finish_run(
     json: bool,
     start: Instant,
 ) -> Result<()> {
-    if records.is_empty() {
-        bail!("{} holds no finished episodes to summarise", dir.display());
-    }
-    let summary = summarize(records);
-    if split.has_gold() {
-        crate::report::write_json(&dir.join("summary.json"), &summary)?;
-    } else {
-        // A summary of the test split would be zeros that look like results.
-        let stale = dir.join("summary.json");
-        if stale.is_file() {
-            std::fs::remove_file(&stale)
-                .with_context(|| format!("cannot remove {}", stale.display()))?;
-        }
-    }
+    let summary = write_summary(dir, split, records)?;
     let submit = submit.map(PathBuf::from).or_else(|| {
         (!split.has_gold()).then(|| dir.join(format!("submit_{}.json", split.label())))
     });
