@@ -8,6 +8,7 @@
 //! - [`boxes`] and [`categories`]: REVERIE's annotated objects and their mpcat40 classes.
 //! - [`geometry`]: the simulator's camera conventions.
 //! - [`metrics`] and [`submission`]: the official metrics and the leaderboard format.
+//! - [`simulator`]: upstream MatterSim's navigation API (rendering off), batched.
 //! - [`stats`]: small statistics (quantiles) for every crate's summaries.
 //! - `synthetic` (with the `test-support` feature, or in this crate's tests): a tiny world
 //!   written in the real file formats, for tests.
@@ -26,6 +27,7 @@ pub mod navgraph;
 pub mod objects;
 pub mod observation;
 pub mod r4r;
+pub mod simulator;
 pub mod splits;
 pub mod stats;
 pub mod submission;
