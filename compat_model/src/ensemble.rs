@@ -477,6 +477,7 @@ impl Scorer for Ensemble {
             unit,
             words,
             model_id: self.id,
+            text: None,
         })
     }
 

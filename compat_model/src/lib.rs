@@ -90,9 +90,31 @@ pub struct TextEmbedding {
     pub(crate) words: word_match::InstructionWords,
     /// Which model made it, so that an embedding is not scored by another model.
     pub(crate) model_id: u64,
+    /// The instruction's text, for a scorer that embeds it itself ([`Self::of_text`]).
+    pub(crate) text: Option<std::sync::Arc<str>>,
 }
 
+/// The model id of embeddings that only carry their text.
+const TEXT_ONLY: u64 = u64::MAX;
+
 impl TextEmbedding {
+    /// An embedding that is only the instruction's text: for a scorer outside this crate
+    /// (a Python object, say) that embeds instructions its own way. No model of this crate
+    /// scores it.
+    pub fn of_text(text: &str) -> Self {
+        TextEmbedding {
+            unit: Vec::new(),
+            words: word_match::InstructionWords::default(),
+            model_id: TEXT_ONLY,
+            text: Some(std::sync::Arc::from(text)),
+        }
+    }
+
+    /// The instruction's text, for an embedding made by [`Self::of_text`].
+    pub fn text(&self) -> Option<&str> {
+        self.text.as_deref()
+    }
+
     /// The embedding vector (see [`ensemble`]).
     pub fn as_slice(&self) -> &[f32] {
         &self.unit
@@ -113,6 +135,13 @@ pub struct TrajectoryInput<'a> {
 pub trait Scorer: Sync {
     /// Embeds the instruction's token ids (from `agents::tokenizer::InstructionTokenizer`).
     fn embed_instruction(&self, tokens: &[u32]) -> Result<TextEmbedding, CompatError>;
+    /// Embeds an instruction given both as text and as its token ids: what the planner
+    /// calls. A scorer that reads the text (a plug-in, say) overrides it; the default embeds
+    /// the tokens.
+    fn embed_text(&self, text: &str, tokens: &[u32]) -> Result<TextEmbedding, CompatError> {
+        let _ = text;
+        self.embed_instruction(tokens)
+    }
     /// One score per trajectory (higher = more compatible), batched. A trajectory's score
     /// does not depend on the other trajectories of the batch.
     fn score(

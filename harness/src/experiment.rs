@@ -5,7 +5,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
+use compat_model::Scorer;
 use r2r::episode_file::{SplitArg, SplitSource};
 use r2r::observation::store::{GroundTruth, ObsSettings};
 use r2r::{DataDir, Dataset, Episode, NavGraph};
@@ -87,8 +88,9 @@ pub struct RunConfig {
     /// The episodes: a split's name, or an episode file's path and sha256 (so that a run
     /// over an edited file is not resumed).
     pub split: SplitSource,
-    /// The observation source of unvisited viewpoints.
-    pub obs: SourceKind,
+    /// The observation source of unvisited viewpoints: a shipped one, or none when a plug-in
+    /// stands in (named in `plug_ins`).
+    pub obs: Option<SourceKind>,
     /// The planner's search.
     pub plan: PlanSettings,
     /// Which part of the split.
@@ -105,6 +107,38 @@ pub struct RunConfig {
     pub shown_words: Option<f32>,
     /// sha256 of every model file used.
     pub models: BTreeMap<String, String>,
+    /// The plug-ins that stood in for a shipped part, by the names they were given.
+    #[serde(default, skip_serializing_if = "PlugInNames::is_empty")]
+    pub plug_ins: PlugInNames,
+}
+
+/// The names of the plug-ins of a run (a Python scorer or observation source, say), so that
+/// its journal records them and is resumed only with the same ones.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PlugInNames {
+    /// The observation source's name, in place of `obs`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
+    /// The scorer's name, in place of the shipped compatibility ensemble.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scorer: Option<String>,
+}
+
+impl PlugInNames {
+    /// Whether the run used the shipped parts only.
+    pub fn is_empty(&self) -> bool {
+        self.source.is_none() && self.scorer.is_none()
+    }
+}
+
+/// Parts from outside the shipped models that a cell runs with in place of the shipped ones:
+/// an observation source (for the config's `plug_ins.source`) and a scorer.
+#[derive(Clone, Copy, Default)]
+pub struct PlugIns<'a> {
+    /// The observation source of unvisited viewpoints.
+    pub source: Option<&'a dyn ObservationSource>,
+    /// The scorer of candidates.
+    pub scorer: Option<&'a dyn Scorer>,
 }
 
 /// The data, ground truth and models of a split, loaded once for any number of cells.
@@ -147,6 +181,19 @@ impl Experiment {
 
     /// The config of a planning cell.
     pub fn config(&self, obs: SourceKind, plan: PlanSettings, shard: Shard) -> RunConfig {
+        self.config_with(Some(obs), PlugInNames::default(), plan, shard)
+    }
+
+    /// The config of a planning cell that may use plug-ins: `obs` is the shipped source, or
+    /// none when `plug_ins` names the source.
+    pub fn config_with(
+        &self,
+        obs: Option<SourceKind>,
+        plug_ins: PlugInNames,
+        plan: PlanSettings,
+        shard: Shard,
+    ) -> RunConfig {
+        let world = obs.is_some_and(SourceKind::needs_world_model);
         RunConfig {
             version: RUN_FORMAT_VERSION,
             split: self.dataset.source(),
@@ -155,8 +202,9 @@ impl Experiment {
             shard,
             limit: None,
             observations: self.truth.settings(),
-            shown_words: obs.needs_world_model().then_some(SHOWN_WORDS),
-            models: self.models.fingerprints(obs.needs_world_model()),
+            shown_words: world.then_some(SHOWN_WORDS),
+            models: self.models.fingerprints(world),
+            plug_ins,
         }
     }
 
@@ -169,14 +217,16 @@ impl Experiment {
         plan: PlanSettings,
         gold: bool,
     ) -> Result<EpisodeRecord> {
-        self.plan_timed(ep, source, plan, gold, &PhaseClock::default())
+        let scorer = self.models.scorer();
+        self.plan_timed(ep, source, scorer, plan, gold, &PhaseClock::default())
     }
 
-    /// [`plan`](Self::plan), its phases added to `clock`.
+    /// [`plan`](Self::plan) with `scorer`, its phases added to `clock`.
     fn plan_timed(
         &self,
         ep: &Episode<'_>,
         source: &dyn ObservationSource,
+        scorer: &dyn Scorer,
         plan: PlanSettings,
         gold: bool,
         clock: &PhaseClock,
@@ -193,7 +243,7 @@ impl Experiment {
                 &tokens,
                 &self.truth,
                 &Timed::new(self.models.proposer(), clock),
-                &Timed::new(self.models.scorer(), clock),
+                &Timed::new(scorer, clock),
                 &Timed::new(source, clock),
                 plan,
                 gold,
@@ -212,9 +262,39 @@ impl Experiment {
         label: &str,
         clock: &PhaseClock,
     ) -> Result<Vec<EpisodeRecord>> {
+        self.run_cell_with(config, episodes, dir, label, clock, PlugIns::default())
+    }
+
+    /// [`run_cell`](Self::run_cell) with `plug_ins` in place of the shipped parts the config
+    /// names them for. An error of a plug-in stops the run; the episodes finished by then
+    /// are in the journal, and a rerun resumes after them.
+    pub fn run_cell_with(
+        &self,
+        config: &RunConfig,
+        episodes: &[Episode<'_>],
+        dir: &Path,
+        label: &str,
+        clock: &PhaseClock,
+        plug_ins: PlugIns<'_>,
+    ) -> Result<Vec<EpisodeRecord>> {
+        let shipped;
+        let source: &dyn ObservationSource = match (config.obs, plug_ins.source) {
+            (Some(kind), None) => {
+                shipped = self.source(kind, &self.truth)?;
+                shipped.as_ref()
+            }
+            (None, Some(source)) if config.plug_ins.source.is_some() => source,
+            _ => bail!(
+                "a run needs exactly one observation source: a shipped one (obs) or a named plug-in"
+            ),
+        };
+        let scorer = match (plug_ins.scorer, &config.plug_ins.scorer) {
+            (Some(scorer), Some(_)) => scorer,
+            (None, None) => self.models.scorer(),
+            _ => bail!("a plug-in scorer needs its name in the run config, and a name its scorer"),
+        };
         let journal = Journal::open(dir, config)?;
-        let source = self.source(config.obs, &self.truth)?;
-        let source = MemoSource::new(source.as_ref(), memo::CAPACITY);
+        let source = MemoSource::new(source, memo::CAPACITY);
         let todo: Vec<&Episode<'_>> = episodes
             .iter()
             .filter(|e| !journal.is_done(&e.instr_id()))
@@ -224,7 +304,7 @@ impl Experiment {
         let new: Vec<EpisodeRecord> = todo
             .par_iter()
             .map(|ep| -> Result<EpisodeRecord> {
-                let record = self.plan_timed(ep, &source, config.plan, gold, clock)?;
+                let record = self.plan_timed(ep, &source, scorer, config.plan, gold, clock)?;
                 journal.append(&record)?;
                 bar.inc(1);
                 Ok(record)
@@ -348,14 +428,10 @@ impl Experiment {
 }
 
 /// The default run directory of a cell: `runs/<split>/<obs>-h<steps>`, or for an episode
-/// file `runs/<file stem>-<sha256 prefix>/…`.
-pub fn default_dir(
-    split: &SplitSource,
-    obs: SourceKind,
-    plan_steps: usize,
-    shard: Shard,
-) -> PathBuf {
-    let mut name = format!("{}-h{plan_steps}", obs.name());
+/// file `runs/<file stem>-<sha256 prefix>/…`; `obs` is the source's name (a shipped one's
+/// `SourceKind::name`, or a plug-in's).
+pub fn default_dir(split: &SplitSource, obs: &str, plan_steps: usize, shard: Shard) -> PathBuf {
+    let mut name = format!("{obs}-h{plan_steps}");
     if shard != Shard::ALL {
         name.push_str(&format!("-shard{}of{}", shard.index + 1, shard.count));
     }

@@ -79,7 +79,7 @@ pub fn run(g: &Globals, args: RunArgs) -> Result<()> {
     let dir = args
         .out
         .clone()
-        .unwrap_or_else(|| default_dir(split, args.obs, plan.plan_steps, args.shard));
+        .unwrap_or_else(|| default_dir(split, args.obs.name(), plan.plan_steps, args.shard));
     let episodes = exp.episodes(args.shard, limit);
     if episodes.is_empty() {
         bail!(

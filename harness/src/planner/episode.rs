@@ -48,7 +48,7 @@ pub fn plan_episode(
         .start()
         .and_then(|v| graph.node(v))
         .ok_or_else(|| anyhow!("episode {} starts outside scan {scan}", episode.instr_id()))?;
-    let text = scorer.embed_instruction(tokens)?;
+    let text = scorer.embed_text(episode.instruction(), tokens)?;
     let mut visited = vec![start];
     let mut decisions = Vec::new();
     while visited.len() <= settings.max_moves {

@@ -148,6 +148,11 @@ impl Scorer for Timed<'_, dyn Scorer + '_> {
             .time(Phase::Score, || self.inner.embed_instruction(tokens))
     }
 
+    fn embed_text(&self, text: &str, tokens: &[u32]) -> Result<TextEmbedding, CompatError> {
+        self.clock
+            .time(Phase::Score, || self.inner.embed_text(text, tokens))
+    }
+
     fn score(
         &self,
         text: &TextEmbedding,

@@ -14,7 +14,7 @@ use r2r::{NavGraph, Node};
 use serde::{Deserialize, Serialize};
 use worldmodel::language::metrics::decode_share;
 use worldmodel::language::{dense, VIEW_BAGS};
-use worldmodel::{PointCloud, Prediction, WorldModel};
+use worldmodel::{Guidance, PointCloud, Prediction, WorldModel};
 
 /// The observation sources (`--obs`): the paper's four of Table 3, and the re-projection
 /// ablation that separates what Pathdreamer's learned generators add to plain geometry.
@@ -341,50 +341,118 @@ impl ObservationSource for WorldModelSource<'_> {
         let mut cloud = visited.cloud()?;
         for (k, &n) in imagined.iter().enumerate().take(imagined.len() - 1) {
             if let Some(p) = earlier(k + 1)?.prediction {
-                let language =
-                    (p.language.len() == VIEW_BAGS).then(|| Arc::from(p.language.as_slice()));
-                cloud.add_predicted_with(graph.position(n), &p.structure, language);
+                add_prediction(&mut cloud, graph.position(n), &p);
             }
         }
         let guidance = cloud.guidance(graph.position(target));
-        let prediction = self
-            .model
-            .imagine(std::slice::from_ref(&guidance))?
-            .into_iter()
-            .next()
-            .ok_or_else(|| anyhow!("the world model returned no prediction"))?;
-        // The agents and the scorer were trained on ground truth: one-hot panoramas and 0/1
-        // caption bags. So they see the most likely panorama and each view's predicted
-        // bag decoded to words (its most likely words, `SHOWN_WORDS` of as many as it
-        // expects); the soft prediction goes into the point cloud for later steps.
-        // Features of the soft panorama instead (each class's expected coverage) cost 3.2
-        // SR points on val_seen, Pathdreamer at 3 plan steps (497 of 1,021 against 530,
-        // paired 95% interval -5.6 to -1.1; 2026-12-25, an uncommitted build): the agents
-        // never saw such spread-out coverage.
-        // Detections are not predicted: that block stays blank.
-        let structure = view_features(&prediction.structure.argmax(), self.truth.frusta());
-        let features = if prediction.language.len() == VIEW_BAGS {
-            let mut hard = vec![0.0f32; VIEW_BAGS];
-            for (ix, bag) in prediction.language.chunks_exact(MAX_WORDS).enumerate() {
-                for w in decode_share(bag, SHOWN_WORDS) {
-                    if let Some(slot) = hard.get_mut(ix * MAX_WORDS + usize::from(w)) {
-                        *slot = 1.0;
-                    }
-                }
-            }
-            let obs = Observation {
-                language: Language::Probs(&hard),
-                ..Observation::BLANK
-            };
-            features_with_structure(&structure, &obs)
-        } else {
-            structure
-        };
+        let prediction = predict_one(self.model, guidance)?;
         Ok(Imagined {
-            features: Features::from(features),
+            features: prediction_features(&prediction, self.truth),
             prediction: Some(Arc::new(prediction)),
         })
     }
+}
+
+/// The model's prediction from one guidance.
+fn predict_one(model: &dyn WorldModel, guidance: Guidance) -> Result<Prediction> {
+    model
+        .imagine(std::slice::from_ref(&guidance))?
+        .into_iter()
+        .next()
+        .ok_or_else(|| anyhow!("the world model returned no prediction"))
+}
+
+/// A prediction into the point cloud at `position`, for the later steps of a candidate: the
+/// soft panorama, and its language layer when the model predicts one.
+fn add_prediction(cloud: &mut PointCloud, position: [f64; 3], p: &Prediction) {
+    let language = (p.language.len() == VIEW_BAGS).then(|| Arc::from(p.language.as_slice()));
+    cloud.add_predicted_with(position, &p.structure, language);
+}
+
+/// The features the agents and the scorer see of a prediction.
+///
+/// They were trained on ground truth: one-hot panoramas and 0/1 caption bags. So they see
+/// the most likely panorama and each view's predicted bag decoded to words (its most likely
+/// words, [`SHOWN_WORDS`] of as many as it expects); the soft prediction goes into the point
+/// cloud for later steps (the soft panorama's expected coverage planned worse on val_seen).
+/// Detections are not predicted: that block stays blank.
+pub fn prediction_features(prediction: &Prediction, truth: &GroundTruth) -> Features {
+    let structure = view_features(&prediction.structure.argmax(), truth.frusta());
+    let features = if prediction.language.len() == VIEW_BAGS {
+        let mut hard = vec![0.0f32; VIEW_BAGS];
+        for (ix, w) in shown_words(&prediction.language) {
+            if let Some(slot) = hard.get_mut(ix * MAX_WORDS + usize::from(w)) {
+                *slot = 1.0;
+            }
+        }
+        let obs = Observation {
+            language: Language::Probs(&hard),
+            ..Observation::BLANK
+        };
+        features_with_structure(&structure, &obs)
+    } else {
+        structure
+    };
+    Features::from(features)
+}
+
+/// The words the agents are shown of a predicted language layer: (view, word) pairs, each
+/// view's most likely words, [`SHOWN_WORDS`] of as many as its bag expects.
+pub fn shown_words(language: &[f32]) -> Vec<(usize, r2r::observation::language::WordId)> {
+    language
+        .chunks_exact(MAX_WORDS)
+        .enumerate()
+        .flat_map(|(ix, bag)| {
+            decode_share(bag, SHOWN_WORDS)
+                .into_iter()
+                .map(move |w| (ix, w))
+        })
+        .collect()
+}
+
+/// What a world model imagines at one viewpoint of [`imagine_along`].
+#[derive(Clone)]
+pub struct Imagination {
+    /// What the point cloud re-projects there: the context's structure and language.
+    pub guidance: Guidance,
+    /// The model's prediction (both stages; an empty language layer for a structure-only
+    /// model).
+    pub prediction: Prediction,
+    /// The features the agents and the scorer see of it ([`prediction_features`]).
+    pub features: Features,
+}
+
+/// What `model` imagines at each of `imagined` in turn from the real observations of
+/// `visited` (in `graph`'s scan) and its own predictions at the earlier ones: what the
+/// `pathdreamer` source (with [`Pathdreamer`](worldmodel::Pathdreamer)) or the `guidance`
+/// one (with [`GuidanceOnly`](worldmodel::GuidanceOnly)) shows the planner along one
+/// candidate, to the last bit.
+pub fn imagine_along(
+    model: &dyn WorldModel,
+    truth: &GroundTruth,
+    graph: &NavGraph,
+    visited: &[Node],
+    imagined: &[Node],
+) -> Result<Vec<Imagination>> {
+    if visited.is_empty() {
+        return Err(anyhow!(
+            "nothing visited: a world model needs a real observation"
+        ));
+    }
+    let v = Visited::new(graph.scan(), graph, visited, truth);
+    let mut cloud = v.cloud()?;
+    let mut out = Vec::with_capacity(imagined.len());
+    for &n in imagined {
+        let guidance = cloud.guidance(graph.position(n));
+        let prediction = predict_one(model, guidance.clone())?;
+        add_prediction(&mut cloud, graph.position(n), &prediction);
+        out.push(Imagination {
+            guidance,
+            features: prediction_features(&prediction, truth),
+            prediction,
+        });
+    }
+    Ok(out)
 }
 
 /// One decision's observations: real ones for visited viewpoints, the source's for the rest,

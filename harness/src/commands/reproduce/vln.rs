@@ -78,7 +78,7 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
     for h in 1..=3 {
         for obs in SourceKind::ALL {
             let config = exp.config(obs, default_plan(h), Shard::ALL);
-            let dir = default_dir(&SplitSource::Split(split), obs, h, Shard::ALL);
+            let dir = default_dir(&SplitSource::Split(split), obs.name(), h, Shard::ALL);
             let label = format!("{} h={h}", obs.name());
             let cell_start = Instant::now();
             let clock = PhaseClock::default();
