@@ -1,22 +1,15 @@
-//! Instruction-following agents for R2R.
+//! Instruction-following agents for R2R. The plug point is [`Proposer`]: candidate futures
+//! from any episode state, where every viewpoint's observation comes through an [`Observe`]
+//! callback, never from ground truth.
 //!
 //! - [`tokenizer`]: the word-level instruction tokenizer, trained on R2R train instructions
 //!   and shared with the compatibility model.
-//! - [`follower`]: the seq2seq follower (candle) with greedy and beam-search decoding; it is
-//!   the planner's [`Proposer`].
-//! - [`train`]: imitation learning of the follower (teacher forcing, then student forcing
-//!   toward the shortest path to the goal).
-//! - [`trivial`]: the sanity agents — stop, random walk, shortest path (oracle).
-//! - [`trajectory`]: walks as leaderboard trajectories (headings along the direction of
-//!   travel).
-//! - [`observations`]: fixed observations (ground truth, one layer, or blank everywhere;
-//!   re-exported from `r2r::observation::fixed`), which the compatibility model reads too.
-//! - [`nn`]: the network parts and training plumbing that every crate's networks share
-//!   (seeded initialisation, Linear, LSTM, dropout, the learning-rate schedule, progress
-//!   events).
-//!
-//! The plug point is [`Proposer`]: candidate futures from any episode state, where every
-//! viewpoint's observation comes through an [`Observe`] callback, never from ground truth.
+//! - [`follower`]: the seq2seq follower (candle) with greedy and beam-search decoding, the
+//!   planner's [`Proposer`]; [`train`]: its imitation learning.
+//! - [`trivial`]: the sanity agents (stop, random walk, shortest path); [`trajectory`]: walks
+//!   as leaderboard trajectories (headings along the direction of travel).
+//! - [`observations`]: fixed observations (`r2r::observation::fixed`), which compat reads too;
+//!   [`nn`]: the network parts and training plumbing that every crate's networks share.
 
 pub mod error;
 pub mod follower;

@@ -1,17 +1,15 @@
 //! Imitation learning of the follower on R2R train with ground-truth (or any fixed)
 //! observations.
 //!
-//! - Teacher forcing: the agent walks the gold path; at each viewpoint it is told the next
-//!   one (STOP at the goal).
-//! - Student forcing: the agent walks by its own sampled (or most likely) actions; at each
-//!   viewpoint it is told the first move of a shortest path from there to the goal (STOP at
-//!   the goal), for at most `max_steps` moves.
+//! - Teacher forcing: the agent walks the gold path, told the next viewpoint at each one
+//!   (STOP at the goal).
+//! - Student forcing: the agent walks by its own sampled (or most likely) actions, told at
+//!   each viewpoint the first move of a shortest path to the goal (STOP there), for at most
+//!   `max_steps` moves.
 //!
 //! The loss is the mean cross-entropy per decision. Adam (with decoupled weight decay and
-//! gradient-norm clipping) is implemented here so that its state can be saved and a run
-//! resumed exactly. Everything random — the order of the batches, dropout, sampled actions
-//! — is drawn from generators seeded per epoch and per batch, so a run is reproducible from
-//! its seed whatever the thread count.
+//! gradient-norm clipping) is here so that its state can be saved and a run resumed exactly.
+//! Everything random is seeded per epoch and batch: a seed reproduces a run on any threads.
 
 use std::collections::HashMap;
 use std::path::Path;

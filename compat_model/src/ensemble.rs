@@ -1,20 +1,15 @@
 //! Several compatibility models trained alike with different seeds, scored as one: the
-//! mean of their scores. This is what evaluation and the planner load.
-//!
-//! Why: the seeds of one training recipe differ by ±0.01 in every ranking number on
-//! val_seen, and those differences do not carry over to unseen buildings; averaging three
-//! seeds' scores removes much of that variance (val_seen r_at_1 0.543 for seed 1 alone,
-//! 0.578 for seeds 1–3 together; see `models/README.md`).
+//! mean of their scores. This is what evaluation and the planner load. Why: the seeds of one
+//! training recipe differ by ±0.01 in every ranking number on val_seen, and those
+//! differences do not carry over to unseen buildings; averaging seeds' scores removes much of
+//! that variance (`docs/decisions/compat-ensemble-size.md`).
 //!
 //! An ensemble checkpoint is one safetensors file holding every member's tensors under
 //! `member<i>.`, and a JSON file ([`EnsembleMeta`]) with each member's config, training
-//! record and the sha256 of the checkpoint it was packed from. A single checkpoint written
-//! by `vln-bench train compat` loads as an ensemble of one.
-//!
-//! A score is `Σₘ (scaleₘ / M) · cos(textₘ, trajectoryₘ)`: an instruction's embedding is
-//! the concatenation of the members' unit embeddings, each weighted by its member's scale
-//! over M, and a trajectory's the concatenation of the members' unit embeddings, so that a
-//! score is one dot product.
+//! record and the sha256 of the checkpoint it was packed from; a single checkpoint written
+//! by `vln-bench train compat` loads as an ensemble of one. A score is
+//! `Σₘ (scaleₘ / M) · cos(textₘ, trajectoryₘ)`: one dot product of the members' concatenated
+//! unit embeddings, the instruction's each weighted by its member's scale over M.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};

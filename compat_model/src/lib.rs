@@ -1,8 +1,7 @@
 //! The instruction-trajectory compatibility model: a text encoder and a trajectory encoder
 //! into one space, score = a learned scale times the cosine of the two embeddings.
 //!
-//! - [`steps`]: what the trajectory encoder reads at each viewpoint (egocentric observation
-//!   sectors, the view in the direction of travel, heading/elevation change, step length).
+//! - [`steps`]: what the trajectory encoder reads at each viewpoint, in the travel's frame.
 //! - [`model`]: the encoders (candle) and checkpoints of one network.
 //! - [`ensemble`]: several networks scored as one, the [`Scorer`] implementation; [`shards`]:
 //!   its weights across files when one file would pass the size limit.

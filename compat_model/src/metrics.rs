@@ -1,8 +1,6 @@
-//! The evaluation metrics, from score lists.
-//!
-//! For one instruction: the gold path's score, the scores of its distractors, and the scores
-//! of the gold path minus its last step, minus its last two steps, and plus one overshoot
-//! step.
+//! The evaluation metrics, from score lists: for one instruction, the gold path's score, the
+//! scores of its distractors, and the scores of the gold path minus its last step, minus its
+//! last two steps, and plus one overshoot step.
 //!
 //! - rank: 1 + the number of distractors scoring at least as high as gold (ties count
 //!   against gold, so a constant scorer ranks last).

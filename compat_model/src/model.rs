@@ -7,10 +7,9 @@
 //!   → a forward LSTM over the steps → [its state at the last step, the last step's own
 //!   encoding (the view where the agent stops)] → linear → unit vector.
 //! - Score: `exp(log_scale) · cos`, `log_scale` learned.
-//!
-//! The weights live in a safetensors file beside a JSON file holding the [`ModelConfig`]
-//! and the training record. The parameters are drawn by the seeded initialisation of
-//! `agents::nn` in a fixed order; the linear and LSTM layers and dropout are `agents::nn`'s.
+//! - Weights: a safetensors file beside a JSON file holding the [`ModelConfig`] and the
+//!   training record, drawn by the seeded initialisation of `agents::nn` in a fixed order;
+//!   the linear and LSTM layers and dropout are `agents::nn`'s.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -68,9 +67,8 @@ impl ModelConfig {
             step_hidden: 128,
             traj_hidden: 128,
             out_dim: 128,
-            // Chosen on val_seen (selection score auc + r_at_1 + progress_consistency at the
-            // best of 24 epochs): 2.202 at 0.3, 2.197 at 0.4; 16 epochs: 2.179 at 0.3, 2.175
-            // at 0.1, 2.066 at 0.5.
+            // Chosen on val_seen by the selection score auc + r_at_1 + progress_consistency
+            // (`docs/decisions/compat-dropout.md`).
             dropout: 0.3,
         }
     }

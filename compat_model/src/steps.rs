@@ -5,27 +5,11 @@
 //! viewpoint (where the agent stops) it is the direction it arrived in, and a trajectory of
 //! one viewpoint looks along heading 0. The observation is read in the egocentric frame of
 //! that direction, so that "the bed on your left" means the same thing whichever way the
-//! building is laid out in world coordinates.
-//!
-//! | offset | numbers | meaning |
-//! |---|---|---|
-//! | `0` | 41 | the features of the view nearest the direction of travel ([`r2r::geometry::nearest_view`]) |
-//! | `41` | 4 x 41 | the mean features of the 9 views (3 headings x 3 elevations) of each egocentric sector: front (travel heading ±30°), right, back, left |
-//! | `205` | 1 | sin of the heading change from the arriving direction (0 at the start, whose arriving direction is unknown) |
-//! | `206` | 1 | cos of the heading change |
-//! | `207` | 1 | sin of the elevation of travel |
-//! | `208` | 1 | sin of the elevation change |
-//! | `209` | 1 | step length in metres / [`LENGTH_SCALE`] (0 at the last viewpoint) |
-//! | `210` | 1 | 1 at the start viewpoint |
-//! | `211` | 1 | 1 at the last viewpoint (the stop) |
-//! | `212` | 1 | the step's index / 10 |
-//!
-//! A model that reads every observation layer (`step_dim` = [`STEP_DIM_V2`]) has, after
-//! these, the language block (512: the caption's bag of words) and the detection block (80)
-//! of the view nearest the direction of travel, as in [`r2r::observation::v2`]; features
-//! holding the structure alone leave them 0.
-//!
-//! With blank observations every observation number is zero and only the geometry remains.
+//! building is laid out in world coordinates. A step is [`OBS_DIM`] observation numbers and
+//! [`GEO_DIM`] geometry numbers, then, for a model that reads every layer ([`STEP_DIM_V2`]),
+//! the language block (512) and the detection block (80) of the view nearest the direction of
+//! travel, as in [`r2r::observation::v2`] (0 in features holding the structure alone). With
+//! blank observations every observation number is zero and only the geometry remains.
 
 use r2r::geometry::nearest_view;
 use r2r::observation::coco::NUM_COCO;
@@ -38,9 +22,23 @@ use crate::{CompatError, TrajectoryInput};
 
 /// Egocentric heading sectors.
 pub const SECTORS: usize = 4;
-/// Numbers of observation per step.
+/// Numbers of observation per step: at offset 0 the [`FEATURES_PER_VIEW`] (41) features of
+/// the view nearest the direction of travel ([`r2r::geometry::nearest_view`]), then at 41 the
+/// mean features of the 9 views (3 headings x 3 elevations) of each of the [`SECTORS`]
+/// egocentric sectors: front (travel heading ±30°), right, back, left.
 pub const OBS_DIM: usize = FEATURES_PER_VIEW * (1 + SECTORS);
-/// Geometry numbers per step.
+/// Geometry numbers per step, after the observation's [`OBS_DIM`] (205):
+///
+/// | offset | meaning |
+/// |---|---|
+/// | `205` | sin of the heading change from the arriving direction (0 at the start, whose arriving direction is unknown) |
+/// | `206` | cos of the heading change |
+/// | `207` | sin of the elevation of travel |
+/// | `208` | sin of the elevation change |
+/// | `209` | step length in metres / [`LENGTH_SCALE`] (0 at the last viewpoint) |
+/// | `210` | 1 at the start viewpoint |
+/// | `211` | 1 at the last viewpoint (the stop) |
+/// | `212` | the step's index / 10 |
 pub const GEO_DIM: usize = 8;
 /// Numbers per step of a model that reads the structure alone.
 pub const STEP_DIM: usize = OBS_DIM + GEO_DIM;

@@ -1,30 +1,9 @@
 //! Contrastive training on R2R train with ground-truth (or blank) observations.
 //!
-//! Each batch holds `batch_size` instructions. For each, eight trajectories (and `walks` more)
-//! are built from its gold path (`n` viewpoints) with the batch's seeded generator:
-//!
-//! | slot | trajectory |
-//! |---|---|
-//! | 0 | the gold path (the positive) |
-//! | 1 | gold minus its last viewpoint |
-//! | 2 | gold minus its last two viewpoints, or a shorter gold prefix (1 ..= n − 2 viewpoints; half of the time each) |
-//! | 3 | an overshoot: gold plus one step beyond the goal |
-//! | 4 | a wrong ending: a gold prefix that leaves the path, about as long as gold |
-//! | 5 | a random walk from the start, n − 1 ..= n + 1 viewpoints |
-//! | 6 | another gold path from the same start (of the train split), else another walk |
-//! | 7 | a longer overshoot: slot 3 plus one more step |
-//! | 8 … 7 + `walks` | random walks from the start with as many viewpoints as gold, like the distractors of `compat eval` (none by default) |
-//!
-//! Loss = InfoNCE of every instruction against all trajectories of the batch (its gold is
-//! the target; other trajectories identical to its gold are masked out) + InfoNCE of every
-//! gold path against the batch's instructions (same-path instructions masked) +
-//! `rank_weight` · the mean logistic ranking loss `softplus(s_worse − s_better)` of the
-//! pairs gold > minus-one > slot 2, gold > overshoot > longer overshoot and gold > wrong
-//! ending, so that partial trajectories are ordered the way the planner compares them. The
-//! one-step overshoot has its own slot because it is the comparison the planner makes at
-//! the goal (stop, or one more step) and the one `progress_consistency` measures; when
-//! overshoots of one or two steps shared a slot, gold > one-step overshoot lagged the other
-//! orderings (0.76 on val_unseen against 0.84 and 0.94).
+//! Each batch holds `batch_size` instructions. For each, eight trajectories (and `walks`
+//! more) are built from its gold path with the batch's seeded generator (`slots` lists
+//! them), and the loss (`batch_loss`) orders them the way the planner compares partial
+//! trajectories.
 //!
 //! Every random choice comes from a generator seeded by (seed, epoch, batch), and the
 //! parameters from one seeded by the seed, so a run is reproduced by its seed.
@@ -186,7 +165,18 @@ fn golds(
         .collect()
 }
 
-/// The trajectories of one example and its ranking pairs (better, worse) as slots.
+/// The trajectories of one example and its ranking pairs (better, worse) as slots, from its
+/// gold path of `n` viewpoints:
+/// 0. the gold path (the positive);
+/// 1. gold minus its last viewpoint;
+/// 2. gold minus its last two viewpoints, or (half of the time) a shorter gold prefix of
+///    1 ..= n − 2 viewpoints;
+/// 3. an overshoot: gold plus one step beyond the goal;
+/// 4. a wrong ending: a gold prefix that leaves the path, about as long as gold;
+/// 5. a random walk from the start, n − 1 ..= n + 1 viewpoints;
+/// 6. another gold path from the same start (of the train split), else another walk;
+/// 7. a longer overshoot: slot 3 plus one more step;
+/// 8. and on, `walks` of them: random walks from the start with as many viewpoints as gold.
 fn slots(
     g: &NavGraph,
     gold: &[Node],
@@ -469,7 +459,15 @@ fn env_masks(scans: &[&str], step_dim: usize, p: f32, rng: &mut ChaCha8Rng) -> V
         .collect()
 }
 
-/// The loss of one batch.
+/// The loss of one batch: InfoNCE of every instruction against all trajectories of the
+/// batch (its gold is the target; other trajectories identical to its gold are masked out),
+/// plus InfoNCE of every gold path against the batch's instructions (same-path instructions
+/// masked), plus `rank_weight` · the mean logistic ranking loss `softplus(s_worse −
+/// s_better)` of the pairs gold > minus-one > slot 2, gold > overshoot > longer overshoot
+/// and gold > wrong ending, so that partial trajectories are ordered the way the planner
+/// compares them. The one-step overshoot has its own slot because it is the comparison the
+/// planner makes at the goal (stop, or one more step) and the one `progress_consistency`
+/// measures (`docs/decisions/compat-overshoot-slot.md`).
 fn batch_loss(
     model: &CompatModel,
     cfg: &TrainConfig,

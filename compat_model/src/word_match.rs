@@ -2,30 +2,14 @@
 //! added to the dual encoder's score.
 //!
 //! Why: a dual encoder that reads a view's bag of caption words learns which words go with
-//! which instructions in the train houses, and that does not carry over to new houses (the
-//! v2 ensemble gained 0.08 R@1 on val_seen and lost 0.06 on val_unseen). Whether the words
-//! an instruction names are in view along a path does not depend on the house. The head
-//! maps each instruction token to its caption word (the follower's word-match map) and
-//! measures, over the instruction's distinct caption words `W`, the share of `W`:
-//!
-//! | feature | the share of `W` … |
-//! |---|---|
-//! | `route` | in the caption of the view in the direction of travel at some step |
-//! | `goal` | in some caption of the last viewpoint (any of its 36 views) |
-//! | `goal_late` | the same, each word weighted by the square of its relative position in the instruction (instructions name the goal last) |
-//! | `seen` | in some caption of some viewpoint of the trajectory |
-//! | `aligned_<a><b>` | of the words in third `a` of the instruction (by relative position), those in the travel view at a step in third `b` of the path (instructions describe the route in order) |
-//! | `goal_<a>` | of the words in third `a` of the instruction, those in some caption of the last viewpoint |
-//! | `route_wide` | in the travel view or one of its two neighbours at the same elevation, at some step |
-//!
-//! and two the other way round, the share of what the travel views show that the
-//! instruction names: `precision` (over every step's travel view) and `goal_precision` (the
-//! last viewpoint's). A route through rooms the instruction never mentions scores low there.
-//!
-//! The score adds `Σₖ wₖ · featureₖ`: weights learned on the train split from the features
-//! alone, times one scale chosen on val_seen beside the dual encoder
-//! ([`crate::word_match_fit`], `vln-bench train compat-match`). With blank observations
-//! every feature is 0 and the score is the dual encoder's alone.
+//! which instructions in the train houses, and that does not carry over to new houses
+//! (`docs/decisions/compat-structure-only.md`). Whether the words an instruction names are in
+//! view along a path does not depend on the house. The head maps each instruction token to
+//! its caption word (the follower's word-match map) and measures, over the instruction's
+//! distinct caption words `W`, the shares of [`FEATURE_NAMES`]. The score adds `Σₖ wₖ · featureₖ`:
+//! weights learned on the train split from the features alone, times one scale chosen on
+//! val_seen beside the dual encoder ([`crate::word_match_fit`], `vln-bench train
+//! compat-match`). With blank observations every feature is 0: the dual encoder's score.
 
 use r2r::geometry::{nearest_view, NUM_VIEWS};
 use r2r::observation::language::MAX_WORDS;
@@ -37,15 +21,32 @@ use crate::{CompatError, TrajectoryInput};
 
 /// Features per instruction–trajectory pair.
 pub const NUM_FEATURES: usize = 19;
-/// Where the nine `aligned_<a><b>` features start.
+/// Where the nine `aligned_<a><b>` features start: of the words in third `a` of the
+/// instruction (by relative position), the share in the travel view at a step in third `b`
+/// of the path (instructions describe the route in order).
 const ALIGNED: usize = 4;
-/// Where the three `goal_<a>` features start.
+/// Where the three `goal_<a>` features start: of the words in third `a` of the instruction,
+/// the share in some caption of the last viewpoint.
 const GOAL_BY_THIRD: usize = 13;
-/// `route_wide`.
+/// `route_wide`: the share of `W` in the travel view or one of its two neighbours at the
+/// same elevation, at some step.
 const WIDE: usize = 16;
-/// `precision` (then `goal_precision`).
+/// `precision` (then `goal_precision`): the other way round, the share of what the travel
+/// views show that the instruction names, over every step's travel view (over the last
+/// viewpoint's). A route through rooms the instruction never mentions scores low there.
 const PRECISION: usize = 17;
-/// The features' names, in order (as in the JSON record).
+/// The features' names, in order (as in the JSON record). The first four are shares of `W`,
+/// the instruction's distinct caption words:
+///
+/// | feature | the share of `W` … |
+/// |---|---|
+/// | `route` | in the caption of the view in the direction of travel at some step |
+/// | `goal` | in some caption of the last viewpoint (any of its 36 views) |
+/// | `goal_late` | the same, each word weighted by the square of its relative position in the instruction (instructions name the goal last) |
+/// | `seen` | in some caption of some viewpoint of the trajectory |
+///
+/// Then the nine `aligned_<a><b>`, the three `goal_<a>`, `route_wide`, `precision` and
+/// `goal_precision` (each described at the constant of its offset in this file).
 pub const FEATURE_NAMES: [&str; NUM_FEATURES] = [
     "route",
     "goal",

@@ -3,14 +3,13 @@
 //! distractors (a softmax over them) and its own truncations and overshoot (the
 //! progress-consistency pairs, each a logistic term).
 //!
-//! Why the train split and the features alone: the features do not depend on the house,
-//! so the train split's fourteen thousand instructions can teach their relative weights;
-//! the dual encoder's scores on its own training data cannot say how much to trust the
-//! head beside it, so that one scale is chosen on val_seen afterwards
-//! (`vln-bench train compat-match`).
-//!
-//! The fit is full-batch Adam from zero weights. The gradient is summed over fixed chunks of
-//! instructions in chunk order, so the weights do not depend on the thread count.
+//! Why the train split and the features alone: the features do not depend on the house, so
+//! the train split's fourteen thousand instructions can teach their relative weights; the
+//! dual encoder's scores on its own training data cannot say how much to trust the head
+//! beside it, so that one scale is chosen on val_seen afterwards (`vln-bench train
+//! compat-match`; `docs/decisions/compat-word-match-head.md`). The fit is full-batch Adam
+//! from zero weights; the gradient is summed over fixed chunks of instructions in chunk
+//! order, so the weights do not depend on the thread count.
 
 use rayon::prelude::*;
 
@@ -34,7 +33,8 @@ impl Default for FitSettings {
         FitSettings {
             steps: 400,
             learning_rate: 0.05,
-            // Chosen on val_seen among 0.5, 1 and 2 (selection scores 2.278, 2.275, 2.271).
+            // Chosen on val_seen among 0.5, 1 and 2
+            // (`docs/decisions/compat-word-match-head.md`).
             progress_weight: 0.5,
             l2: 1e-4,
         }

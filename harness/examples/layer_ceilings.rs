@@ -1,15 +1,12 @@
 //! What each stage of the world model would need: the planner run on the observations of a
-//! base source in which some layers of every imagined viewpoint are replaced by the ground
-//! truth there.
-//!
-//! With `--base blank`, `s` (structure), `l` (language) and `d` (detections) say which layer
-//! of the future carries look-ahead's gain; with `--base pathdreamer`, `l` is Pathdreamer
-//! with a perfect View Generator over its own Structure Generator and `s` the other way
-//! round. `l=Q` keeps the base's caption words and adds each real one with probability Q (a
-//! fixed draw per scan, viewpoint and word slot), for how much of the real captions a View
-//! Generator would have to recover. Every other setting is the planner's default, so
-//! `--base blank s,l,d` is the ground-truth cell of `vln-bench run`.
-//!
+//! base source in which some layers of every imagined viewpoint are the ground truth's. With
+//! `--base blank`, `s` (structure), `l` (language) and `d` (detections) say which layer of
+//! the future carries look-ahead's gain; with `--base pathdreamer`, `l` is Pathdreamer with a
+//! perfect View Generator over its own Structure Generator and `s` the other way round.
+//! `l=Q` keeps the base's caption words and adds each real one with probability Q (a fixed
+//! draw per scan, viewpoint and word slot): how much of the real captions a View Generator
+//! would have to recover. Every other setting is the planner's default, so `--base blank
+//! s,l,d` is the ground-truth cell of `vln-bench run`.
 //! ```sh
 //! cargo run --release -p harness --example layer_ceilings -- --split val_unseen --base pathdreamer l s l=0.5
 //! ```

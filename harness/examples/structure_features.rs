@@ -1,15 +1,11 @@
-//! What the agents read of a predicted panorama, against what they read of the real one:
-//! the structure features of every view ([`view_features`]: class coverage and mean depth)
-//! of a world model's most likely panorama one to three steps ahead of one real viewpoint,
-//! compared with the ground truth's there, along the gold paths of a split.
-//!
-//! mIOU scores pixels; the follower and the compatibility model read coverage per view, so
-//! a prediction can gain mIOU by painting more of the right class near where it belongs and
-//! still move the features further from the truth. Columns: the L1 distance of the 40
-//! coverages per view; the mean depth's absolute error (views the truth shows something
-//! in); precision, recall and F1 of the classes present in a view; and the annotated share
-//! of a view, predicted and true.
-//!
+//! What the agents read of a predicted panorama, against what they read of the real one: the
+//! structure features of every view ([`view_features`]: class coverage and mean depth) of a
+//! world model's most likely panorama one to three steps ahead of one real viewpoint, against
+//! the ground truth's there, along the gold paths of a split. mIOU scores pixels, the agents
+//! read coverage per view: a prediction can gain mIOU and still move the features away from
+//! the truth. Columns: the coverages' L1 per view (40 classes), the mean depth's absolute error
+//! (views the truth shows something in), precision / recall / F1 of the classes in a view,
+//! and a view's annotated share, predicted and true.
 //! ```sh
 //! cargo run --release -p harness --example structure_features -- --split val_seen guidance boxes models/structure_gen.safetensors
 //! cargo run --release -p harness --example structure_features -- --void-offset 2 models/structure_gen.safetensors

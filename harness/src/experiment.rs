@@ -31,42 +31,20 @@ pub use crate::runs::summarize;
 /// Bump when a change makes earlier journals incomparable.
 pub const RUN_FORMAT_VERSION: u32 = 3;
 
-/// The default beam width of the follower's proposals. Chosen on all of val_seen by the
-/// follower weight's criterion, the mean SR of gt, repeated and blank at 1 and 3 plan steps
-/// (at follower weight 4, with the three-seed ensemble):
-/// 48.99 at width 5, 49.41 at 8, 49.43 at 12, 49.45 at 16 (the 1-step cells have the same SR
-/// at every width: from 5 to 16, 2 of 1,021 gt trajectories change, the move taken being
-/// nearly always among the follower's five likeliest). Each step wider than 8 gains under 0.02
-/// points, about one episode of the six cells' 6,126, while every planning cell grows with the
-/// width (the six cells: 128 s, 140 s, 151 s, 157 s), so 8 is kept. (It was first chosen on
-/// the first 150 val_unseen instructions by the ground-truth–repeated gap, a choice on the
-/// split the table reports; this re-check replaces it.) Chosen again on 2026-12-24 by the same
-/// criterion after the follower weight fell to 2 (five-seed ensemble, refitted head), where the
-/// compatibility model weighs more and wider beams pay: 50.72 at width 5, 51.39 at 8, 51.62 at
-/// 12, 51.57 at 16 (3,107, 3,148, 3,162 and 3,159 successes over the six cells), so 12. At
-/// width 12 the weight was checked once more: 51.59 at 1.5, 51.62 at 2, 50.72 at 3, so it stays.
-/// The wider beam costs time, since each look-ahead decision imagines and scores more
-/// candidates: Pathdreamer at 3 plan steps on val_seen took 328 s against 258 s at width 8, on
-/// the same machine the same day. `--beam 8` is the quicker setting.
+/// The default beam width of the follower's proposals. Chosen on val_seen by the mean SR of
+/// gt, repeated and blank at 1 and 3 plan steps, at [`DEFAULT_FOLLOWER_WEIGHT`]: wider beams
+/// pay once the compatibility model weighs more. A wider beam costs time (each look-ahead
+/// decision imagines and scores more candidates); `--beam 8` is the quicker setting. See
+/// `docs/decisions/beam-width.md`.
 pub const DEFAULT_BEAM: usize = 12;
 
 /// R2R's usual move limit.
 pub const MAX_MOVES: usize = 15;
 
-/// The default weight of the follower's log-probability in the planner's ranking. Chosen on
-/// the first 200 val_seen instructions by the mean SR of gt, repeated and blank at 1 and 3
-/// plan steps. With the seed-1 compatibility model (score scale 22.6): 39.2 at weight 1,
-/// 40.2 at 2, 40.6 at 4. (With an earlier model, scale 11.1: 28.3 at 0, 38.1 at 0.5, 39.1 at
-/// 1, 39.4 at 2.) The shipped ensemble's score is the mean of three such models' (scales
-/// 22.6, 23.6, 22.6), on the same scale, so the weight was kept, not chosen again. Without
-/// it a one-step look-ahead ranks single moves by the compatibility model alone and falls far
-/// below the greedy follower (18.0 vs 35.0 SR for gt at 1 step). Checked again, the same
-/// way, when the ensemble got its word-match head and the follower its 10-epoch training:
-/// mean SR 48.75 at weight 2, 48.92 at 4, 48.08 at 8. Chosen again on 2026-12-24, on all
-/// 1,021 val_seen instructions by the same criterion, for the five-seed ensemble and its
-/// refitted head: 50.18 at weight 1, 51.37 at 1.5, 51.39 at 2, 50.44 at 3, 49.62 at 4, 48.38
-/// at 6 (3,074, 3,147, 3,148, 3,090, 3,040 and 2,964 successes over the six cells), so 2.
-/// The beam width was then chosen again at this weight (`DEFAULT_BEAM`).
+/// The default weight of the follower's log-probability in the planner's ranking. Without it
+/// a one-step look-ahead ranks single moves by the compatibility model alone and falls far
+/// below the greedy follower. Chosen on val_seen by the mean SR of gt, repeated and blank at
+/// 1 and 3 plan steps, for the shipped ensemble; see `docs/decisions/follower-weight.md`.
 pub const DEFAULT_FOLLOWER_WEIGHT: f64 = 2.0;
 
 /// The planner's default search for a horizon of `plan_steps`.

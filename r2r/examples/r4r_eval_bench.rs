@@ -7,7 +7,6 @@
 //!
 //! Not a test (timings are not asserted). Run in release, with `VLN_BENCH_DATA` pointing at the
 //! data (default `../shared/data`):
-//!
 //! ```text
 //! cargo run --release -p r2r --example r4r_eval_bench [-- val_seen|val_unseen|train]
 //! ```

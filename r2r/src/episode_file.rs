@@ -1,19 +1,15 @@
 //! Any R2R-format episode file as a dataset, and what a `--split` flag names.
 //!
 //! A `--split` value that is one of R2R's split names (`train`, `val_seen`, `val_unseen`,
-//! `test`) is that split; any other value is the path of an episode file in R2R's format
-//! (a JSON list of `{"scan", "path_id", "path", "heading", "instructions"}` objects, with
-//! `distance` optional and other keys ignored, so R4R files and re-annotated variants read
-//! as they are). A file named like a split is given with a directory: `--split ./train`.
-//! [`SplitArg`] is that value; [`SplitArg::load`] turns it into a [`Dataset`] and the graphs
-//! of its scans.
-//!
-//! The built-in splits are pinned by the data manifest; a file is anyone's, so it is checked
-//! entry by entry before anything uses it: known scans, known included viewpoints, each
-//! step a single move, at least one instruction and none empty, unique `path_id`s. The first
-//! failing entry in file order is a one-line error naming its index and `path_id`.
-//! The file's sha256 ([`EpisodeFile`]) is what a run records, through [`SplitSource`], so that
-//! resuming with a changed file can be refused.
+//! `test`) is that split; any other value is the path of an episode file in R2R's format (a
+//! JSON list of `{"scan", "path_id", "path", "heading", "instructions"}` objects, `distance`
+//! optional, other keys ignored, so R4R files and re-annotated variants read as they are). A
+//! file named like a split is given with a directory: `--split ./train`. [`SplitArg`] is that
+//! value; [`SplitArg::load`] turns it into a [`Dataset`] and the graphs of its scans. The
+//! built-in splits are pinned by the data manifest; a file is anyone's, so it is checked entry
+//! by entry before anything uses it ([`load_episode_file`]: the first failing entry is a
+//! one-line error naming its index and `path_id`), and its sha256 ([`EpisodeFile`]) is what a
+//! run records, through [`SplitSource`], so that resuming with a changed file can be refused.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -209,7 +205,9 @@ impl Dataset {
     }
 }
 
-/// Reads, checks and loads an R2R-format episode file, with the graphs of its scans.
+/// Reads, checks and loads an R2R-format episode file, with the graphs of its scans: known
+/// scans, known included viewpoints, each step a single move, at least one instruction and
+/// none empty, unique `path_id`s.
 ///
 /// The dataset's [`Dataset::split`] is the split of the file's environments, since agents
 /// are judged on seen and unseen buildings apart: `val_seen` when every scan is a scan of

@@ -1,16 +1,15 @@
 //! The R2R environment: everything a VLN agent's world consists of, without any learning.
 //!
-//! - [`data_dir`]: where the data lives; [`manifest`]: which files, their checksums and
-//!   upstream URLs.
+//! - [`data_dir`]: where the data lives; [`manifest`]: its files, checksums and upstream URLs.
 //! - [`connectivity`] and [`navgraph`]: the Matterport3D navigation graphs.
 //! - [`splits`]: the R2R instructions and gold paths; [`episode_file`]: any R2R-format
 //!   episode file as a dataset, and what a `--split` flag names; [`r4r`]: R4R built from R2R.
 //! - [`boxes`] and [`categories`]: REVERIE's annotated objects and their mpcat40 classes.
 //! - [`geometry`]: the simulator's camera conventions.
-//! - [`metrics`] and [`submission`]: the official metrics and the leaderboard format.
-//! - [`stats`]: small statistics (quantiles) for every crate's summaries.
-//! - `synthetic` (with the `test-support` feature, or in this crate's tests): a tiny world
-//!   written in the real file formats, for tests.
+//! - [`metrics`] and [`submission`]: the official metrics and the leaderboard format;
+//!   [`stats`]: small statistics (quantiles) for every crate's summaries.
+//! - `synthetic` (with the `test-support` feature, or in this crate's tests): a tiny world in
+//!   the real file formats, for tests.
 
 pub mod boxes;
 pub mod categories;

@@ -1,21 +1,15 @@
-//! The R2R metrics of one episode and their averages.
+//! The R2R metrics of one episode and their averages, for trajectories that are node
+//! sequences with consecutive repeats already collapsed.
 //!
 //! Definitions (all distances are shortest-path distances over the [`NavGraph`]):
 //! - NE: distance from the final node to the goal; SR: NE < 3 m.
 //! - Oracle error: the smallest distance of any trajectory node to the goal; OSR: < 3 m.
 //! - TL: the sum of the distances of the moves.
-//! - SPL: SR · d(start, goal) / max(TL, d(start, goal)). Where the optimal path has length
-//!   0 (the goal is the start, as in R4R paths that end where they start), SPL is SR: the
-//!   textbook formula is 0/0 for an agent that stays put and 0 for any that moves, so it
-//!   would score every agent that follows such an instruction's loop as failing. No R2R
-//!   episode has a zero-length optimal path, so R2R numbers are unchanged.
+//! - SPL: SR · d(start, goal) / max(TL, d(start, goal)), and SR where the optimal path has
+//!   length 0 (`docs/decisions/spl-zero-length-paths.md`).
 //! - nDTW: exp(−DTW / (3 · |reference|)), DTW with distances as cost; sDTW: nDTW when
 //!   the final node is within 3 m of the goal (inclusive, as in Ilharco et al. 2019).
-//! - CLS (Jain et al. 2019): PC · LS, PC = mean over reference nodes of exp(−d(r, P)/3),
-//!   LS = EPL / (EPL + |EPL − TL|), EPL = PC · PL, PL the reference length; 0 when EPL
-//!   and TL are both 0.
-//!
-//! Trajectories are node sequences with consecutive repeats already collapsed.
+//! - CLS (Jain et al. 2019): PC · LS, as defined at `cls`.
 
 use serde::{Deserialize, Serialize};
 
@@ -150,6 +144,9 @@ fn dtw(graph: &NavGraph, reference: &[Node], trajectory: &[Node]) -> f64 {
     prev[m]
 }
 
+/// CLS (Jain et al. 2019): PC · LS, PC = mean over reference nodes of exp(−d(r, P)/3),
+/// LS = EPL / (EPL + |EPL − TL|), EPL = PC · PL, PL the reference length; 0 when EPL and TL
+/// are both 0.
 fn cls(graph: &NavGraph, reference: &[Node], trajectory: &[Node], length: f64) -> f64 {
     let pc = reference
         .iter()

@@ -4,48 +4,12 @@
 //! REVERIE annotates, for each viewpoint, the objects within 3 m ([`ANNOTATION_RADIUS`]) with
 //! one box per discretized view that sees them. The centre of the box of (viewpoint, view)
 //! gives a ray from the viewpoint's position through that pixel, with the simulator's camera
-//! conventions ([`crate::geometry::Camera`]).
-//!
-//! - **Centroid.** An object whose boxes come from two or more viewpoints is *triangulated*:
-//!   the point nearest to all its rays in the weighted least-squares sense (a 3x3 solve).
-//!   [`Triangulation::LeastSquares`] weighs every ray alike; [`Triangulation::Robust`] (the
-//!   default) first gives each viewpoint a total weight of one, because the views of one
-//!   viewpoint overlap and their box centres err together, and then reweighs the rays by the
-//!   Cauchy function of their distance to the current estimate (iteratively reweighted least
-//!   squares, scale 0.1 m), so that a few rays that disagree with the rest (box centres of
-//!   thin slivers at the image border, partly hidden objects) no longer pull the point away.
-//!   On the real data (7,515 triangulated objects) this raises the bbox hit rate from 0.568
-//!   to 0.588 (among the boxes not clipped by the image border from 0.936 to 0.947) and
-//!   lowers the median residual from 0.130 m to 0.110 m; the median of the mean residuals
-//!   goes from 0.147 m to 0.143 m, that of the RMS residuals up from 0.168 m to 0.175 m, as
-//!   it must, since plain least squares minimises exactly that. Down-weighting every box
-//!   clipped by the image border instead made the hit rate worse: three boxes in four touch
-//!   the border, so most rays would lose their say.
-//! - **Depth prior.** An object seen from one viewpoint only has no intersection (its rays
-//!   share their origin). It is put on the mean of its rays at the median distance between
-//!   triangulated objects of its mpcat40 class and the viewpoints that see them, pooled over
-//!   all the scans being mapped, capped at the annotation radius (classes with fewer than
-//!   five such distances use the median over all classes).
-//! - **Extent** ([`MapObject::half_extent`]): half the physical size, from the angular size
-//!   of the boxes times their depth (the distance from the viewpoint to the centroid along
-//!   the view's axis), as the median over the boxes not clipped along that image axis, or,
-//!   where every box is clipped, the largest (each clipped box is a lower bound). Box widths
-//!   give the horizontal half-extent, heights the vertical one. A few headings cannot tell
-//!   how an object is turned about z, so x and y get the same horizontal value: the extent
-//!   is an upright box that contains the object from every heading, which is what a
-//!   panorama painted from the map needs.
-//! - **Residual** ([`MapObject::residual`]) of a triangulated object: the perpendicular
-//!   distances from the centroid to all its rays (every ray counts once, whatever its
-//!   weight in the fit), summarised by their median (the headline), mean and root mean
-//!   square. The median is the headline because a few sliver-box rays per object dominate
-//!   the mean and the RMS; it measures how closely the typical rays meet.
-//! - **Box hits** ([`MapObject::box_hits`]): the boxes whose view sees the centroid inside
-//!   the box grown by [`HIT_MARGIN`] of its width and height on each side.
-//!
-//! Objects that box files list only without any view (about one id in five) have no
-//! ray and are left out of the map; each map counts them in
-//! [`ObjectMap::objects_without_boxes`]. Raw names outside the category mapping become void
-//! (class 0) with [`MapObject::mapped`] false.
+//! conventions ([`crate::geometry::Camera`]). An object seen from two or more viewpoints is
+//! triangulated ([`Triangulation`]), one seen from one viewpoint placed by a depth prior
+//! ([`Placement::DepthPrior`]); [`MapObject`] holds its extent, residual and box hits.
+//! Objects that box files list only without any view (about one id in five) have no ray and
+//! are left out of the map ([`ObjectMap::objects_without_boxes`]). Raw names outside the
+//! category mapping become void (class 0) with [`MapObject::mapped`] false.
 
 use std::collections::BTreeMap;
 
@@ -124,12 +88,18 @@ impl Convention {
     }
 }
 
-/// How the rays of an object seen from several viewpoints become its centroid.
+/// How the rays of an object seen from several viewpoints become its centroid: the point
+/// nearest to all its rays in the weighted least-squares sense (a 3x3 solve).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Triangulation {
     /// Least squares with every ray weighted alike.
     LeastSquares,
-    /// One unit of weight per viewpoint, then Cauchy-reweighted least squares.
+    /// One unit of weight per viewpoint, because the views of one viewpoint overlap and their
+    /// box centres err together; then the rays reweighed by the Cauchy function of their
+    /// distance to the current estimate (iteratively reweighted least squares, scale 0.1 m),
+    /// so that a few rays that disagree with the rest (box centres of thin slivers at the
+    /// image border, partly hidden objects) no longer pull the point away. The default:
+    /// `docs/decisions/object-triangulation.md`.
     #[default]
     Robust,
 }
@@ -149,11 +119,18 @@ pub enum Placement {
     /// Intersection of the rays from two or more viewpoints.
     Triangulated,
     /// On the mean ray of one viewpoint at its class's typical distance: the object is seen
-    /// from one viewpoint, or (rarely) its rays are too close to parallel to meet.
+    /// from one viewpoint (its rays share their origin), or (rarely) its rays are too close to
+    /// parallel to meet. The distance is the median distance between triangulated objects of
+    /// its mpcat40 class and the viewpoints that see them, pooled over all the scans being
+    /// mapped, capped at the annotation radius (classes with fewer than five such distances
+    /// use the median over all classes).
     DepthPrior,
 }
 
-/// Perpendicular distances (metres) from a triangulated centroid to the object's rays.
+/// Perpendicular distances (metres) from a triangulated centroid to the object's rays (every
+/// ray counts once, whatever its weight in the fit). The median is the headline because a
+/// few sliver-box rays per object dominate the mean and the RMS; it measures how closely
+/// the typical rays meet.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Residual {
     /// Median distance.
@@ -177,7 +154,14 @@ pub struct MapObject {
     pub mapped: bool,
     /// Centre in world coordinates (metres, z up).
     pub centroid: Vector3<f64>,
-    /// Half the size along x, y and z (x = y: the horizontal half-extent).
+    /// Half the size along x, y and z (x = y: the horizontal half-extent), from the angular
+    /// size of the boxes times their depth (the distance from the viewpoint to the centroid
+    /// along the view's axis), as the median over the boxes not clipped along that image
+    /// axis, or, where every box is clipped, the largest (each clipped box is a lower bound).
+    /// Box widths give the horizontal half-extent, heights the vertical one. A few headings
+    /// cannot tell how an object is turned about z, so x and y get the same value: an upright
+    /// box that contains the object from every heading, which a panorama painted from the map
+    /// needs.
     pub half_extent: Vector3<f64>,
     /// How the centroid was found.
     pub placement: Placement,

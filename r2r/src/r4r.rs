@@ -5,23 +5,9 @@
 //! to path P2 of the same scan when the shortest-path distance from P1's last viewpoint to
 //! P2's first is at most 3.0 m; the joined path is P1, the shortest path from its end to P2's
 //! start, then P2, and every instruction of P1 is paired with every instruction of P2.
-//!
-//! Details that fix the output, chosen to match the published data:
-//! - Distances and shortest paths are measured on the navigation graph with each viewpoint
-//!   at the floor point under its camera (the connectivity pose's translation minus the
-//!   camera `height`). The published script read positions from the Matterport scans; the
-//!   floor point reproduces its val_seen and val_unseen counts exactly, where the camera
-//!   position itself joins 5,026 val_unseen paths instead of 5,018.
-//! - Scans come in the order of their first path in the R2R file; within a scan every
-//!   ordered pair (P1, P2) of its paths in file order, P2 = P1 included, is tried.
-//!   `path_id` is the joined path's index in that order, so instruction `k` is `"<index>_<k>"`
-//!   with `k = i · |P2's instructions| + j` for P1's instruction `i` and P2's `j`.
-//! - An instruction is P1's text followed directly by P2's (R2R's texts end in a space or
-//!   punctuation, so the words stay apart); the heading is P1's.
-//! - `distance` is P1's R2R `distance` + the connection's length + P2's, as published
-//!   (where an R2R path lacks `distance`, its length on the floor graph stands in). Beside
-//!   the R2R fields each entry keeps `shortest_path` and `shortest_path_distance` (from P1's
-//!   start to P2's end) and `first_path_id`/`second_path_id`.
+//! Distances and shortest paths are measured with each viewpoint at the floor point under its
+//! camera ([`load_floor_graph`]); [`build`] says the other details that fix the output, chosen
+//! to match the published data.
 //!
 //! The output is an R2R-format file: [`crate::episode_file`] reads it as a split.
 
@@ -128,7 +114,9 @@ pub struct R4r {
 
 /// The navigation graph of `scan` with every viewpoint at the floor point under its camera:
 /// the same viewpoints and edges as [`crate::connectivity::load_graph`], positions lowered by
-/// the connectivity `height`.
+/// the connectivity `height`. The published script read positions from the Matterport scans;
+/// the floor point reproduces its val_seen and val_unseen counts exactly, the camera position
+/// itself does not (`docs/decisions/r4r-floor-point.md`).
 pub fn load_floor_graph(data: &DataDir, scan: &str) -> Result<NavGraph> {
     let file = data.connectivity_file(scan);
     let bytes = data.read(&file)?;
@@ -164,7 +152,15 @@ pub fn generate(data: &DataDir, r2r: &Dataset, max_join: f64) -> Result<R4r> {
 
 /// Builds R4R from `r2r`'s paths: the published rule with `max_join` as the threshold
 /// (module docs). `graphs` must hold every scan, with floor positions for the published
-/// numbers.
+/// numbers. Scans come in the order of their first path in the R2R file; within a scan every
+/// ordered pair (P1, P2) of its paths in file order, P2 = P1 included, is tried. `path_id` is
+/// the joined path's index in that order, so instruction `k` is `"<index>_<k>"` with
+/// `k = i · |P2's instructions| + j` for P1's instruction `i` and P2's `j`. An instruction is
+/// P1's text followed directly by P2's (R2R's texts end in a space or punctuation, so the
+/// words stay apart); the heading is P1's. `distance` is P1's R2R `distance` + the
+/// connection's length + P2's, as published (where an R2R path lacks `distance`, its length
+/// on the floor graph stands in). Beside the R2R fields each entry keeps `shortest_path` and
+/// `shortest_path_distance` (from P1's start to P2's end) and `first_path_id`/`second_path_id`.
 pub fn build(r2r: &Dataset, graphs: &BTreeMap<String, NavGraph>, max_join: f64) -> Result<R4r> {
     if !r2r.source().has_gold() {
         return Err(Error::Invalid(format!(

@@ -1,17 +1,15 @@
 //! How much of a target panorama the context determines: upper bounds for any world model
 //! that predicts the target from what the context viewpoints observed.
 //!
-//! A target's ground truth holds the objects annotated around it. Some of them were seen
-//! in the context panoramas (the same instance id), the rest were not. The guidance is the
-//! context's seen objects re-projected; it errs in two ways: a seen object may be absent
-//! from the target's annotations (it "vanishes"), and a seen object that is there may be
-//! drawn in another shape than the target's own annotation paints it. Each bound below
-//! removes one error with an oracle that looks at the target's ground truth, so that the
-//! table says which error costs what. None of them is a model: they read the answer.
-//!
-//! The cloud holds the context's ground truth only (no predictions are added), and every
-//! step is compared against the ground truth with one confusion matrix per step, as in
-//! [`crate::eval::evaluate`].
+//! A target's ground truth holds the objects annotated around it; some were seen in the
+//! context panoramas (the same instance id), the rest were not. The guidance is the
+//! context's seen objects re-projected; it errs in two ways: a seen object may be absent from
+//! the target's annotations (it "vanishes"), and a seen object that is there may be drawn in
+//! another shape than the target's own annotation paints it. Each bound removes one error
+//! with an oracle that looks at the target's ground truth, so that the table says which error
+//! costs what; none of them is a model: they read the answer. The cloud holds the context's
+//! ground truth only (no predictions are added), and every step is compared against the
+//! ground truth with one confusion matrix per step, as in [`crate::eval::evaluate`].
 
 use std::collections::HashSet;
 

@@ -3,20 +3,13 @@
 //! Every annotated pixel of an observed (or predicted) panorama becomes a world point: the
 //! viewpoint's position plus the pixel's depth along the pixel's direction. To see the
 //! episode from another viewpoint, every point is projected into that viewpoint's
-//! equirectangular panorama with a z-buffer (nearest point wins). A point stands for the
-//! patch of surface its source pixel covered, so it is splatted over the pixels that patch
-//! covers from the target: a point seen from nearby covers several pixels, which keeps the
-//! guidance free of the cracks a one-pixel splat leaves when the camera moves toward a
-//! surface.
-//!
-//! Every point also remembers which of its panorama's 36 views saw it most centrally, and a
-//! panorama may come with its language layer (one bag of caption words per view). The
-//! re-projection then carries language too: each target view gets the mix of the source
-//! views whose points land in its frustum, weighted by how many of its pixels each covers
-//! (the **language guidance** the View Generator starts from).
-//!
-//! The cloud is a list of shared per-panorama chunks, so cloning it per candidate prefix
-//! (as the planner does) copies a few pointers, not the points.
+//! equirectangular panorama with a z-buffer (nearest point wins), splatted over the pixels
+//! that its source pixel's patch of surface covers from the target, which keeps the guidance
+//! free of the cracks a one-pixel splat leaves when the camera moves toward a surface. Every
+//! point also remembers which of its panorama's 36 views saw it most centrally, so the
+//! re-projection carries the language layer too: each target view gets the mix of the source
+//! views whose points land in its frustum, weighted by the pixels each covers (the **language
+//! guidance**). Clones share per-panorama chunks: a clone per candidate prefix is cheap.
 
 use std::sync::{Arc, OnceLock};
 

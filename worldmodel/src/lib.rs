@@ -1,29 +1,15 @@
 //! Imagination: the Pathdreamer-style world model, in two stages — the Structure Generator
 //! predicts semantics and depth at an unvisited viewpoint, the View Generator the language
-//! layer of its 36 views from that structure and the language the point cloud carries.
+//! layer of its 36 views from that structure and the language the point cloud carries. The
+//! planner uses the [`WorldModel`] trait: given the guidance an episode's point cloud
+//! re-projects into target viewpoints, a panorama (class probabilities and depth) at each,
+//! then the language layer of its views ([`WorldModel::imagine`] gives both).
 //!
-//! - [`cloud`]: the point-cloud memory of an episode ([`PointCloud`]) and its re-projection
-//!   into a target viewpoint ([`Guidance`]).
-//! - [`baselines`]: the paper's guidance-only and nearest-neighbour baselines, and the
-//!   filled boxes of the guided objects.
-//! - [`structure_gen`]: the Structure Generator (candle) — its network
-//!   ([`structure_gen::net`]), inference and checkpoints.
-//! - [`train`]: training on random walks over the train scans, teacher forcing then
-//!   recurrent.
-//! - [`checkpoint`]: the staged safetensors format both generators write.
-//! - [`bounds`]: how much of a target the context determines (oracle upper bounds).
-//! - [`eval`]: rollouts along paths and the mIOU of the paper's Table 1 ([`miou`]), and the
-//!   best-of-k diversity measurement.
-//! - [`language`]: the language layer's baselines, metrics (caption-word F1, view
-//!   retrieval) and rollout evaluation.
-//! - [`view_gen`]: the View Generator (candle) — network, inference, checkpoints, training.
-//! - [`pathdreamer`]: both stages as one [`WorldModel`].
-//! - [`walks`]: self-avoiding random walks over a navigation graph (the training and
-//!   `--paths` sequences).
-//!
-//! The planner uses the [`WorldModel`] trait: given the guidance that an episode's point
-//! cloud re-projects into target viewpoints, predict a panorama (class probabilities and
-//! depth) at each, then the language layer of its views ([`WorldModel::imagine`] gives both).
+//! - [`cloud`]: the point cloud ([`PointCloud`]) and its re-projection ([`Guidance`]);
+//!   [`baselines`]: guidance only, nearest neighbour, filled boxes; [`walks`]: random walks.
+//! - The structure: [`structure_gen`] (network, inference, checkpoints), [`train`], [`eval`]
+//!   (rollouts, Table 1's [`miou`], best-of-k), [`bounds`]; [`checkpoint`]: the staged format.
+//! - The language: [`language`], [`view_gen`]; [`pathdreamer`]: both stages as one model.
 
 pub mod baselines;
 pub mod bounds;

@@ -10,12 +10,8 @@ use crate::{WorldModel, WorldModelError};
 
 /// Pathdreamer: structure, then views (prior means: deterministic).
 ///
-/// The planner reads the prior means too. Scoring each candidate by the mean of the
-/// compatibility scores under the prior mean and four prior samples (seeds 1–4, tried on
-/// 2026-12-24 in an uncommitted build) did not pay on val_seen, `run --split val_seen --obs
-/// pathdreamer --plan-steps 3` at the settings of that day: SR 51.52 with the View Generator
-/// sampling, 48.58 with both stages sampling, against 51.91 with the means alone, at four
-/// times the wall time (539 s against 133 s).
+/// The planner reads the prior means too: scoring candidates over prior samples as well did
+/// not pay on val_seen, at four times the wall time (`docs/decisions/prior-mean-planning.md`).
 pub struct Pathdreamer {
     /// The first stage.
     pub structure: StructureGenerator,

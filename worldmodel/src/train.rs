@@ -8,18 +8,8 @@
 //!   observations; the model's own prediction (prior mean, argmax class and depth) at each
 //!   step is added to the walk's point cloud, so later guidance carries its own mistakes;
 //!   every step of the rollout is one optimisation step on the batch's walks.
-//! - Augmentation: every sample's guidance and target are turned by a random multiple of a
-//!   pixel column about z and mirrored with probability ½ — the same as rotating and
-//!   mirroring the whole world, since panoramas are world-aligned.
-//! - Loss: `CE + 100 · L1(depth) + 0.5 · KL(q ‖ p)`.
-//!   The class cross-entropy runs over every pixel, void included (void is most pixels:
-//!   REVERIE's annotations are sparse); the depth L1 counts only pixels annotated in the
-//!   ground truth (void has no depth) and is divided by all pixels, depth in units of
-//!   `max_depth_m`; the KL is summed over the channels of each latent position and averaged
-//!   over positions and batch; z is sampled from the posterior.
-//!
-//! Everything random is drawn from a generator seeded by `(seed, step)`, so a run repeats
-//! exactly for the same seed and thread count-independent inputs.
+//! - Every sample is rotated and mirrored (`augment`); the loss is `batch_loss`'s. Everything
+//!   random is drawn from a generator seeded by `(seed, step)`, so a run repeats exactly.
 
 use std::collections::HashMap;
 use std::time::Instant;
@@ -348,7 +338,9 @@ struct Sample {
     target: SemanticPano,
 }
 
-/// Rotates and mirrors a sample (see the module documentation).
+/// Rotates and mirrors a sample: its guidance and target are turned by a random multiple of
+/// a pixel column about z and mirrored with probability ½, the same as rotating and
+/// mirroring the whole world, since panoramas are world-aligned.
 fn augment(guidance: &Guidance, target: &SemanticPano, rng: &mut ChaCha8Rng) -> Sample {
     let size = guidance.size;
     let cols = rng.random_range(0..size.width.max(1));
@@ -365,7 +357,12 @@ fn augment(guidance: &Guidance, target: &SemanticPano, rng: &mut ChaCha8Rng) -> 
     }
 }
 
-/// The loss of a batch, with z from the posterior; returns (total, ce, l1, kl).
+/// The loss of a batch, with z sampled from the posterior; returns (total, ce, l1, kl).
+/// Loss = `CE + 100 · L1(depth) + 0.5 · KL(q ‖ p)`. The class cross-entropy runs over every
+/// pixel, void included (void is most pixels: REVERIE's annotations are sparse); the depth
+/// L1 counts only pixels annotated in the ground truth (void has no depth) and is divided by
+/// all pixels, depth in units of `max_depth_m`; the KL is summed over the channels of each
+/// latent position and averaged over positions and batch.
 fn batch_loss(
     net: &Net,
     samples: &[Sample],

@@ -1,5 +1,5 @@
 //! What the follower's network reads at one step, built from the observation features of the
-//! current viewpoint and the graph around it.
+//! current viewpoint and the graph around it (what is seen in a view: [`Layout`]).
 //!
 //! - View inputs: for each of the 36 views what is seen there ([`Layout::obs_dim`] numbers),
 //!   then the sine and cosine of the view's heading relative to the agent's heading and of
@@ -9,12 +9,6 @@
 //!   it shows ([`nearest_view`] of its heading and elevation), the sine and cosine of its
 //!   heading relative to the agent and of its elevation, and its distance / 3 m. Nothing of
 //!   the neighbour's own panorama is read: it has not been observed yet.
-//!
-//! What is seen in a view is its structure block (v1: class coverage and depth) and, for a
-//! network that reads every layer ([`Layout::all_layers`]), also its language block (the
-//! caption's bag of words) and its detection block, in that order: the layout of
-//! [`r2r::observation::v2`], view by view. Features holding the structure block alone (a
-//! source that predicts only the structure) give blank language and detections.
 
 use r2r::geometry::{nearest_view, view_elevation, view_heading, NUM_VIEWS};
 use r2r::observation::coco::NUM_COCO;
@@ -32,7 +26,12 @@ pub const VIEW_GEOMETRY: usize = 4;
 /// Numbers of the geometry of a candidate input (the view's four and the distance).
 pub const CAND_GEOMETRY: usize = 5;
 
-/// Which layers of a view the network reads, and so the sizes of its inputs.
+/// Which layers of a view the network reads, and so the sizes of its inputs. What is seen in
+/// a view is its structure block (v1: class coverage and depth) and, for a network that
+/// reads every layer ([`Layout::all_layers`]), also its language block (the caption's bag of
+/// words) and its detection block, in that order: the layout of [`r2r::observation::v2`],
+/// view by view. Features holding the structure block alone (a source that predicts only
+/// the structure) give blank language and detections.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Layout {
     /// Structure, language and detections (true), or the structure alone (the v1 network).

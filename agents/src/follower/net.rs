@@ -1,30 +1,14 @@
 //! The follower's network (candle): a bidirectional LSTM over the instruction, an LSTM
 //! decoder over steps with soft attention over the 36 views and over the words, and logits
-//! over STOP and the navigable neighbours.
-//!
-//! One decoder step, for a batch of `B` episodes with at most `K` candidates each:
-//!
-//! ```text
-//! α = softmax(tanh(W_k v_i + b) · W_q h)      over the 36 view inputs v_i
-//! x = [previous move's candidate input; Σ α_i v_i]
-//! h, c = LSTM(x, h, c)
-//! β = softmax(ctx_j · W_w h)                  over the words
-//! h̃ = tanh(W_o [Σ β_j ctx_j; h])
-//! logit_0 = s · W_l h̃                         (s: the learned STOP embedding)
-//! logit_k = tanh(W_c u_k + b) · W_l h̃         over the candidate inputs u_k
-//!           (+ w_1 Σ_j β_j m_jk + w_2 mean_j m_jk, with the word-match cue)
-//! ```
+//! over STOP and the navigable neighbours ([`Net::step`] gives one decoder step).
 //!
 //! A network that reads every observation layer ([`NetConfig::layout`]) first embeds each
 //! view's (and candidate's) caption bag of words and detection scores linearly into
 //! [`NetConfig::lang_dim`] and [`NetConfig::det_dim`] numbers, beside the structure block and
-//! the geometry; `v_i` and `u_k` are those embedded inputs. With
-//! [`NetConfig::word_match`], `m_jk` is 1 when instruction token `j` is a word of the
-//! caption of candidate `k`'s view (the map from tokens to caption words is stored with the
-//! weights): the words the decoder attends to are matched against what each direction
-//! shows, a cue that the linear embedding would have to learn word by word.
-//!
-//! Parameters are plain candle `Var`s in a name-sorted map, drawn by the seeded
+//! the geometry. With [`NetConfig::word_match`], the words the decoder attends to are matched
+//! against the caption of each candidate's view (the map from tokens to caption words is
+//! stored with the weights), a cue that the linear embedding would have to learn word by
+//! word. Parameters are plain candle `Var`s in a name-sorted map, drawn by the seeded
 //! initialisation of [`crate::nn::init`]; the layers are [`crate::nn`]'s.
 
 use std::collections::{BTreeMap, HashMap};
@@ -672,7 +656,17 @@ impl Net {
     }
 
     /// One decoder step: log-probabilities (B, 1 + K) over STOP (column 0) and the
-    /// candidates, padding at `-1e9`-ish, and the new state.
+    /// candidates, padding at `-1e9`-ish, and the new state (`v_i`, `u_k` embedded inputs):
+    /// ```text
+    /// α = softmax(tanh(W_k v_i + b) · W_q h)      over the 36 view inputs v_i
+    /// x = [previous move's candidate input; Σ α_i v_i]
+    /// h, c = LSTM(x, h, c)
+    /// β = softmax(ctx_j · W_w h)                  over the words
+    /// h̃ = tanh(W_o [Σ β_j ctx_j; h])
+    /// logit_0 = s · W_l h̃                         (s: the learned STOP embedding)
+    /// logit_k = tanh(W_c u_k + b) · W_l h̃         over the candidate inputs u_k
+    ///           (+ w_1 Σ_j β_j m_jk + w_2 mean_j m_jk, with the word-match cue)
+    /// ```
     pub fn step(
         &self,
         enc: &Encoded,

@@ -1,17 +1,15 @@
 //! `tanh` for every network's forward pass, bit for bit what glibc's `tanhf` gives, but in
-//! a form the compiler vectorises.
+//! a form the compiler vectorises: candle's `Tensor::tanh` calls the platform's scalar
+//! `tanhf` once per element, and in the compatibility model's scoring that call (with the
+//! `expm1f` inside it) took about a fifth of the time.
 //!
-//! candle's `Tensor::tanh` calls the platform's scalar `tanhf` once per element; in the
-//! compatibility model's scoring that call (with the `expm1f` inside it) took about a fifth
-//! of the time. This module computes the same function — the algorithm of fdlibm's
-//! `tanhf`/`expm1f` (Sun Microsystems, 1993), which glibc 2.36's `tanhf` is — with every branch
-//! of the algorithm evaluated and the right one selected, so that a loop over a slice becomes
-//! SIMD code. The operations and their order are the algorithm's own, so every result is the
-//! same float: on this project's reference platform (glibc 2.36, x86-64) it was checked
-//! against the library over all 2³² inputs (the ignored test
-//! `tanh_matches_the_platform_libm_on_every_float`), and a golden digest of its values keeps
-//! it so on any platform. The shipped checkpoints were trained and their tables made with
-//! these bits.
+//! This computes the same function — the algorithm of fdlibm's `tanhf`/`expm1f` (Sun
+//! Microsystems, 1993), which glibc 2.36's `tanhf` is — with every branch evaluated and the
+//! right one selected, so that a loop over a slice becomes SIMD code. The operations and
+//! their order are the algorithm's, so every result is the same float: on glibc 2.36, x86-64
+//! it was checked against the library over all 2³² inputs (the ignored test
+//! `tanh_matches_the_platform_libm_on_every_float`); a golden digest of its values keeps it so
+//! on any platform. The shipped checkpoints were trained and their tables made with these bits.
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
 

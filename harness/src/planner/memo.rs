@@ -23,11 +23,8 @@ use super::sources::{Imagined, ObservationSource, Visited};
 type Key = (String, Vec<Node>, Vec<Node>);
 
 /// Imagined observations held at most. A world model's prediction (the soft panorama and
-/// the language layer) costs about 0.55 MB here. On the first 60 val_unseen episodes of
-/// `run --obs pathdreamer --plan-steps 3` (records identical at every size) the user time
-/// was 58.3 s without the memo, 48.8 s with 64, 34.4 s with 256, 33.6 s with 512, 31.7 s
-/// with 1024 and 31.2 s with 8192, at a peak memory of 0.47, 0.49, 0.61, 0.75, 1.10 and
-/// 2.01 GB.
+/// the language layer) costs about 0.55 MB here. The time and peak memory measured at each
+/// size (records are identical at every size) are in `docs/decisions/memo-capacity.md`.
 pub const CAPACITY: usize = 512;
 
 /// A bounded memo of two generations: lookups promote to the young one, and when it is full

@@ -291,31 +291,12 @@ impl ObservationSource for BlankSource {
 /// The share of a predicted view's expected word count that the agents are shown of it,
 /// its most likely words first, under both world-model sources (`pathdreamer` and
 /// `guidance` read predictions the same way, so that they differ only in the generators):
-/// a word the view does not hold matches the instruction as readily as one it does.
+/// a word the view does not hold matches the instruction as readily as one it does. At 1
+/// the agents would see a predicted view decoded as the language metrics decode it.
 ///
-/// The share belongs to the View Generator it was chosen with. Chosen on val_seen on
-/// 2026-12-25 for the shipped one (2,400 + 1,200 walks at β 4, `models/README.md`), at
-/// follower weight 2 and beam width 12 ([`crate::experiment`]), with the five-seed
-/// compatibility ensemble, by the mean SR of the cells the share changes, Pathdreamer and
-/// re-projection only at 1 and 3 plan steps (successes of 1,021 at 1 / 3 steps):
-/// 0.5: Pathdreamer 474 / 534, guidance 477 / 514, mean 48.95;
-/// 0.7: Pathdreamer 476 / 537, guidance 482 / 518, mean 49.29;
-/// 1: Pathdreamer 473 / 523, guidance 483 / 516, mean 48.85.
-/// Every difference here is within the noise of a split of 1,021 instructions (0.2 points
-/// is two episodes a cell). At 1 the agents would see a predicted view decoded as the
-/// language metrics decode it.
-///
-/// With the View Generator before it (300 + 150 walks at β 1) the same criterion chose 1:
-/// Pathdreamer at 3 plan steps, SR % for the shares 0, 0.5, 0.7, 1, 1.25, 1.5 and 2: 51.52,
-/// 50.93, 50.64, 51.91, 52.20, 50.93, 50.83, and by the four cells 49.00 for 0.7, 49.19 for
-/// 1 and 49.07 for 1.25. With that one, showing the bag's other words too, each at its
-/// predicted probability (or its square), tried on 2026-12-24 in an uncommitted build: 52.01
-/// SR in that cell either way, one episode more than 51.91, so predictions are still shown
-/// as words. The same number of words ranked by lift instead, the predicted probability
-/// over the share of the train scans' views whose caption has the word (to the power 0.5 or
-/// 1), so that telling words go before ones most views hold, tried on 2026-12-25 in an
-/// uncommitted build: 51.42 SR in that cell at both powers (525 of 1,021 against 530;
-/// paired 95% intervals -2.6 to +1.7 and -3.3 to +2.5).
+/// The share belongs to the View Generator it was chosen with: chosen on val_seen for the
+/// shipped one, by the mean SR of Pathdreamer and re-projection only at 1 and 3 plan steps.
+/// See `docs/decisions/shown-words.md`.
 pub const SHOWN_WORDS: f32 = 0.7;
 
 /// A world model's prediction from the real panoramas (and captions) of the visited
@@ -357,10 +338,9 @@ impl ObservationSource for WorldModelSource<'_> {
         // caption bags. So they see the most likely panorama and each view's predicted
         // bag decoded to words (its most likely words, `SHOWN_WORDS` of as many as it
         // expects); the soft prediction goes into the point cloud for later steps.
-        // Features of the soft panorama instead (each class's expected coverage) cost 3.2
-        // SR points on val_seen, Pathdreamer at 3 plan steps (497 of 1,021 against 530,
-        // paired 95% interval -5.6 to -1.1; 2026-12-25, an uncommitted build): the agents
-        // never saw such spread-out coverage.
+        // Features of the soft panorama instead (each class's expected coverage) plan worse
+        // on val_seen: the agents never saw such spread-out coverage
+        // (`docs/decisions/planner-argmax-panorama.md`).
         // Detections are not predicted: that block stays blank.
         let structure = view_features(&prediction.structure.argmax(), self.truth.frusta());
         let features = if prediction.language.len() == VIEW_BAGS {

@@ -5,18 +5,11 @@
 //! of `category_mapping.tsv`; a test on the real data checks every row against it). Classes
 //! without a raw category of that name (food, cutlery, vehicles, animals) stay unmapped, and
 //! so does `person`: the people DETR finds in these scans are paintings, statues and
-//! reflections, not part of the building.
-//!
-//! `floor` marks the classes whose depth may come from the ground-contact point of their
-//! box ([`super::detections`]): classes that stand on the floor and whose contact depth
-//! is good enough against the triangulated annotations they match (`vln-bench obs stats`:
-//! median error at most 0.5 m and 90th percentile at most 2 m). On the real data (median /
-//! p90 m): chair 0.20 / 1.03, dining table 0.30 / 1.22, couch 0.42 / 1.24, bed 0.25 / 1.34,
-//! toilet 0.18 / 0.44, oven 0.34 / 1.86, bench 0.17 / 0.63. Left out although they stand on
-//! the floor: potted plant 1.36 / 2.55 (most stand on tables and shelves: the contact point
-//! is then not on the floor), refrigerator 0.69 / 2.39 (deep, and its bottom is often cut by
-//! the image), suitcase 0.57 / 1.79 (ten pairs), bicycle (no pair). The elevated classes
-//! show why the flag matters: sink 1.25 / 2.11, tv 2.20 / 9.13, vase 1.66 / 4.71.
+//! reflections, not part of the building. `floor` marks the classes whose depth may come
+//! from the ground-contact point of their box ([`super::detections`]): classes that stand on
+//! the floor and whose contact depth is good enough against the triangulated annotations they
+//! match (`vln-bench obs stats`: median error at most 0.5 m and 90th percentile at most 2 m;
+//! `docs/decisions/detection-floor-classes.md`).
 
 use crate::categories::Class;
 
@@ -42,24 +35,13 @@ const fn c(name: &'static str, mpcat40: Class, floor: bool) -> CocoClass {
 /// Number of COCO classes.
 pub const NUM_COCO: usize = 80;
 
-/// mpcat40 classes used below: chair 3, table 5, sofa 10, bed 11, plant 14, sink 15,
-/// toilet 18, tv_monitor 22, seating 34, appliances 37, objects 39.
-///
-/// | COCO | mpcat40 | floor |
-/// |---|---|---|
-/// | chair | 3 chair | yes |
-/// | dining table | 5 table | yes |
-/// | couch | 10 sofa | yes |
-/// | bed | 11 bed | yes |
-/// | potted plant | 14 plant | no |
-/// | sink | 15 sink | no |
-/// | toilet | 18 toilet | yes |
-/// | tv | 22 tv_monitor | no |
-/// | bench | 34 seating | yes |
-/// | oven | 37 appliances | yes |
-/// | refrigerator, microwave, toaster | 37 appliances | no |
-/// | suitcase, bicycle, book, clock, vase, bottle, bowl, cup, laptop, teddy bear, handbag, backpack, umbrella, keyboard, mouse, knife | 39 objects | no |
-/// | everything else, person included | unmapped | — |
+/// Every COCO class in COCO's order with its mpcat40 class (0: unmapped) and `floor` flag.
+/// Mapped, and `floor`: chair → 3 chair, dining table → 5 table, couch → 10 sofa, bed → 11
+/// bed, toilet → 18 toilet, bench → 34 seating, oven → 37 appliances. Mapped, not `floor`:
+/// potted plant → 14 plant, sink → 15 sink, tv → 22 tv_monitor; refrigerator, microwave and
+/// toaster → 37 appliances; suitcase, bicycle, book, clock, vase, bottle, bowl, cup, laptop,
+/// teddy bear, handbag, backpack, umbrella, keyboard, mouse and knife → 39 objects.
+/// Everything else, person included, is unmapped.
 pub const COCO: [CocoClass; NUM_COCO] = [
     c("person", 0, false),
     c("bicycle", 39, false),

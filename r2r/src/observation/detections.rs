@@ -1,47 +1,15 @@
 //! DETR detections placed in 3D, so that the structure layer can paint them.
 //!
 //! A detection (at least [`DetectionSettings::min_confidence`] confident, of a COCO class
-//! that maps to mpcat40) needs a depth before it can go into a panorama. In this order:
-//!
-//! 1. **Matched**: a REVERIE object annotated at the viewpoint, of the same mpcat40 class,
-//!    whose box in the same view overlaps the detection's at IoU ≥
-//!    [`DetectionSettings::match_iou`]: the detection takes the object's depth (the distance
-//!    to its triangulated centroid, as the annotation layer paints it) and instance id.
-//! 2. **Ray**: an object of the scan's object map (annotated at any viewpoint) of the same
-//!    class whose centroid lies within [`DetectionSettings::ray_match_m`] of the ray through
-//!    the box centre: its depth and id. Of the detections that match an annotated box,
-//!    the ray finds that very object 98% of the time (`obs stats`, "same object").
-//! 3. **Ground contact**, for the classes that stand on the floor and whose contact depth is
-//!    good enough ([`super::coco::CocoClass::floor`]): the bottom-centre pixel of the box is
-//!    where the object meets the floor, `height` (the connectivity file's camera height
-//!    above the floor) below the camera; the ray through it meets the floor plane at a
-//!    horizontal distance, and the depth is the distance along the box-centre ray at that
-//!    horizontal distance. A box whose bottom touches the image border does not show its
-//!    contact point, one whose bottom is at or above the horizon has none, and contact
-//!    depths beyond [`DetectionSettings::max_contact_depth_m`] are left out.
-//! 4. Anything else has no depth of its own. After merging (below) it joins a placed object
-//!    of its class at the viewpoint whose centre lies within the merge radius of its
-//!    box-centre ray (another view of the same object, e.g. one whose bottom the image
-//!    cuts); otherwise it is left out of the structure (it stays in the detection layer).
-//!
-//! [`depth_estimate_errors`] measures the ground-contact depth and the ray match against the
-//! triangulated annotations that detections match, per class; `vln-bench obs stats` prints
-//! the table and the `floor` flags of the COCO table follow it.
-//!
-//! **Merging.** Neighbouring views overlap (a view is 75° wide, the headings 30° apart), so
-//! one object is usually detected in two or three views, and DETR sometimes boxes one object
-//! twice in a view. The placed detections of a viewpoint are merged greedily, most confident
-//! first: a detection joins an earlier object of its class when both took the depth of the
-//! same annotated object, or when their 3D centres are within
-//! [`DetectionSettings::merge_radius_m`]. The object keeps the depth of its most confident
-//! member (an annotation's, when any member has one) and paints every member's box. Objects
-//! without an annotation get instance ids from [`DETECTED_ID_BASE`] upwards, shared across
-//! the viewpoints of a scan when their centres are within the merge radius, so that the same
-//! detected sofa seen from two viewpoints is one instance.
-//!
-//! **Z-buffering.** The painter ([`super::painting`]) puts every box of every placed object
-//! through the panorama's z-buffer after the annotations: nearer wins, so a detection in
-//! front of an annotation covers it and one behind stays hidden; `obs stats` counts both.
+//! that maps to mpcat40) needs a depth before it can go into a panorama. In this order it
+//! takes the depth of an annotated object it matches, of a mapped object on its box-centre
+//! ray, or of its box's ground-contact point ([`DepthSource`]); anything else joins a placed
+//! object of its class at the viewpoint whose centre lies near its ray, or is left out of the
+//! structure (it stays in the detection layer). The detections of one object are then
+//! merged into one, with one instance id across the scan's viewpoints. The painter
+//! ([`super::painting`]) puts every box of every placed object through the panorama's
+//! z-buffer after the annotations: nearer wins, so a detection in front of an annotation
+//! covers it and one behind stays hidden; `obs stats` counts both.
 
 use nalgebra::Vector3;
 use rustc_hash::FxHashMap;
@@ -76,8 +44,8 @@ pub const EVAL_IOU: f32 = 0.5;
 pub struct DetectionSettings {
     /// Detections less confident than this are dropped from every layer. At 0.5 the share
     /// of the kept mapped detections that lie on an annotated box of their class stops
-    /// rising (`obs stats`: 4.8% at 0.3, 6.5% at 0.5, 6.7% at 0.6 and 0.7) while 23.5 of the
-    /// 58 detections per viewpoint remain.
+    /// rising while 23.5 of the 58 detections per viewpoint remain
+    /// (`docs/decisions/detection-confidence.md`).
     pub min_confidence: f32,
     /// IoU with a same-class annotated box in the same view at which a detection takes that
     /// object's depth and id. Looser than [`EVAL_IOU`]: DETR's boxes and the annotations'
@@ -116,11 +84,20 @@ impl Default for DetectionSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DepthSource {
-    /// An annotated object it overlaps.
+    /// An annotated object it overlaps: a REVERIE object annotated at the viewpoint, of the
+    /// same mpcat40 class, whose box in the same view overlaps the detection's at IoU ≥
+    /// [`DetectionSettings::match_iou`]. The detection takes the object's depth (the distance
+    /// to its triangulated centroid, as the annotation layer paints it) and instance id.
     Matched,
-    /// A mapped object on the ray through its box centre.
+    /// A mapped object on the ray through its box centre: an object of the scan's object map
+    /// (annotated at any viewpoint) of the same class whose centroid lies within
+    /// [`DetectionSettings::ray_match_m`] of that ray; its depth and id. Of the detections that
+    /// match an annotated box, the ray finds that very object 98% of the time (`obs stats`,
+    /// "same object").
     Ray,
-    /// Its box's ground-contact point.
+    /// Its box's ground-contact point ([`contact_point`]), for the classes that stand on the
+    /// floor and whose contact depth is good enough ([`super::coco::CocoClass::floor`]);
+    /// contact depths beyond [`DetectionSettings::max_contact_depth_m`] are left out.
     Contact,
 }
 
@@ -205,7 +182,12 @@ pub fn corners(xywh: [f32; 4]) -> [f32; 4] {
 }
 
 /// The ground-contact estimate of a box in a view: the object's depth and centre, or `None`
-/// when the box does not show where it meets the floor.
+/// when the box does not show where it meets the floor. The bottom-centre pixel of the box
+/// is where the object meets the floor, `height` (the connectivity file's camera height above
+/// the floor) below the camera; the ray through it meets the floor plane at a horizontal
+/// distance, and the depth is the distance along the box-centre ray at that horizontal
+/// distance. A box whose bottom touches the image border does not show its contact point,
+/// and one whose bottom is at or above the horizon has none.
 pub fn contact_point(
     cam: &Camera,
     eye: &Vector3<f64>,
@@ -401,6 +383,16 @@ fn depth_of(
     })
 }
 
+/// Places and merges the detections of one viewpoint. Neighbouring views overlap (a view is
+/// 75° wide, the headings 30° apart), so one object is usually detected in two or three
+/// views, and DETR sometimes boxes one object twice in a view. The placed detections are
+/// merged greedily, most confident first: a detection joins an earlier object of its class
+/// when both took the depth of the same annotated object, or when their 3D centres are
+/// within [`DetectionSettings::merge_radius_m`]. The object keeps the depth of its most
+/// confident member (an annotation's, when any member has one) and paints every member's
+/// box. A detection without a depth of its own then joins a placed object of its class
+/// whose centre lies within the merge radius of its box-centre ray (another view of the
+/// same object, e.g. one whose bottom the image cuts).
 fn place_viewpoint(
     at: &Viewpoint<'_>,
     map: &ObjectMap,
@@ -506,7 +498,8 @@ fn place_viewpoint(
 }
 
 /// Gives every unmatched object an id from [`DETECTED_ID_BASE`] up, one per cluster of
-/// same-class centres within `radius` over the scan (greedy, in node order).
+/// same-class centres within `radius` over the scan (greedy, in node order), so that the same
+/// detected sofa seen from two viewpoints is one instance.
 fn assign_detected_ids(placed: &mut [Vec<DetectedObject>], radius: f64) {
     let cell = |p: &Vector3<f64>| [p.x, p.y, p.z].map(|v| (v / radius.max(1e-3)).floor() as i64);
     /// Centres and ids of the detected objects of a class in a grid cell.
@@ -647,7 +640,8 @@ pub fn depth_estimate_errors<'d>(
 }
 
 /// The depth error table from the errors per COCO class ([`depth_estimate_errors`]): the
-/// mapped classes with at least one pair, most contact pairs first.
+/// mapped classes with at least one pair, most contact pairs first. `vln-bench obs stats`
+/// prints it, and the `floor` flags of the COCO table follow it.
 pub fn depth_errors(errors: &[ClassErrors]) -> Vec<DepthError> {
     let abs_quantiles = |e: &[f64]| {
         let mut abs: Vec<f64> = e.iter().map(|x| x.abs()).collect();

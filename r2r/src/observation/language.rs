@@ -1,30 +1,15 @@
-//! The language layer: each view's caption as a bag of caption words.
-//!
-//! **Why a bag of words.** A view's caption ("a living room with a couch and a fireplace")
-//! names what is in the view; instructions name the same things. A bag of words over a small
-//! vocabulary is fixed (the same caption always gives the same bag), deterministic,
-//! readable (every number is a word), sparse to store (about eight words per view), and
-//! easy to predict and to decode: a world model predicts one probability per word, and the
-//! nearest real caption to those probabilities turns the prediction back into text
-//! ([`LanguageIndex::nearest`]). Word embeddings of our own would need training and lose the
-//! readability; and on the val_unseen grounding check (`vln-bench obs grounding`) the bag
-//! already picks the gold next viewpoint well above chance.
+//! The language layer: each view's caption as a bag of caption words, a fixed, readable and
+//! sparse representation that a world model can predict word by word and decode back to the
+//! nearest real caption ([`LanguageIndex::nearest`]); `docs/decisions/caption-bag-of-words.md`.
 //!
 //! **Vocabulary**, built from the captions of the train scans only, so that nothing of the
 //! validation or test houses shapes it:
 //! - words are HF `tokenizers` pre-tokens after the instruction tokenizer's normalisation
 //!   (NFD, accents stripped, lower case; split on whitespace and punctuation), letters only;
-//! - [`STOP_WORDS`] (function words) are left out;
-//! - a plural is counted as its singular when the singular also occurs ("chairs" →
-//!   "chair", "couches" → "couch"), because captions and instructions use both for the same
-//!   things: the language layer's next-step pick (`vln-bench obs grounding`) on train is
-//!   0.343 with the folding and 0.340 without (val_seen 0.342 both ways);
+//! - [`STOP_WORDS`] (function words) are left out; a plural counts as its singular when the
+//!   singular also occurs ("chairs" → "chair": `docs/decisions/caption-plural-folding.md`);
 //! - words seen at least [`MIN_COUNT`] times, the [`MAX_WORDS`] most frequent (ties by the
 //!   word), indexed from 0 in that order.
-//!
-//! A view's representation is the sorted set of its caption's word ids; densified (for
-//! models) it is one number per vocabulary word: 1 when the caption has the word (ground
-//! truth), a probability for a prediction.
 
 use rayon::prelude::*;
 use rustc_hash::FxHashMap;
@@ -338,7 +323,9 @@ impl ScanWords {
     }
 }
 
-/// The 36 bags of words of one viewpoint.
+/// The 36 bags of words of one viewpoint: each the sorted set of its caption's word ids;
+/// densified (for models) one number per vocabulary word, 1 when the caption has the word
+/// (ground truth), a probability for a prediction.
 #[derive(Debug, Clone, Copy)]
 pub struct ViewWords<'a> {
     ids: &'a [WordId],

@@ -41,8 +41,8 @@ pub struct ObsSettings {
 impl Default for ObsSettings {
     /// The default: 32x64 panoramas with the far layer within 4 m, the setting with the
     /// largest grounding gap in `vln-bench obs grounding --split val_unseen --settings`
-    /// (gold 0.445 vs random 0.343; the own layer alone gives 0.282 vs 0.219), and the
-    /// detections painted with their default settings.
+    /// (`docs/decisions/far-layer-radius.md`), and the detections painted with their default
+    /// settings.
     fn default() -> Self {
         ObsSettings {
             size: PanoSize::DEFAULT,

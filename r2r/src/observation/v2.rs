@@ -5,16 +5,11 @@
 //! Each layer may be hard (ground truth), soft (predicted) or blank, and [`features`] turns
 //! any mix into the same numbers, so that every observation source is interchangeable.
 //!
-//! Layout of the [`V2_FEATURE_DIM`] numbers: three blocks, each view-major (view `ix` =
-//! 12 · elevation index + heading index, as in the simulator):
-//!
-//! | block | offset | numbers per view | meaning |
-//! |---|---|---|---|
-//! | structure | [`STRUCTURE_OFFSET`] = 0 | [`FEATURES_PER_VIEW`] = 41 | exactly the v1 features of [`super::features`] (class coverage of mpcat40 1..=40, mean depth / 3 m) of the structure layer: models trained on v1 features read this block unchanged |
-//! | language | [`LANGUAGE_OFFSET`] = 1,476 | [`MAX_WORDS`] = 512 | word `w` of the caption vocabulary ([`super::language`]): 1 when the view's caption has it (a probability for a prediction); words beyond the vocabulary's size stay 0 |
-//! | detections | [`DETECTION_OFFSET`] = 19,908 | [`NUM_COCO`] = 80 | COCO class `k` ([`super::coco::COCO`]): the highest confidence of a detection of that class in the view (a probability for a prediction); 0 when none |
-//!
-//! A blank layer gives zeros, so a blank observation has all-zero features.
+//! The [`V2_FEATURE_DIM`] numbers are three blocks, each view-major (view `ix` = 12 ·
+//! elevation index + heading index, as in the simulator): the structure block at
+//! [`STRUCTURE_OFFSET`], the language block at [`LANGUAGE_OFFSET`] and the detection block at
+//! [`DETECTION_OFFSET`]. A blank layer gives zeros, so a blank observation has all-zero
+//! features.
 
 use super::coco::NUM_COCO;
 use super::features::{view_features, FEATURES_PER_VIEW, FEATURE_DIM};
@@ -23,13 +18,19 @@ use super::language::{ViewWords, MAX_WORDS};
 use super::pano::{Frusta, SemanticPano, SoftPano};
 use crate::geometry::NUM_VIEWS;
 
-/// Offset of the structure block.
+/// Offset of the structure block (0): per view, [`FEATURES_PER_VIEW`] = 41 numbers, exactly
+/// the v1 features of [`super::features`] (class coverage of mpcat40 1..=40, mean depth /
+/// 3 m) of the structure layer: models trained on v1 features read this block unchanged.
 pub const STRUCTURE_OFFSET: usize = 0;
-/// Offset of the language block.
+/// Offset of the language block (1,476): per view, [`MAX_WORDS`] = 512 numbers, word `w` of
+/// the caption vocabulary ([`super::language`]): 1 when the view's caption has it (a
+/// probability for a prediction); words beyond the vocabulary's size stay 0.
 pub const LANGUAGE_OFFSET: usize = STRUCTURE_OFFSET + FEATURE_DIM;
 /// Numbers of the language block.
 pub const LANGUAGE_DIM: usize = NUM_VIEWS * MAX_WORDS;
-/// Offset of the detection block.
+/// Offset of the detection block (19,908): per view, [`NUM_COCO`] = 80 numbers, COCO class
+/// `k` ([`super::coco::COCO`]): the highest confidence of a detection of that class in the
+/// view (a probability for a prediction); 0 when none.
 pub const DETECTION_OFFSET: usize = LANGUAGE_OFFSET + LANGUAGE_DIM;
 /// Numbers of the detection block.
 pub const DETECTION_DIM: usize = NUM_VIEWS * NUM_COCO;

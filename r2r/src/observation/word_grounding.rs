@@ -1,32 +1,15 @@
-//! How much of what an instruction says each observation layer shows, word by word.
+//! How much of what an instruction says each observation layer shows, word by word
+//! ([`LayerGrounding`] has the shares measured).
 //!
 //! An instruction's **words** are its distinct tokens (the caption tokenizer's: HF
-//! normalisation and pre-tokenisation, letters only) that an observation could hold: a
-//! word of the caption vocabulary, or a word the [`Lexicon`] maps to an mpcat40 class
-//! (inside its phrase: "kitchen cabinet" gives both words the class of cabinets). A
-//! viewpoint's observation **holds** a word when
-//! - `language`: one of its 36 captions has the word;
-//! - `structure`: the word's class is painted in its annotation panorama (the structure
-//!   before v2);
-//! - `detections`: a detection of the detection layer has a COCO class that maps to the
-//!   word's class;
-//! - `all`: any of the three.
-//!
-//! For each layer, over the instructions of a split with at least one word the layer
-//! could hold: `gold` is the mean share of those words held somewhere along the gold
-//! path, `random` the same along a random walk of the same length from the same start
-//! (seeded per path). Over every gold step of every instruction: `next_step_pick` is the
-//! share of steps where the navigable neighbour whose observation holds the most of the
-//! instruction's words is the gold next viewpoint (a tie of k neighbours counts 1/k when
-//! the gold one is among them), and `chance` the mean of 1/degree over the same steps.
-//!
-//! For `all`, a neighbour's count is the sum of its three layers' counts: a word that the
-//! captions name and the structure shows counts twice, as two pieces of evidence. Counting
-//! each word once (held by any layer) lets the layer that holds a word almost everywhere
-//! (the structure's far layer shows a door from most viewpoints) make the neighbours alike.
-//! On train and val_seen (the splits choices are made on), counting once picks the gold
-//! step 0.339 / 0.335 of the time, the sum 0.352 / 0.352 (the language layer alone: 0.343 /
-//! 0.342).
+//! normalisation and pre-tokenisation, letters only) that an observation could hold: a word
+//! of the caption vocabulary, or a word the [`Lexicon`] maps to an mpcat40 class (inside its
+//! phrase: "kitchen cabinet" gives both words the class of cabinets). A viewpoint's
+//! observation **holds** a word when one of its 36 captions has it (`language`), when the
+//! word's class is painted in its annotation panorama (`structure`: the structure before v2),
+//! when a detection of the detection layer has a COCO class that maps to the word's class
+//! (`detections`), or in any of the three (`all`, where a neighbour's count is the sum of its
+//! three layers' counts: `docs/decisions/word-grounding-all-layers.md`).
 
 use std::collections::BTreeMap;
 
@@ -175,18 +158,21 @@ pub fn instruction_words(text: &str, vocab: &CaptionVocab, lexicon: &Lexicon) ->
     words
 }
 
-/// One row of the table.
+/// One row of the table: for one layer, over the instructions of a split with at least one
+/// word the layer could hold, and over every gold step of those instructions.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct LayerGrounding {
     /// The layer.
     pub layer: GroundingLayer,
-    /// Mean share of an instruction's words held along the gold path.
+    /// Mean share of those words held somewhere along the gold path.
     pub gold: f64,
-    /// The same along a random walk.
+    /// The same along a random walk of the same length from the same start (seeded per path).
     pub random: f64,
-    /// Share of gold steps where the neighbour holding most words is the gold one.
+    /// Share of gold steps where the navigable neighbour whose observation holds the most of
+    /// the instruction's words is the gold next viewpoint (a tie of k neighbours counts 1/k
+    /// when the gold one is among them).
     pub next_step_pick: f64,
-    /// Mean of 1 / degree over the gold steps.
+    /// Mean of 1 / degree over the same steps.
     pub chance: f64,
 }
 

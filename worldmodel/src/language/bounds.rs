@@ -3,21 +3,13 @@
 //!
 //! A caption of a view two metres on is often word for word a caption the context already
 //! holds, but not the one in the same world direction that the repeated baseline copies.
-//! Each bound predicts every target view as one real caption of the context, chosen by an
-//! oracle that reads the target's real caption (the candidate with the best caption-word
-//! F1, ties to the earlier candidate): not a model but a ceiling for any predictor that
-//! copies a whole caption. Since a copied bag is a real bag, it is retrieved first exactly
-//! when it is the target's own, so the view R@1 of a bound is the share of target views
-//! whose caption is word for word one of its candidates.
-//!
-//! | bound | candidates of target view `v` |
-//! |---|---|
-//! | repeated | the last context viewpoint's view in `v`'s world direction (the baseline) |
-//! | nearest three | that view and its two neighbours at the same elevation |
-//! | any context view | every view of every context viewpoint |
-//!
-//! The context is real at every step (no prediction joins it), and the scores are those of
-//! [`super::eval`].
+//! Each bound ([`CopyBound`]: repeated, nearest three, any context view) predicts every
+//! target view as one real caption of the context, chosen by an oracle that reads the
+//! target's real caption (the candidate with the best caption-word F1, ties to the earlier
+//! candidate): not a model but a ceiling for any predictor that copies a whole caption. A
+//! copied bag is a real bag, so the view R@1 of a bound is the share of target views whose
+//! caption is word for word one of its candidates. The context is real at every step (no
+//! prediction joins it), and the scores are those of [`super::eval`].
 
 use r2r::geometry::NUM_VIEWS;
 use r2r::observation::language::{ViewWords, WordId, MAX_WORDS};

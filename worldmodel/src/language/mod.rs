@@ -6,11 +6,10 @@
 //! caption has the word (ground truth) or a probability (prediction) — the same layout as
 //! the language block of the observation features, so a prediction is an observation.
 //!
-//! - [`baselines`]: repeated, guidance only, nearest guided view.
+//! - [`baselines`]: repeated, guidance only, nearest guided view; [`bounds`]: what copying a
+//!   whole real caption of the context can reach at most.
 //! - [`metrics`]: caption-word F1 against the real caption, and retrieval of the real view
-//!   among every view of the scan.
-//! - [`eval`]: rollouts along paths with both stages, per step.
-//! - [`bounds`]: what copying a whole real caption of the context can reach at most.
+//!   among every view of the scan; [`eval`]: rollouts along paths with both stages, per step.
 
 pub mod baselines;
 pub mod bounds;

@@ -232,7 +232,8 @@ fn softmax_pixel_major(x: &[f32], classes: usize) -> Vec<f32> {
 /// the train scans to maximise mIOU. Cross-entropy makes the network calibrated for
 /// accuracy, and since nine pixels in ten are void, a guided pixel that is right about half
 /// the time stays void under the argmax; IoU counts a missed object and a false one alike,
-/// so it is best served by predicting an object from a lower probability than one half.
+/// so it is best served by predicting an object from a lower probability than one half
+/// (`docs/decisions/structure-gen-void-offset.md`).
 pub struct StructureGenerator {
     net: Net,
     stage: Stage,

@@ -1,26 +1,12 @@
 //! The Structure Generator network (candle): an encoder–decoder with skip connections over
 //! the guidance panorama, a spatial latent `z` from a learned conditional prior
 //! `p(z | guidance)` and, in training, a posterior `q(z | ground truth, guidance)`, and a
-//! class softmax plus a sigmoid depth per pixel.
-//!
-//! Layout (channels × rows × columns, for the default 32×64 panorama and widths 32/64/128):
-//!
-//! ```text
-//! guidance 45×32×64 ─avgpool─► enc1 2×conv3 32×16×32 ─avgpool─► enc2 2×conv3 64×8×16
-//!   ─avgpool─► enc3 2×conv3 128×4×8 = h
-//! prior      h → conv3 → conv3 → conv3 → (μ, log σ²) 2×32×4×8
-//! posterior  truth 42×32×64 → avgpool, conv3 16 → avgpool, conv3 32 → avgpool,
-//!            [·, h] → conv3 → (μ, log σ²)
-//! decoder    [h, z] → conv3 128 ─up─► [·, enc2] → conv3 64 ─up─► [·, enc1] → conv3 32
-//!   ─up─► [·, guidance] → conv1 32 → conv1 42 = 41 class logits + 1 depth (sigmoid)
-//!   plus a copy path: a guided pixel of class c adds a learned gain g_c to logit c
-//! ```
+//! class softmax plus a sigmoid depth per pixel ([`Net`] gives the layout).
 //!
 //! Every 3×3 convolution pads circularly in x (the panorama wraps around) and with zeros in
 //! y. The network works at half resolution and below, since a 3×3 convolution at full
 //! resolution costs as much as the rest together on two cores; the full-resolution head
 //! sees the guidance again through a 1×1 convolution so that guided pixels stay sharp.
-//!
 //! Convolutions go through [`ValidConv`] (im2col + gemm forward and backward; see
 //! [`super::conv`]), several times faster on two cores than candle's conv2d in training.
 
@@ -168,7 +154,17 @@ pub struct Output {
     pub depth: Tensor,
 }
 
-/// The Structure Generator network.
+/// The Structure Generator network (channels × rows × columns at 32×64, widths 32/64/128):
+/// ```text
+/// guidance 45×32×64 ─avgpool─► enc1 2×conv3 32×16×32 ─avgpool─► enc2 2×conv3 64×8×16
+///   ─avgpool─► enc3 2×conv3 128×4×8 = h
+/// prior      h → conv3 → conv3 → conv3 → (μ, log σ²) 2×32×4×8
+/// posterior  truth 42×32×64 → avgpool, conv3 16 → avgpool, conv3 32 → avgpool,
+///            [·, h] → conv3 → (μ, log σ²)
+/// decoder    [h, z] → conv3 128 ─up─► [·, enc2] → conv3 64 ─up─► [·, enc1] → conv3 32
+///   ─up─► [·, guidance] → conv1 32 → conv1 42 = 41 class logits + 1 depth (sigmoid)
+///   plus a copy path: a guided pixel of class c adds a learned gain g_c to logit c
+/// ```
 pub struct Net {
     cfg: NetConfig,
     enc: Vec<Conv>,

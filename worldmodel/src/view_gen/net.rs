@@ -1,29 +1,15 @@
 //! The View Generator network (candle): per target view, a conditional VAE over its bag of
-//! caption words.
-//!
-//! ```text
-//! x = [guidance bag g | nearest-guided-view bag n | panorama mean bag m
-//!      | repeated bag r (the last real viewpoint's view in the same direction) | coverage
-//!      | distance to that viewpoint | the Structure Generator's view features
-//!      | elevation one-hot]                                               (INPUT numbers)
-//! h          = relu(enc · x)                                          (hidden)
-//! prior      p(z | x)       = N(μ, σ²) from prior · h                  (latent)
-//! posterior  q(z | x, y)    = N(μ, σ²) from post2 · relu(post1 · [h, y])
-//! logits     = out · relu(dec · [h, z]) + copy_g ⊙ g + copy_n ⊙ n + copy_r ⊙ r  (MAX_WORDS)
-//! pointer    α_c = softmax over the last real viewpoint's 36 views c of
-//!              pair2 · relu(pair1 · f(v, c))   (f: how view c relates to target view v)
-//! p          = γ · Σ_c α_c R_c + (1 − γ) · sigmoid(logits),   γ = sigmoid(gate · h)
-//! ```
-//!
-//! The copy gains let the generator start from, and sharpen, what the point cloud carried
-//! before learning what to add for views it did not reach. The pointer can copy one real
-//! caption whole: a view two metres on often shows what one of the last real viewpoint's
-//! views showed (on val_seen the target view's caption words equal some view of the
-//! previous viewpoint's about three times as often as the view in the same direction),
+//! caption words ([`Net`] gives the equations; `r` is the last real viewpoint's view in the
+//! same direction). The copy gains let the generator start from, and sharpen, what the point
+//! cloud carried before learning what to add for views it did not reach. The pointer can
+//! copy one real caption whole: a view two metres on often shows what one of the last real
+//! viewpoint's views showed (on val_seen the target view's caption words equal some view of
+//! the previous viewpoint's about three times as often as the view in the same direction),
 //! and a whole real caption is what view retrieval and caption F1 reward. The pair features
 //! `f(v, c)` say how well view `c`'s bag matches what the guidance carried into `v`, and
-//! where `c` looks relative to `v`. Loss: per-word binary cross-entropy of `p` summed over the
-//! vocabulary, plus β · KL(q ‖ p).
+//! where `c` looks relative to `v`.
+//!
+//! Loss: per-word binary cross-entropy of `p` summed over the vocabulary, plus β · KL(q ‖ p).
 
 use std::collections::HashMap;
 
@@ -105,7 +91,18 @@ impl NetConfig {
     }
 }
 
-/// The network over a set of tensors (variables in training, loaded weights otherwise).
+/// The network over a set of tensors (variables in training, loaded weights otherwise):
+/// ```text
+/// x = [bags: guidance g | nearest guided view n | panorama mean m | repeated r | coverage
+///      | distance to r's viewpoint | Structure Generator view features | elevation] (INPUT)
+/// h          = relu(enc · x)                                          (hidden)
+/// prior      p(z | x)       = N(μ, σ²) from prior · h                  (latent)
+/// posterior  q(z | x, y)    = N(μ, σ²) from post2 · relu(post1 · [h, y])
+/// logits     = out · relu(dec · [h, z]) + copy_g ⊙ g + copy_n ⊙ n + copy_r ⊙ r  (MAX_WORDS)
+/// pointer    α_c = softmax over the last real viewpoint's 36 views c of
+///              pair2 · relu(pair1 · f(v, c))   (f: how view c relates to target view v)
+/// p          = γ · Σ_c α_c R_c + (1 − γ) · sigmoid(logits),   γ = sigmoid(gate · h)
+/// ```
 #[derive(Debug, Clone)]
 pub struct Net {
     cfg: NetConfig,

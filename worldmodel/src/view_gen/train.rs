@@ -69,8 +69,8 @@ pub struct TrainConfig {
 impl Default for TrainConfig {
     /// The shipped file's settings. β rises with the walks because with more walks at β 1
     /// the latent carries more and the prior mean predicts worse; at β 4 it stays nearly
-    /// silent and caption F1 on val_seen keeps rising with the walks (`models/README.md`,
-    /// `view_gen`).
+    /// silent and caption F1 on val_seen keeps rising with the walks
+    /// (`docs/decisions/view-gen-walks-and-beta.md`).
     fn default() -> Self {
         TrainConfig {
             net: NetConfig::default(),
