@@ -1,13 +1,12 @@
 //! The look-ahead planning harness as a library; the `vln-bench` binary (`src/main.rs`,
-//! `src/commands/`) is a thin command line over it. ARCHITECTURE.md at the repository root
-//! maps the crates, the plug points and how an episode flows.
+//! `src/commands/`) is a thin command line over it (ARCHITECTURE.md maps it all).
 //!
 //! - The planner: [`planner`] (one episode's loop, the [`planner::ObservationSource`]s, with
 //!   [`planner::sources::Visited`] the only door to real panoramas), [`models`] (the
 //!   checkpoints a run loads), [`experiment`] (a split loaded once, one cell run through its
 //!   journal) and [`runs`] (the journals: resumable, sharded, merged).
-//! - Scoring predictions: [`evaluation`] (what `eval` and Python's `evaluate` share).
-//! - The models on their own: [`agent_eval`], [`compat_eval`], [`world_eval`], [`training`].
+//! - Scoring predictions: [`evaluation`]; the models on their own: [`agent_eval`],
+//!   [`compat_eval`], [`world_eval`], [`training`].
 //! - Results: [`report`], [`markdown`], [`table3`] (the paper's Table 3 beside ours),
 //!   [`bootstrap`], [`paired`] (`eval --baseline`), [`draw`] (PNGs), [`progress`], [`timing`]
 //!   (`--timing`); and [`fetch`] (filling a data directory).

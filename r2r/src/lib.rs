@@ -6,9 +6,8 @@
 //!   episode file as a dataset, and what a `--split` flag names; [`r4r`]: R4R built from R2R.
 //! - [`boxes`] and [`categories`]: REVERIE's annotated objects and their mpcat40 classes.
 //! - [`geometry`]: the simulator's camera conventions.
-//! - [`metrics`] and [`submission`]: the official metrics and the leaderboard format;
-//!   [`stats`]: small statistics (quantiles) for every crate's summaries.
-//! - [`simulator`]: upstream MatterSim's navigation API (rendering off), batched.
+//! - [`metrics`], [`submission`], [`stats`]: the official metrics, the leaderboard format,
+//!   quantiles; [`simulator`]: upstream MatterSim's navigation API, rendering off.
 //! - `synthetic` (with the `test-support` feature, or in this crate's tests): a tiny world in
 //!   the real file formats, for tests.
 
