@@ -3,6 +3,11 @@ episodes, then step (each agent picks a navigable location) and read every state
 navigableLocations. Run it beside upstream MatterSim with the same loop (`--module
 MatterSim`, when built) to compare on one machine.
 
+Before the timer starts, one episode is started in every scan the episodes use, so that
+neither side reads a navigation graph inside the timed loop (upstream reads every scan at
+its first episode, vln_bench.MatterSim each scan at its first use); that one-time cost is
+reported apart, as first_episodes_seconds. cpu_seconds is the process time of the loop.
+
 usage: python benchmarks/bench_mattersim.py [--data-dir DIR] [--batch 64] [--steps 2000]
                                             [--module vln_bench.MatterSim]
 """
@@ -42,8 +47,22 @@ def main():
         sim.newEpisode([e["scan"] for e in chosen], [e["path"][0] for e in chosen],
                        [e["heading"] for e in chosen], [0.0] * args.batch)
 
+    # Warm-up, outside the timer and without the random generator: an episode in every scan.
+    by_scan = {}
+    for e in episodes:
+        by_scan.setdefault(e["scan"], e)
+    warm = list(by_scan.values())
+    load_start = time.perf_counter()
+    for i in range(0, len(warm), args.batch):
+        chunk = warm[i:i + args.batch]
+        chunk += [chunk[-1]] * (args.batch - len(chunk))
+        sim.newEpisode([e["scan"] for e in chunk], [e["path"][0] for e in chunk],
+                       [e["heading"] for e in chunk], [0.0] * args.batch)
+    load_seconds = time.perf_counter() - load_start
+
     new_episodes()
     states = 0
+    cpu_start = time.process_time()
     start = time.perf_counter()
     for step in range(args.steps):
         if step % 10 == 9:
@@ -56,8 +75,12 @@ def main():
                 loc.viewpointId
         states += args.batch
     seconds = time.perf_counter() - start
+    cpu_seconds = time.process_time() - cpu_start
     print(json.dumps({"module": args.module, "batch": args.batch, "states": states,
-                      "seconds": round(seconds, 3), "states_per_second": round(states / seconds)}))
+                      "seconds": round(seconds, 3), "cpu_seconds": round(cpu_seconds, 3),
+                      "states_per_second": round(states / seconds),
+                      "first_episodes_seconds": round(load_seconds, 3),
+                      "scans": len(warm)}))
 
 
 if __name__ == "__main__":

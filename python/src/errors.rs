@@ -54,7 +54,7 @@ fn sim_kind(e: &SimError, line: String) -> PyErr {
         SimError::UnknownViewpoint { .. }
         | SimError::ExcludedViewpoint { .. }
         | SimError::InvalidAction { .. } => PyValueError::new_err(line),
-        SimError::NavGraph { missing: true, .. } => PyFileNotFoundError::new_err(line),
+        // Upstream raises ValueError (std::invalid_argument) for a graph it cannot open.
         SimError::NavGraph { .. } => PyValueError::new_err(line),
         SimError::NotInitialized | SimError::NoIncludedViewpoint(_) | SimError::Poisoned => {
             PyRuntimeError::new_err(line)

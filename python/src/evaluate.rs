@@ -6,7 +6,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString};
 use r2r::episode_file::SplitArg;
 use r2r::metrics::EpisodeMetrics;
-use r2r::submission::{prediction_file_of, CheckOptions, PredictionFile};
+use r2r::submission::{prediction_file_of, CheckOptions};
 use serde_json::Value;
 
 use crate::convert::{is_path, path, to_json};
@@ -99,7 +99,6 @@ fn run(
         Source::Values(items) => (prediction_file_of(items), PathBuf::from("predictions")),
     };
     let (dataset, graphs) = harness::evaluation::load_gold(&data, &split)?;
-    let file: PredictionFile = file;
     let evaluation = harness::evaluation::evaluate(&label, &file, &dataset, &graphs, options)?;
     let rows = if per_episode {
         evaluation
@@ -111,7 +110,12 @@ fn run(
         Vec::new()
     };
     let note = evaluation.note(&label, &dataset);
-    Ok((evaluation.to_json(options)?, rows, note))
+    let summary = evaluation.to_json(options)?;
+    // The split's many small allocations are handed back on another thread, after the
+    // caller has its numbers.
+    drop(evaluation);
+    std::thread::spawn(move || drop((file, dataset, graphs)));
+    Ok((summary, rows, note))
 }
 
 fn kind(v: &Value) -> &'static str {

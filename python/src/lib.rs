@@ -22,6 +22,11 @@ use std::path::PathBuf;
 
 use pyo3::prelude::*;
 
+// As in the binary: glibc's per-thread arenas serialise the threads of a parallel
+// evaluation on the address-space lock; mimalloc does not (Rust allocations only).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// The models directory: `models_dir`, else `$VLN_BENCH_MODELS`, else the checkout's
 /// `models/` this package was built from, else `./models`.
 pub fn models_dir(explicit: Option<PathBuf>) -> PyResult<PathBuf> {

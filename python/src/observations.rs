@@ -12,8 +12,11 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use r2r::connectivity::{load_graphs, read_scans};
 use r2r::geometry::NUM_VIEWS;
-use r2r::observation::coco::COCO;
+use r2r::observation::coco::{COCO, NUM_COCO};
+use r2r::observation::features::FEATURES_PER_VIEW;
+use r2r::observation::language::MAX_WORDS;
 use r2r::observation::store::GroundTruth;
+use r2r::observation::v2::{DETECTION_OFFSET, LANGUAGE_OFFSET, STRUCTURE_OFFSET};
 use r2r::{NavGraph, Node};
 
 use crate::convert::value_error;
@@ -118,6 +121,27 @@ impl StoreHandle {
             node,
         })
     }
+}
+
+/// Numbers per view of [`by_view`].
+const PER_VIEW: usize = FEATURES_PER_VIEW + MAX_WORDS + NUM_COCO;
+
+/// The block-major features (structure, language and detection blocks, each view-major)
+/// regrouped view by view.
+fn by_view(f: &[f32]) -> Vec<f32> {
+    let blocks = [
+        (STRUCTURE_OFFSET, FEATURES_PER_VIEW),
+        (LANGUAGE_OFFSET, MAX_WORDS),
+        (DETECTION_OFFSET, NUM_COCO),
+    ];
+    let mut out = Vec::with_capacity(NUM_VIEWS * PER_VIEW);
+    for v in 0..NUM_VIEWS {
+        for (offset, n) in blocks {
+            let start = offset + v * n;
+            out.extend_from_slice(f.get(start..start + n).unwrap_or(&[0.0; MAX_WORDS][..n]));
+        }
+    }
+    out
 }
 
 /// Every viewpoint's observation, from a data directory.
@@ -305,6 +329,22 @@ impl Observation {
             .features_v2(&self.scan, self.node)
             .ok_or_else(|| value_error(format!("no features for {}", self.viewpoint)))?;
         Ok(PyArray1::from_vec(py, f).into_any())
+    }
+
+    /// The same features view by view, shape (36, 633), float32: for view v, its 41
+    /// structure numbers (class coverage of mpcat40 1–40, mean depth / 3 m), its 512 caption
+    /// words, its 80 COCO detection confidences — the counterpart of the per-view image
+    /// features agents load.
+    #[getter]
+    pub fn view_features<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let f = self
+            .store
+            .truth
+            .features_v2(&self.scan, self.node)
+            .ok_or_else(|| value_error(format!("no features for {}", self.viewpoint)))?;
+        let a = Array2::from_shape_vec((NUM_VIEWS, PER_VIEW), by_view(&f))
+            .map_err(|e| value_error(format!("features of the wrong size: {e}")))?;
+        Ok(PyArray2::from_owned_array(py, a))
     }
 
     fn __repr__(&self) -> String {

@@ -385,6 +385,12 @@ impl SimState {
         self.observation(py)?.features(py)
     }
 
+    /// The features view by view, shape (36, 633) (`observation.view_features`).
+    #[getter]
+    fn view_features<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        Ok(self.observation(py)?.view_features(py)?.into_any())
+    }
+
     fn __repr__(&self) -> String {
         let at = match (&self.state.scan, self.state.location) {
             (Some(scan), Some(l)) => scan.viewpoint(l.ix).to_string(),

@@ -261,6 +261,13 @@ def test_bad_input_raises_what_upstream_raises(data):
     assert not sim.setElevationLimits(0.1, 0.5)
     np = pytest.importorskip("numpy")
     sim.makeAction(np.array([0, 0]), np.zeros(2), np.zeros(2, dtype=np.float32))
+    # A graph directory that does not exist: initialize succeeds, the first episode fails,
+    # with upstream's ValueError naming the file.
+    lost = MatterSim.Simulator()
+    lost.setNavGraphPath("/nonexistent/connectivity")
+    lost.initialize()
+    with pytest.raises(ValueError, match="/nonexistent/connectivity/scans.txt"):
+        lost.newEpisode(SCANS[:1], VIEWPOINTS[:1], [0], [0])
     assert [s.step for s in sim.getState()] == [1, 1]
 
 
@@ -280,6 +287,13 @@ def test_states_carry_the_observation_where_they_stand(data):
     assert len(obs.detections) == 36
     f = state.features
     assert f.shape == (vln_bench.FEATURE_DIM,) and f.dtype == np.float32
+    views = state.view_features
+    assert views.shape == (36, 633)
+    lay = vln_bench.FEATURE_LAYOUT
+    for block, (offset, width) in [("structure", (0, 41)), ("language", (41, 512)), ("detections", (553, 80))]:
+        start, length = lay[block]
+        per_view = f[start:start + length].reshape(36, -1)
+        assert np.array_equal(views[:, offset:offset + width], per_view)
     again = vln_bench.Observations(data).at(SCANS[0], VIEWPOINTS[0])
     assert np.array_equal(again.features, f)
     assert np.array_equal(again.semantics, obs.semantics)

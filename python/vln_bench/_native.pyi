@@ -68,6 +68,10 @@ class Observation:
     @property
     def features(self) -> npt.NDArray[np.float32]:
         """The ``FEATURE_DIM`` features the agents read here (``FEATURE_LAYOUT``)."""
+    @property
+    def view_features(self) -> npt.NDArray[np.float32]:
+        """The same features view by view, shape (36, 633): 41 structure numbers, 512
+        caption words, 80 COCO detection confidences per view."""
 
 class Observations:
     """Every included viewpoint's observation, from a data directory (loaded once)."""
@@ -222,6 +226,8 @@ class SimState:
     def observation(self) -> Observation: ...
     @property
     def features(self) -> npt.NDArray[np.float32]: ...
+    @property
+    def view_features(self) -> npt.NDArray[np.float32]: ...
 
 Batch = Union[Sequence[Any], npt.NDArray[Any]]
 

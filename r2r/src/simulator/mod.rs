@@ -74,8 +74,8 @@ pub enum SimError {
     /// A scan whose every viewpoint is excluded (Python: `RuntimeError`).
     #[error("MatterSim: ScanId: {0} has no included viewpoints!")]
     NoIncludedViewpoint(String),
-    /// A navigation graph file that cannot be read or parsed (Python: `FileNotFoundError`
-    /// when it is missing, `ValueError` otherwise).
+    /// A navigation graph file that cannot be read or parsed (Python: `ValueError`, as
+    /// upstream raises for it).
     #[error("MatterSim: {}: {msg}", path.display())]
     NavGraph {
         /// The file.
@@ -253,22 +253,26 @@ impl Simulator {
         }
     }
 
-    /// Creates the batch's agents and opens the navigation graphs.
+    /// Creates the batch's agents. The navigation graphs are opened by the first episode,
+    /// as upstream opens them (so a bad path fails there).
     pub fn initialize(&mut self) -> Result<(), SimError> {
         if self.initialized {
             return Ok(());
         }
-        let graphs = NavGraphs::shared(&self.settings.nav_graph_path)?;
-        self.graphs = Some(graphs);
         self.states = vec![AgentState::default(); self.settings.batch];
         self.rng = Some(MinStd::new(self.settings.seed));
         self.initialized = true;
         Ok(())
     }
 
-    /// The navigation graphs (after initialisation).
-    pub fn graphs(&self) -> Option<&Arc<NavGraphs>> {
-        self.graphs.as_ref()
+    /// The navigation graphs, opened on first use.
+    pub fn graphs(&mut self) -> Result<Arc<NavGraphs>, SimError> {
+        if let Some(g) = &self.graphs {
+            return Ok(Arc::clone(g));
+        }
+        let g = NavGraphs::shared(&self.settings.nav_graph_path)?;
+        self.graphs = Some(Arc::clone(&g));
+        Ok(g)
     }
 
     /// The directory of the navigation graphs.
@@ -293,7 +297,7 @@ impl Simulator {
         need("viewpointIds", viewpoints.len(), batch)?;
         need("headings", headings.len(), batch)?;
         need("elevations", elevations.len(), batch)?;
-        let graphs = self.graphs.clone().ok_or(SimError::NotInitialized)?;
+        let graphs = self.graphs()?;
         let mut placed = Vec::with_capacity(batch);
         for (scan, viewpoint) in scans.iter().zip(viewpoints).take(batch) {
             let (scan, viewpoint) = (scan.as_ref(), viewpoint.as_ref());
@@ -330,9 +334,9 @@ impl Simulator {
     /// default engine on every call.
     pub fn new_random_episode<S: AsRef<str>>(&mut self, scans: &[S]) -> Result<(), SimError> {
         self.initialize()?;
-        let graphs = self.graphs.clone().ok_or(SimError::NotInitialized)?;
         let batch = self.states.len();
         need("scanIds", scans.len(), batch)?;
+        let graphs = self.graphs()?;
         let mut viewpoints = Vec::with_capacity(scans.len());
         let mut headings = Vec::with_capacity(scans.len());
         let mut heading_rng = MinStd::new(1);
@@ -476,9 +480,17 @@ fn set_angles(settings: &SimSettings, state: &mut AgentState, heading: f64, elev
         state.view_index = (k + level * HEADING_COUNT) as u32;
     } else {
         state.heading = h;
-        state.elevation = elevation
-            .min(settings.max_elevation)
-            .max(settings.min_elevation);
+        // std::max(std::min(e, max), min), which keeps a NaN (f64::min would not).
+        let e = if settings.max_elevation < elevation {
+            settings.max_elevation
+        } else {
+            elevation
+        };
+        state.elevation = if e < settings.min_elevation {
+            settings.min_elevation
+        } else {
+            e
+        };
     }
 }
 
@@ -515,7 +527,8 @@ fn populate(settings: &SimSettings, state: &mut AgentState) {
         let dot = d[0] * camera[0] + d[1] * camera[1];
         state.navigable.push(Location {
             ix: j,
-            rel_heading: f64::from(cross).atan2(f64::from(dot)),
+            // Upstream's atan2 of two floats is the single-precision one.
+            rel_heading: f64::from(cross.atan2(dot)),
             rel_elevation,
             rel_distance,
         });

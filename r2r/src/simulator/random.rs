@@ -16,9 +16,11 @@ pub struct MinStd {
 }
 
 impl MinStd {
-    /// Seeded as the C++ engine seeds itself: a seed ≡ 0 (mod 2³¹ − 1) becomes 1.
+    /// Seeded as the C++ engine seeds itself from upstream's `int` seed: converted to its
+    /// 64-bit unsigned state type (a negative seed wraps to 2⁶⁴ + seed), reduced mod
+    /// 2³¹ − 1, and 0 becomes 1.
     pub fn new(seed: i64) -> Self {
-        let s = seed.rem_euclid(MODULUS as i64) as u64;
+        let s = (seed as u64) % MODULUS;
         MinStd {
             state: if s == 0 { 1 } else { s },
         }
@@ -85,6 +87,9 @@ mod tests {
         }
         assert_eq!(last, 1_043_618_065);
         assert_eq!(MinStd::new(0), MinStd::new(1));
+        // Upstream (a 64-bit state): -1 seeds as 2^64 - 1, which is 3 mod 2^31 - 1.
+        assert_eq!(MinStd::new(-1), MinStd::new(3));
+        assert_eq!(MinStd::new(-4), MinStd::new(1));
     }
 
     #[test]

@@ -27,7 +27,7 @@ fn sim(w: &World, batch: usize) -> Simulator {
 }
 
 /// The first included viewpoint of `scan` and the graph.
-fn first(s: &Simulator, scan: &str) -> (Arc<SimScan>, String) {
+fn first(s: &mut Simulator, scan: &str) -> (Arc<SimScan>, String) {
     let g = s.graphs().unwrap().scan(scan).unwrap();
     let ix = (0..g.len() as u32).find(|&i| g.is_included(i)).unwrap();
     let id = g.viewpoint(ix).to_string();
@@ -39,7 +39,7 @@ fn headings_wrap_and_elevations_clamp() {
     let w = world();
     let mut s = sim(&w, 1);
     s.initialize().unwrap();
-    let (_, vp) = first(&s, "synthA");
+    let (_, vp) = first(&mut s, "synthA");
     s.new_episode(&["synthA"], &[&vp], &[-0.5], &[2.0]).unwrap();
     let st = &s.states()[0];
     assert!((st.heading - (TAU - 0.5)).abs() < 1e-12);
@@ -64,7 +64,7 @@ fn discretised_views_snap_and_move_by_sign() {
     let mut s = sim(&w, 1);
     s.configure(|c| c.discretized = true);
     s.initialize().unwrap();
-    let (_, vp) = first(&s, "synthA");
+    let (_, vp) = first(&mut s, "synthA");
     // 45 degrees is a half step: lround takes it away from zero, to 60 degrees.
     let deg = |d: f64| d.to_radians();
     s.new_episode(&["synthA"], &[&vp], &[deg(45.0)], &[deg(15.0)])
@@ -149,14 +149,7 @@ fn bad_input_is_refused_by_name() {
         s.make_action(&[0, 0], &[0.0, 0.0], &[0.0, 0.0]),
         Err(SimError::NotInitialized)
     ));
-    let (g, vp) = first(
-        &{
-            let mut t = sim(&w, 1);
-            t.initialize().unwrap();
-            t
-        },
-        "synthA",
-    );
+    let (g, vp) = first(&mut sim(&w, 1), "synthA");
     let two = [vp.as_str(), vp.as_str()];
     assert!(matches!(
         s.new_episode(&["nowhere", "synthA"], &two, &[0.0; 2], &[0.0; 2]),
@@ -202,14 +195,7 @@ fn moving_follows_the_navigable_location_and_zeroes_its_relative_values() {
     let w = world();
     let mut s = sim(&w, 1);
     s.configure(|c| c.restricted = false);
-    let (g, vp) = first(
-        &{
-            let mut t = sim(&w, 1);
-            t.initialize().unwrap();
-            t
-        },
-        "synthB",
-    );
+    let (g, vp) = first(&mut sim(&w, 1), "synthB");
     s.new_episode(&["synthB"], &[&vp], &[0.0], &[0.0]).unwrap();
     let target = s.states()[0].navigable[1];
     s.make_action(&[1], &[0.0], &[0.0]).unwrap();
