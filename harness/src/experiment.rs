@@ -117,6 +117,9 @@ pub struct PlugIns<'a> {
     pub source: Option<&'a dyn ObservationSource>,
     /// The scorer of candidates.
     pub scorer: Option<&'a dyn Scorer>,
+    /// Asked before each episode whether to go on (an interrupt from Python, say): an
+    /// error stops the run there, with every finished episode in the journal.
+    pub proceed: Option<&'a (dyn Fn() -> Result<()> + Sync)>,
 }
 
 /// The data, ground truth and models of a split, loaded once for any number of cells.
@@ -282,6 +285,9 @@ impl Experiment {
         let new: Vec<EpisodeRecord> = todo
             .par_iter()
             .map(|ep| -> Result<EpisodeRecord> {
+                if let Some(proceed) = plug_ins.proceed {
+                    proceed()?;
+                }
                 let record = self.plan_timed(ep, &source, scorer, config.plan, gold, clock)?;
                 journal.append(&record)?;
                 bar.inc(1);

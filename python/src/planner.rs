@@ -4,6 +4,7 @@
 //! an object.
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use agents::Features;
@@ -421,7 +422,8 @@ impl Experiment {
         });
         let core = Arc::clone(&self.core);
         let title = format!("{label} h={}", self.plan.plan_steps);
-        let result = py.detach(|| -> anyhow::Result<r2r::metrics::Summary> {
+        let stop = AtomicBool::new(false);
+        let plan = || -> anyhow::Result<r2r::metrics::Summary> {
             let episodes = core.episodes(shard, limit);
             if episodes.is_empty() {
                 anyhow::bail!(
@@ -429,9 +431,16 @@ impl Experiment {
                     core.dataset.describe()
                 );
             }
+            let proceed = || -> anyhow::Result<()> {
+                if stop.load(Ordering::Relaxed) {
+                    anyhow::bail!("interrupted");
+                }
+                Ok(())
+            };
             let plug_ins = PlugIns {
                 source: source.as_ref().map(|s| s as &dyn ObservationSource),
                 scorer: scorer.as_ref().map(|s| s as &dyn Scorer),
+                proceed: Some(&proceed),
             };
             let records = core.run_cell_with(
                 &config,
@@ -442,6 +451,23 @@ impl Experiment {
                 plug_ins,
             )?;
             harness::runs::write_summary(&dir, &config.split, &records)
+        };
+        // The run goes on in another thread while this one, Python's, looks for Ctrl-C (its
+        // signal handlers run only here): an interrupt stops the run between episodes.
+        let result = py.detach(|| {
+            std::thread::scope(|scope| {
+                let running = scope.spawn(plan);
+                while !running.is_finished() {
+                    if let Err(e) = Python::attach(|py| py.check_signals()) {
+                        let _ = raised.keep("the run", e);
+                        stop.store(true, Ordering::Relaxed);
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(50));
+                }
+                running
+                    .join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("the run panicked")))
+            })
         });
         match result {
             Ok(summary) => {

@@ -143,3 +143,37 @@ def test_plug_in_mistakes_are_clear(tmp_path, data):
         vln_bench.Experiment("val_unseen", plan_steps=9, data_dir=data)
     with pytest.raises(ValueError, match="unknown observation source"):
         vln_bench.Experiment("val_unseen", obs="dreams", data_dir=data)
+
+
+def test_ctrl_c_stops_a_run_between_episodes_and_it_resumes(tmp_path, data):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    script = (
+        "import vln_bench, sys\n"
+        f"exp = vln_bench.Experiment('val_unseen', obs='blank', plan_steps=1, data_dir={str(data)!r})\n"
+        "print('loaded', flush=True)\n"
+        "try:\n"
+        f"    exp.run(limit=60, out={str(out)!r})\n"
+        "except KeyboardInterrupt:\n"
+        "    print('interrupted', flush=True)\n"
+        "    sys.exit(3)\n"
+    )
+    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "loaded"
+    journal = out / "episodes.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and (not journal.exists() or len(journal.read_text().splitlines()) < 5):
+        time.sleep(0.2)
+    p.send_signal(signal.SIGINT)
+    rest, _ = p.communicate(timeout=120)
+    assert p.returncode == 3 and "interrupted" in rest
+    kept = records(out)
+    assert 5 <= len(kept) < 60
+    exp = vln_bench.Experiment("val_unseen", obs="blank", plan_steps=1, data_dir=data)
+    assert exp.run(limit=60, out=out)["episodes"] == 60
+    after = records(out)
+    assert all(after[k] == r for k, r in kept.items())
