@@ -41,6 +41,12 @@ impl DataDir {
     /// Opens `root` as a data directory; it must exist.
     pub fn open(root: impl Into<PathBuf>) -> Result<Self> {
         let root = root.into();
+        if root.exists() && !root.is_dir() {
+            return Err(Error::format(
+                root,
+                "is a file, not a data directory (--data-dir and $VLN_BENCH_DATA name the folder that holds connectivity/, R2R/, ...)",
+            ));
+        }
         if !root.is_dir() {
             return Err(Error::MissingDataDir { path: root });
         }

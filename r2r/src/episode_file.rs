@@ -225,7 +225,7 @@ pub fn load_episode_file(
             Error::io(path, e)
         }
     })?;
-    let paths: Vec<R2rPath> = serde_json::from_slice(&bytes).map_err(|e| {
+    let paths: Vec<R2rPath> = serde_json::from_slice(crate::fs::without_bom(&bytes)).map_err(|e| {
         Error::format(
             path,
             format!("not an R2R-format episode file (a list of {{scan, path_id, path, heading, instructions}}): {e}"),

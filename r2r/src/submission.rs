@@ -70,7 +70,7 @@ pub fn read_predictions(path: &Path) -> Result<Vec<Prediction>> {
             sub_err(path, format!("cannot read predictions file: {e}"))
         }
     })?;
-    parse_predictions(path, &bytes)
+    parse_predictions(path, crate::fs::without_bom(&bytes))
 }
 
 /// Parses the bytes of a predictions file; `path` is only used in messages.
