@@ -647,13 +647,17 @@ fn stats_of_the_real_data_match_the_data_readme() {
 }
 
 /// A fresh machine: no --data-dir, no $VLN_BENCH_DATA, no ./data. The first command fills
-/// the per-user cache ($XDG_CACHE_HOME/vln-bench/data on Linux) from the mirror, checksummed,
-/// and goes on; the next one uses it as it is; an interrupted fill is resumed.
+/// the per-user cache ($XDG_CACHE_HOME/vln-bench/data on Linux) from the mirror, checked
+/// against the pinned checksums, and goes on; the next one uses it as it is; an interrupted
+/// fill is resumed. The mirror serves the real data: the cache takes nothing else (a
+/// synthetic world's files do not match the pinned checksums, whatever list it carries).
 #[cfg(target_os = "linux")]
 #[test]
 fn a_first_run_without_data_fills_the_user_cache_and_goes_on() {
-    let (src, entries) = world();
-    let mirror = Mirror::start(src.path().to_path_buf(), true);
+    let real = common::real_data();
+    let manifest = std::fs::read_to_string(real.join("MANIFEST.sha256")).unwrap();
+    let entries = parse_manifest(&manifest).unwrap();
+    let mirror = Mirror::start(real.clone(), true);
     let tmp = tempfile::tempdir().unwrap();
     let cwd = tmp.path().join("work");
     std::fs::create_dir(&cwd).unwrap();
@@ -672,10 +676,13 @@ fn a_first_run_without_data_fills_the_user_cache_and_goes_on() {
     let out = stats();
     assert_ok(&out);
     let printed: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(printed["scans"], 2, "{printed}");
+    assert_eq!(printed["scans"], 90, "{printed}");
     assert!(stderr(&out).contains(s(&data)), "{}", stderr(&out));
-    assert_same_files(src.path(), &data, &entries);
-    assert!(mirror.take_log().len() > entries.len());
+    assert_same_files(&real, &data, &entries);
+    // Every file was asked for, and no list of the mirror's: the checksums are pinned.
+    let asked = mirror.take_log();
+    assert_eq!(asked.len(), entries.len());
+    assert!(asked.iter().all(|l| l.path != "MANIFEST.sha256"));
     assert!(!cwd.join("data").exists());
 
     // Filled once: the next command reads the cache without a request.
@@ -688,14 +695,9 @@ fn a_first_run_without_data_fills_the_user_cache_and_goes_on() {
     std::fs::remove_file(data.join(victim)).unwrap();
     std::fs::remove_file(data.join("MANIFEST.sha256")).unwrap();
     assert_ok(&stats());
-    let fetched: Vec<String> = mirror
-        .take_log()
-        .into_iter()
-        .map(|l| l.path)
-        .filter(|p| p != "MANIFEST.sha256")
-        .collect();
+    let fetched: Vec<String> = mirror.take_log().into_iter().map(|l| l.path).collect();
     assert_eq!(fetched, vec![victim.clone()]);
-    assert_same_files(src.path(), &data, &entries);
+    assert_same_files(&real, &data, &entries);
 
     // A directory named explicitly is never filled behind the user's back.
     let named = tmp.path().join("named");

@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{assert_ok, bin, real_data, shipped_models as models};
+use common::{assert_ok, shipped_models as models};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::Value;
@@ -20,11 +20,8 @@ fn s(p: &Path) -> &str {
 
 /// The binary on the real data with a shared observation cache.
 fn vb(cache: &Path, args: &[String]) -> Command {
-    let mut c = bin();
-    c.env("VLN_BENCH_CACHE", cache)
-        .arg("--data-dir")
-        .arg(real_data())
-        .args(args);
+    let mut c = common::on_real_data(cache);
+    c.args(args);
     c
 }
 

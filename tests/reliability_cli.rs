@@ -14,14 +14,9 @@ fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 temp path")
 }
 
-/// The binary on the real data, with an observation cache shared by the runs of one test
-/// (the first run builds it; the rest read it in a fraction of the time).
+/// The binary on the real data with the observation cache `cache`.
 fn vb(cache: &Path, args: &[&str]) -> Output {
-    let data = real_data();
-    bin()
-        .env("VLN_BENCH_CACHE", cache)
-        .arg("--data-dir")
-        .arg(&data)
+    common::on_real_data(cache)
         .args(args)
         .output()
         .expect("the binary runs")
@@ -29,24 +24,9 @@ fn vb(cache: &Path, args: &[&str]) -> Output {
 
 /// `run` of the blank source at one plan step on the first `limit` val_unseen episodes.
 fn run_blank(cache: &Path, out: &Path, limit: &str, extra: &[&str]) -> Output {
-    let m = models();
-    let mut args = vec![
-        "run",
-        "--obs",
-        "blank",
-        "--plan-steps",
-        "1",
-        "--limit",
-        limit,
-        "--out",
-        s(out),
-        "--json",
-    ];
-    if !extra.contains(&"--models") {
-        args.extend(["--models", s(&m)]);
-    }
-    args.extend_from_slice(extra);
-    vb(cache, &args)
+    common::run_blank(cache, out, limit, extra)
+        .output()
+        .expect("the binary runs")
 }
 
 /// The lines of a run directory's journal as JSON.
@@ -645,17 +625,7 @@ fn verify_trusts_only_the_pinned_checksums() {
     std::fs::remove_file(copy.join(split)).unwrap();
     let cut = serde_json::to_string(&paths[..5]).unwrap();
     std::fs::write(copy.join(split), &cut).unwrap();
-    let sha = r2r::manifest::sha256_bytes(cut.as_bytes());
-    let updated: String = manifest
-        .lines()
-        .map(|l| {
-            if l.ends_with(split) {
-                format!("{sha}  ./{split}\n")
-            } else {
-                format!("{l}\n")
-            }
-        })
-        .collect();
+    let updated = common::manifest_with(&manifest, split, cut.as_bytes());
     std::fs::write(copy.join("MANIFEST.sha256"), updated).unwrap();
     let out = verify();
     assert_eq!(out.status.code(), Some(2));

@@ -89,6 +89,9 @@ pub struct Ensemble {
     word_match: Option<WordMatch>,
     /// The shards the checkpoint was read from, beside its first file.
     shards: Vec<PathBuf>,
+    /// The sha256 of each tokenizer its members and its head were trained with, as their
+    /// records say (each once).
+    tokenizers: Vec<String>,
     id: u64,
 }
 
@@ -114,6 +117,7 @@ impl Ensemble {
             weights,
             word_match: None,
             shards: Vec::new(),
+            tokenizers: Vec::new(),
             id: NEXT_ID.fetch_add(1, Ordering::Relaxed),
         })
     }
@@ -123,10 +127,14 @@ impl Ensemble {
     /// file.
     pub fn load(weights: &Path) -> Result<Self, CompatError> {
         if checkpoint_format(weights)? == FORMAT {
-            let (model, _) = CompatModel::load(weights)?;
-            return Self::new(vec![model]);
+            let (model, meta) = CompatModel::load(weights)?;
+            let mut one = Self::new(vec![model])?;
+            one.tokenizers = tokenizers_of([&meta.training]);
+            return Ok(one);
         }
         let (meta, mut tensors) = read_ensemble(weights)?;
+        let records = meta.members.iter().map(|m| &m.checkpoint.training);
+        let tokenizers = tokenizers_of(records.chain(meta.word_match.as_ref()));
         let word_match = take_word_match(&mut tensors, meta.word_match.is_some(), weights)?;
         let mut members = Vec::with_capacity(meta.members.len());
         for (i, (m, tensors)) in meta
@@ -139,7 +147,14 @@ impl Ensemble {
         }
         let mut ensemble = Self::new(members)?.with_word_match(word_match);
         ensemble.shards = shard_paths(weights, &meta);
+        ensemble.tokenizers = tokenizers;
         Ok(ensemble)
+    }
+
+    /// The sha256 of each tokenizer the checkpoint's members and head were trained with, as
+    /// their records hold them (none for records without one).
+    pub fn tokenizer_sha256(&self) -> &[String] {
+        &self.tokenizers
     }
 
     /// The shards of the checkpoint this ensemble was loaded from (none for one file).
@@ -515,6 +530,20 @@ impl Scorer for Ensemble {
             })
             .collect())
     }
+}
+
+/// The distinct `tokenizer_sha256` values of training records, in order.
+fn tokenizers_of<'a>(records: impl IntoIterator<Item = &'a serde_json::Value>) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for sha in records
+        .into_iter()
+        .filter_map(|r| r.get("tokenizer_sha256")?.as_str())
+    {
+        if !out.iter().any(|s| s == sha) {
+            out.push(sha.to_string());
+        }
+    }
+    out
 }
 
 #[cfg(test)]

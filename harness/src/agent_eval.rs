@@ -36,6 +36,7 @@ pub fn load_follower(
 ) -> Result<(InstructionTokenizer, Follower, CheckpointConfig)> {
     let tok = InstructionTokenizer::load(tokenizer)?;
     let (follower, cfg) = Follower::load(model, Some(tok.vocab_size()))?;
+    crate::models::check_tokenizer(tokenizer, model, &cfg.tokenizer_sha256())?;
     Ok((tok, follower, cfg))
 }
 

@@ -41,6 +41,7 @@ pub fn load_model(model: &Path, tokenizer: &Path) -> Result<(Ensemble, Instructi
             tok.vocab_size()
         );
     }
+    crate::models::check_tokenizer(tokenizer, model, ensemble.tokenizer_sha256())?;
     Ok((ensemble, tok))
 }
 

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use r2r::episode_file::{SplitArg, SplitSource};
 use r2r::observation::store::{GroundTruth, ObsSettings};
 use r2r::{DataDir, Dataset, Episode, NavGraph};
@@ -87,6 +87,10 @@ pub struct RunConfig {
     /// The episodes: a split's name, or an episode file's path and sha256 (so that a run
     /// over an edited file is not resumed).
     pub split: SplitSource,
+    /// The sha256 of a built-in split's file in the data directory the run read (an
+    /// episode file's is in `split`): a run is not resumed, nor merged, over other data.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub split_sha256: Option<String>,
     /// The observation source of unvisited viewpoints.
     pub obs: SourceKind,
     /// The planner's search.
@@ -107,6 +111,45 @@ pub struct RunConfig {
     pub models: BTreeMap<String, String>,
 }
 
+impl RunConfig {
+    /// Checks that `data` holds the episodes the run was planned on: for a built-in split,
+    /// the split file it read (an episode file is checked as it loads).
+    pub fn check_data(&self, data: &DataDir, dir: &Path) -> Result<()> {
+        let now = split_file_sha256(data, &self.split)?;
+        if self.split_sha256.is_some() && now != self.split_sha256 {
+            bail!(
+                "{} was planned on a {} file other than {} (its split_sha256 differs)",
+                dir.display(),
+                self.split,
+                split_file_name(data, &self.split)
+            );
+        }
+        Ok(())
+    }
+}
+
+/// The sha256 of a built-in split's file in `data` (`None` for an episode file, whose
+/// checksum its source holds).
+pub fn split_file_sha256(data: &DataDir, split: &SplitSource) -> Result<Option<String>> {
+    match split {
+        SplitSource::Split(s) => {
+            let file = data.split_file(s.name());
+            let sha = r2r::manifest::sha256_file(&file)
+                .with_context(|| format!("cannot read {}", file.display()))?;
+            Ok(Some(sha))
+        }
+        SplitSource::File(_) => Ok(None),
+    }
+}
+
+/// The file a split is read from, for messages.
+fn split_file_name(data: &DataDir, split: &SplitSource) -> String {
+    match split {
+        SplitSource::Split(s) => data.split_file(s.name()).display().to_string(),
+        SplitSource::File(f) => f.path.display().to_string(),
+    }
+}
+
 /// The data, ground truth and models of a split, loaded once for any number of cells.
 pub struct Experiment {
     /// The split's instructions.
@@ -117,6 +160,8 @@ pub struct Experiment {
     pub truth: GroundTruth,
     /// Tokenizer, follower, scorer and (when loaded) world model.
     pub models: Models,
+    /// The sha256 of the split's file, for a built-in split ([`RunConfig::split_sha256`]).
+    pub split_sha256: Option<String>,
 }
 
 impl Experiment {
@@ -129,6 +174,7 @@ impl Experiment {
         world_model: bool,
     ) -> Result<Self> {
         let (dataset, graphs) = split.load(data)?;
+        let split_sha256 = split_file_sha256(data, &dataset.source())?;
         let truth = GroundTruth::load_default(data)?;
         let models = Models::load(models_dir, world_model)?;
         Ok(Experiment {
@@ -136,6 +182,7 @@ impl Experiment {
             graphs,
             truth,
             models,
+            split_sha256,
         })
     }
 
@@ -150,6 +197,7 @@ impl Experiment {
         RunConfig {
             version: RUN_FORMAT_VERSION,
             split: self.dataset.source(),
+            split_sha256: self.split_sha256.clone(),
             obs,
             plan,
             shard,

@@ -1,8 +1,10 @@
 //! The engine of `vln-bench data fetch`: fills a data directory from the pinned upstream
 //! URLs, from a mirror with the data-dir layout, or from a local copy.
 //!
-//! Every file is checked against a manifest (the source's own `MANIFEST.sha256` where it
-//! has one, else the checksums compiled into `r2r`). Files already present with the right
+//! Every file is checked against a manifest: for `data fetch`, the source's own
+//! `MANIFEST.sha256` where it has one, else the checksums compiled into `r2r`; for the
+//! first run's fill of the per-user cache, always the compiled-in ones ([`Checksums`]).
+//! One fetch at a time fills a directory ([`crate::lock`]). Files already present with the right
 //! checksum are skipped; a download goes to `<file>.part` first and is renamed into place
 //! only once its checksum matches, so an interrupted run leaves no half-written file behind
 //! and the next run continues the `.part` with an HTTP `Range` request where the server
@@ -22,6 +24,8 @@ use r2r::manifest::ManifestEntry;
 use r2r::manifest::{format_manifest, parse_manifest, pinned, sha256_file, upstream_url};
 use r2r::DataDir;
 use rayon::prelude::*;
+
+use crate::lock::Lock;
 
 /// Downloads run on this many threads: the data is ~10,000 small files, so the time goes
 /// into round trips rather than bandwidth.
@@ -102,9 +106,10 @@ pub fn data_dir_or_fetch(explicit: Option<&Path>) -> Result<DataDir> {
     let Some(cache) = user_cache_data_dir() else {
         return Ok(DataDir::resolve(explicit)?);
     };
-    // The manifest is written last, once every file is in place and checked: without it the
-    // cache is new or an interrupted fill, which the fetch resumes.
-    if !cache.join(MANIFEST_NAME).is_file() {
+    // The manifest is written last, once every file is in place and checked: a cache
+    // without the pinned one is new, an interrupted fill, or one filled by an older version
+    // from a partial list, and the fetch completes it.
+    if !holds_every_pinned_file(&cache) {
         let from = std::env::var(MIRROR_ENV).ok().filter(|s| !s.is_empty());
         eprintln!(
             "no data directory given (--data-dir, ${}) and no ./data: filling {} from {} (once; interrupted, the next run resumes)",
@@ -112,10 +117,44 @@ pub fn data_dir_or_fetch(explicit: Option<&Path>) -> Result<DataDir> {
             cache.display(),
             from.as_deref().unwrap_or("the pinned upstream sources")
         );
-        let report = fetch(&cache, &Source::from_arg(from.as_deref()))?;
+        let named_by = from
+            .as_deref()
+            .map(|f| format!("${MIRROR_ENV}={f}"))
+            .unwrap_or_default();
+        let report = fetch_with(
+            &cache,
+            &Source::from_arg(from.as_deref()),
+            Checksums::Pinned,
+            &named_by,
+        )?;
         eprintln!("{}", report.summary(&cache));
     }
     Ok(DataDir::open(cache)?)
+}
+
+/// Whether the manifest a fetch left in `dir` lists exactly the pinned files.
+fn holds_every_pinned_file(dir: &Path) -> bool {
+    let Ok(text) = std::fs::read_to_string(dir.join(MANIFEST_NAME)) else {
+        return false;
+    };
+    let mut listed = parse_manifest(&text).unwrap_or_default();
+    let mut wanted = pinned();
+    let order =
+        |a: &ManifestEntry, b: &ManifestEntry| (&a.path, &a.sha256).cmp(&(&b.path, &b.sha256));
+    listed.sort_by(order);
+    wanted.sort_by(order);
+    listed == wanted
+}
+
+/// What a fetch checks every file against.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Checksums {
+    /// The source's own `MANIFEST.sha256` where it has one (another data set, or a
+    /// mirror's own list, named by the user), else the pinned checksums.
+    SourceManifest,
+    /// The checksums compiled into `r2r`, whatever the source lists: what the per-user
+    /// cache is filled against, so that it holds the reference data or nothing.
+    Pinned,
 }
 
 /// What a completed fetch did.
@@ -146,20 +185,42 @@ impl FetchReport {
     }
 }
 
-/// Fills `target` (created if needed) with every file of the manifest from `source`, and
-/// writes the manifest used into `target` once every file is in place.
+/// Fills `target` (created if needed) with every file of the manifest from `source` (named
+/// by `--from`), and writes the manifest used into `target` once every file is in place.
 pub fn fetch(target: &Path, source: &Source) -> Result<FetchReport> {
+    let named_by = match source {
+        Source::Upstream => String::new(),
+        Source::Dir(d) => format!("--from {}", d.display()),
+        Source::Mirror(u) => format!("--from {u}"),
+    };
+    fetch_with(target, source, Checksums::SourceManifest, &named_by)
+}
+
+/// [`fetch`] against `checksums`, the source named in messages as `named_by` (the flag or
+/// variable and its value).
+pub fn fetch_with(
+    target: &Path,
+    source: &Source,
+    checksums: Checksums,
+    named_by: &str,
+) -> Result<FetchReport> {
     let agent = match source {
         Source::Dir(_) => None,
         Source::Upstream | Source::Mirror(_) => Some(new_agent()),
     };
-    let (entries, manifest_from) = load_manifest(source, agent.as_ref())?;
+    let (entries, manifest_from) = match checksums {
+        Checksums::Pinned => {
+            check_source_dir(source, named_by)?;
+            (pinned(), PINNED.to_string())
+        }
+        Checksums::SourceManifest => load_manifest(source, agent.as_ref(), named_by)?,
+    };
     let entries = distinct(entries, &manifest_from)?;
     if entries.is_empty() {
         bail!("{manifest_from} lists no files; nothing to fetch");
     }
-    std::fs::create_dir_all(target)
-        .with_context(|| format!("cannot create the data directory {}", target.display()))?;
+    let _lock = Lock::dir(target)
+        .with_context(|| format!("cannot fill the data directory {}", target.display()))?;
 
     let progress = progress_bar(entries.len());
     let bytes = AtomicU64::new(0);
@@ -170,6 +231,7 @@ pub fn fetch(target: &Path, source: &Source) -> Result<FetchReport> {
     let ctx = Ctx {
         target,
         source,
+        manifest_from: &manifest_from,
         agent: agent.as_ref(),
         progress: &progress,
         bytes: &bytes,
@@ -210,10 +272,11 @@ pub fn fetch(target: &Path, source: &Source) -> Result<FetchReport> {
             1 => String::new(),
             n => format!(" (and {} more failed)", n - 1),
         };
-        bail!(
-            "{}{more}; rerun `vln-bench data fetch` to resume",
-            failures.swap_remove(0)
-        );
+        let rerun = match checksums {
+            Checksums::SourceManifest => "`vln-bench data fetch`",
+            Checksums::Pinned => "the command",
+        };
+        bail!("{}{more}; rerun {rerun} to resume", failures.swap_remove(0));
     }
 
     let manifest_path = target.join(MANIFEST_NAME);
@@ -254,21 +317,30 @@ fn progress_bar(files: usize) -> ProgressBar {
     bar
 }
 
+/// How messages name the compiled-in checksums.
+const PINNED: &str = "the pinned checksums";
+
+/// Refuses a local source directory that does not exist, naming it as the user did.
+fn check_source_dir(source: &Source, named_by: &str) -> Result<()> {
+    match source {
+        Source::Dir(dir) if !dir.is_dir() => bail!(
+            "{named_by}: no such directory (expected a copy of the data directory or an http(s):// mirror URL)"
+        ),
+        _ => Ok(()),
+    }
+}
+
 /// The manifest to fetch by and a description of where it came from.
 fn load_manifest(
     source: &Source,
     agent: Option<&ureq::Agent>,
+    named_by: &str,
 ) -> Result<(Vec<ManifestEntry>, String)> {
-    let pinned_from = || (pinned(), "the pinned checksums".to_string());
+    let pinned_from = || (pinned(), PINNED.to_string());
+    check_source_dir(source, named_by)?;
     match source {
         Source::Upstream => Ok(pinned_from()),
         Source::Dir(dir) => {
-            if !dir.is_dir() {
-                bail!(
-                    "--from {}: no such directory (expected a copy of the data directory or an http(s):// mirror URL)",
-                    dir.display()
-                );
-            }
             let path = dir.join(MANIFEST_NAME);
             if !path.is_file() {
                 return Ok(pinned_from());
@@ -340,6 +412,8 @@ fn get_optional(agent: &ureq::Agent, url: &str) -> Result<Option<Vec<u8>>> {
 struct Ctx<'a> {
     target: &'a Path,
     source: &'a Source,
+    /// Where the checksums come from, in words.
+    manifest_from: &'a str,
     agent: Option<&'a ureq::Agent>,
     progress: &'a ProgressBar,
     bytes: &'a AtomicU64,
@@ -491,8 +565,8 @@ impl<'a> Ctx<'a> {
         if got != entry.sha256 {
             remove_part(part)?;
             return Err(Failed(format!(
-                "checksum mismatch: the content has sha256 {got}, the manifest says {}",
-                entry.sha256
+                "checksum mismatch: the content has sha256 {got}, not {} ({})",
+                entry.sha256, self.manifest_from
             )));
         }
         std::fs::rename(part, dest).map_err(|e| {

@@ -11,7 +11,8 @@
 //!   model, Structure Generator).
 //! - [`experiment`]: a split's data, ground truth and models loaded once, and the runner of
 //!   one planning cell through its journal; [`runs`]: the journals (resumable, sharded,
-//!   merged).
+//!   merged); [`lock`]: one writer at a time per run directory, training output and data
+//!   directory.
 //!
 //! The models on their own, for the commands that evaluate, time and train them:
 //! [`agent_eval`], [`compat_eval`], [`world_eval`], and [`training`] (what every `train`
@@ -28,6 +29,7 @@ pub mod compat_eval;
 pub mod draw;
 pub mod experiment;
 pub mod fetch;
+pub mod lock;
 pub mod markdown;
 pub mod models;
 pub mod paired;

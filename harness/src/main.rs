@@ -24,7 +24,11 @@ fn main() {
         }
     };
     if let Err(e) = commands::run(cli) {
-        eprintln!("error: {}", one_line(&e));
+        let (line, backtraces) = one_line(&e);
+        eprintln!("error: {line}");
+        for b in backtraces {
+            eprintln!("{b}");
+        }
         std::process::exit(2);
     }
 }
@@ -60,13 +64,18 @@ fn clap_one_line(e: &clap::Error) -> String {
     }
 }
 
-/// The error and its causes on one line. A cause that the message before it already quotes
-/// (a context that formats its source, like `cannot read X: {e}`) is not repeated, so an
-/// error such as "No such file or directory (os error 2)" appears once.
-fn one_line(e: &anyhow::Error) -> String {
+/// The error and its causes on one line, and the backtraces some of them carry (candle's
+/// errors do under `RUST_BACKTRACE=1`), to print below it. A cause that the message before
+/// it already quotes (a context that formats its source, like `cannot read X: {e}`) is not
+/// repeated, so an error such as "No such file or directory (os error 2)" appears once.
+fn one_line(e: &anyhow::Error) -> (String, Vec<String>) {
     let mut line = String::new();
+    let mut backtraces = Vec::new();
     for cause in e.chain() {
-        let text = cause.to_string();
+        let (text, backtrace) = without_backtrace(&cause.to_string());
+        if let Some(b) = backtrace {
+            backtraces.push(b);
+        }
         if line.contains(&text) {
             continue;
         }
@@ -75,5 +84,24 @@ fn one_line(e: &anyhow::Error) -> String {
         }
         line.push_str(&text);
     }
-    line.replace('\n', " ")
+    (line, backtraces)
+}
+
+/// A message's own lines joined with spaces, and the backtrace that follows them (from its
+/// first frame line, `   0: …`), if any.
+fn without_backtrace(text: &str) -> (String, Option<String>) {
+    let is_frame = |l: &str| {
+        l.trim_start()
+            .split_once(':')
+            .is_some_and(|(n, _)| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+    };
+    let lines: Vec<&str> = text.lines().collect();
+    let frame = lines
+        .iter()
+        .position(|l| l.starts_with(' ') && is_frame(l))
+        .filter(|&i| i > 0)
+        .unwrap_or(lines.len());
+    let (own, backtrace) = lines.split_at(frame);
+    let backtrace = (!backtrace.is_empty()).then(|| backtrace.join("\n"));
+    (own.join(" "), backtrace)
 }

@@ -18,6 +18,7 @@ const MAX_TOKENS: usize = 200;
 
 /// The checkpoints of a run.
 pub struct Models {
+    dir: PathBuf,
     tokenizer: InstructionTokenizer,
     follower: Follower,
     compat: Ensemble,
@@ -31,8 +32,13 @@ impl Models {
     /// model predicts the structure alone).
     pub fn load(dir: &Path, world_model: bool) -> Result<Self> {
         if !dir.is_dir() {
+            let what = if dir.exists() {
+                "is a file, not a directory"
+            } else {
+                "does not exist"
+            };
             return Err(anyhow!(
-                "model directory {} does not exist (the checkpoints ship in the repository's models/; pass --models DIR)",
+                "model directory {} {what} (the checkpoints ship in the repository's models/; pass --models DIR)",
                 dir.display()
             ));
         }
@@ -42,13 +48,16 @@ impl Models {
             files.insert(name.to_string(), p.clone());
             p
         };
-        let tokenizer = InstructionTokenizer::load(&file("tokenizer.json"))?;
+        let tokenizer_file = file("tokenizer.json");
+        let tokenizer = InstructionTokenizer::load(&tokenizer_file)?;
         let follower_weights = file("follower.safetensors");
         file("follower.json");
-        let (follower, _) = Follower::load(&follower_weights, Some(tokenizer.vocab_size()))?;
+        let (follower, cfg) = Follower::load(&follower_weights, Some(tokenizer.vocab_size()))?;
+        check_tokenizer(&tokenizer_file, &follower_weights, &cfg.tokenizer_sha256())?;
         let compat_weights = file("compat.safetensors");
         file("compat.json");
         let compat = Ensemble::load(&compat_weights)?;
+        check_tokenizer(&tokenizer_file, &compat_weights, compat.tokenizer_sha256())?;
         // A shard's name is its path beside `compat.safetensors`.
         for shard in compat.shard_files() {
             if let Some(name) = shard.file_name() {
@@ -72,6 +81,7 @@ impl Models {
             None
         };
         Ok(Models {
+            dir: dir.to_path_buf(),
             tokenizer,
             follower,
             compat,
@@ -120,6 +130,18 @@ impl Models {
         self.world.as_ref().is_some_and(|w| w.views.is_some())
     }
 
+    /// A note for a world model that predicts the structure alone (no View Generator in
+    /// the directory): its imagined viewpoints have no caption words.
+    pub fn structure_only_note(&self) -> Option<String> {
+        let world = self.world.as_ref()?;
+        world.views.is_none().then(|| {
+            format!(
+                "no View Generator in {} (view_gen.safetensors): Pathdreamer imagines the structure alone, without caption words",
+                self.dir.display()
+            )
+        })
+    }
+
     /// The world model (loaded only for the `pathdreamer` source).
     pub fn world_model(&self) -> Result<&dyn WorldModel> {
         self.world
@@ -127,6 +149,33 @@ impl Models {
             .map(|w| w as &dyn WorldModel)
             .ok_or_else(|| anyhow!("the world model was not loaded"))
     }
+}
+
+/// Checks that `tokenizer` is the tokenizer the checkpoint `model` was trained with, as the
+/// sha256s its records hold (`recorded`; a record without one checks nothing): another
+/// tokenizer of the same size would give the model other words under the same ids.
+pub fn check_tokenizer(tokenizer: &Path, model: &Path, recorded: &[String]) -> Result<()> {
+    if recorded.is_empty() {
+        return Ok(());
+    }
+    let sha =
+        sha256_file(tokenizer).with_context(|| format!("cannot read {}", tokenizer.display()))?;
+    match recorded.iter().find(|r| **r != sha) {
+        None => Ok(()),
+        Some(r) => Err(anyhow!(
+            "tokenizer {} (sha256 {}) is not the one {} was trained with ({} records sha256 {}); pass that tokenizer",
+            tokenizer.display(),
+            short(&sha),
+            model.display(),
+            model.with_extension("json").display(),
+            short(r)
+        )),
+    }
+}
+
+/// The first 12 hex digits of a sha256, as tables show them.
+fn short(sha: &str) -> &str {
+    sha.get(..12).unwrap_or(sha)
 }
 
 /// The sha256 of a file, or a note why there is none.

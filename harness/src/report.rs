@@ -1,7 +1,7 @@
 //! Printing metric summaries for people (Markdown, percent) and programs (JSON, CSV), and
 //! the number formats the tables share.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use r2r::metrics::{EpisodeMetrics, Summary};
@@ -89,6 +89,33 @@ pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
         path,
         (serde_json::to_string_pretty(value)? + "\n").as_bytes(),
     )
+}
+
+/// Whether two paths name one place, however each is spelled (`results`, `./results/`,
+/// `$PWD/results`, `../work/results`, a link to it), whether or not it exists yet.
+pub fn same_place(a: &Path, b: &Path) -> bool {
+    resolved(a) == resolved(b)
+}
+
+/// `p` made absolute through its longest existing ancestor (links resolved there), with
+/// the components that do not exist yet after it.
+fn resolved(p: &Path) -> PathBuf {
+    let abs = std::env::current_dir().map_or_else(|_| p.to_path_buf(), |cwd| cwd.join(p));
+    let mut missing = Vec::new();
+    let mut at = abs.as_path();
+    loop {
+        if let Ok(mut found) = std::fs::canonicalize(at) {
+            found.extend(missing.iter().rev());
+            return found;
+        }
+        match (at.parent(), at.file_name()) {
+            (Some(parent), Some(name)) => {
+                missing.push(name.to_os_string());
+                at = parent;
+            }
+            _ => return abs,
+        }
+    }
 }
 
 /// Creates the folder `path` lies in, if it has one.

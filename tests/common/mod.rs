@@ -79,3 +79,62 @@ pub fn stdout(out: &Output) -> String {
 pub fn shipped_models() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../models")
 }
+
+/// A temp path as text (the tests' temp paths are UTF-8).
+pub fn path_str(p: &Path) -> &str {
+    p.to_str().expect("utf-8 temp path")
+}
+
+/// The binary on the real data, with an observation cache shared by one test's runs (the
+/// first run builds it; the rest read it in a fraction of the time).
+pub fn on_real_data(cache: &Path) -> Command {
+    let mut c = bin();
+    c.env("VLN_BENCH_CACHE", cache)
+        .arg("--data-dir")
+        .arg(real_data());
+    c
+}
+
+/// `run --json` of the blank source at one plan step on the first `limit` episodes (of
+/// val_unseen unless `extra` names a split), with the shipped models unless `extra` names
+/// others.
+pub fn run_blank(cache: &Path, out: &Path, limit: &str, extra: &[&str]) -> Command {
+    let mut c = on_real_data(cache);
+    c.args([
+        "run",
+        "--obs",
+        "blank",
+        "--plan-steps",
+        "1",
+        "--limit",
+        limit,
+    ])
+    .args(["--out", path_str(out), "--json"]);
+    if !extra.contains(&"--models") {
+        c.arg("--models").arg(shipped_models());
+    }
+    c.args(extra);
+    c
+}
+
+/// The text of a data directory's `MANIFEST.sha256` with the line of `path` giving the
+/// checksum of `bytes` instead (a manifest that agrees with an edited file).
+pub fn manifest_with(manifest: &str, path: &str, bytes: &[u8]) -> String {
+    let sha = r2r::manifest::sha256_bytes(bytes);
+    manifest
+        .lines()
+        .map(|l| {
+            if l.ends_with(path) {
+                format!("{sha}  ./{path}\n")
+            } else {
+                format!("{l}\n")
+            }
+        })
+        .collect()
+}
+
+/// A JSON file, parsed.
+pub fn json_file(p: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}

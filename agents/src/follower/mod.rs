@@ -47,9 +47,53 @@ pub type BatchObserve<'a> = dyn Fn(usize, &[Node]) -> Features + Sync + 'a;
 pub struct CheckpointConfig {
     /// The architecture.
     pub net: NetConfig,
+    /// The sha256 of `net` as training wrote it ([`net_sha256`]). Some of its settings are
+    /// no tensor's shape (`max_tokens`, `max_steps`, ...), so weights load under any value
+    /// of them: an edited one is told by this checksum and refused.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub net_sha256: Option<String>,
     /// Training metadata (command line, seed, data checksum, wall time, metrics).
     #[serde(default)]
     pub training: serde_json::Value,
+}
+
+impl CheckpointConfig {
+    /// The record of a follower of architecture `net` trained as `training` says, with the
+    /// checksum of `net`.
+    pub fn new(net: NetConfig, training: serde_json::Value) -> Result<Self> {
+        let text = serde_json::to_string(&net)
+            .map_err(|e| AgentError::Other(format!("cannot write the configuration: {e}")))?;
+        // The checksum is of the settings as they will be read back from the file.
+        let value: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|e| AgentError::Other(format!("cannot write the configuration: {e}")))?;
+        Ok(CheckpointConfig {
+            net,
+            net_sha256: Some(net_sha256(&value)),
+            training,
+        })
+    }
+
+    /// The sha256 of the tokenizer the weights were trained with, as the training record
+    /// holds it (none in records without one).
+    pub fn tokenizer_sha256(&self) -> Vec<String> {
+        self.training
+            .get("tokenizer_sha256")
+            .and_then(|v| v.as_str())
+            .map(String::from)
+            .into_iter()
+            .collect()
+    }
+}
+
+/// The first 12 hex digits of a sha256, as messages show it.
+fn short(sha: &str) -> &str {
+    sha.get(..12).unwrap_or(sha)
+}
+
+/// The sha256 of a record's `net` object written compactly with its keys in order, so that
+/// the same settings always give the same checksum.
+pub fn net_sha256(net: &serde_json::Value) -> String {
+    r2r::manifest::sha256_bytes(net.to_string().as_bytes())
 }
 
 /// A trained follower, ready to decode.
@@ -294,8 +338,26 @@ impl Follower {
                 "cannot read the configuration: {e}; train one with `vln-bench train agent`"
             ))
         })?;
-        let cfg: CheckpointConfig = serde_json::from_str(&text)
+        let value: serde_json::Value = serde_json::from_str(&text)
             .map_err(|e| cfg_err(format!("not a follower configuration: {e}")))?;
+        let net_sha = net_sha256(value.get("net").unwrap_or(&serde_json::Value::Null));
+        let cfg: CheckpointConfig = serde_json::from_value(value)
+            .map_err(|e| cfg_err(format!("not a follower configuration: {e}")))?;
+        match &cfg.net_sha256 {
+            None => {
+                return Err(cfg_err(format!(
+                    "has no net_sha256, so its net settings cannot be told from edited ones (a record written before they were checksummed); if they are the ones its weights were trained with, add \"net_sha256\": \"{net_sha}\""
+                )))
+            }
+            Some(recorded) if *recorded != net_sha => {
+                return Err(cfg_err(format!(
+                    "its net settings are not the ones its weights were trained with (they hash to {}, its net_sha256 is {}): restore them as training wrote them",
+                    short(&net_sha),
+                    short(recorded)
+                )))
+            }
+            Some(_) => {}
+        }
         if let Some(v) = vocab_size {
             if v != cfg.net.vocab_size {
                 return Err(cfg_err(format!(

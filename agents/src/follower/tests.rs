@@ -227,10 +227,7 @@ fn checkpoints_round_trip_and_bad_ones_name_the_file() {
     let tmp = tempfile::tempdir().unwrap();
     let file = tmp.path().join("f.safetensors");
     params.save(&file).unwrap();
-    let json = CheckpointConfig {
-        net: cfg,
-        training: serde_json::Value::Null,
-    };
+    let json = CheckpointConfig::new(cfg, serde_json::Value::Null).unwrap();
     std::fs::write(
         file.with_extension("json"),
         serde_json::to_string(&json).unwrap(),
@@ -272,6 +269,19 @@ fn checkpoints_round_trip_and_bad_ones_name_the_file() {
         err.contains("f.json") && err.contains("vocabulary"),
         "{err}"
     );
+    // Settings edited after training, and a record without their checksum.
+    let mut edited: serde_json::Value = serde_json::to_value(&json).unwrap();
+    edited["net"]["max_tokens"] = serde_json::Value::from(3);
+    std::fs::write(file.with_extension("json"), edited.to_string()).unwrap();
+    let err = Follower::load(&file, None).unwrap_err().to_string();
+    assert!(
+        err.contains("f.json") && err.contains("net_sha256"),
+        "{err}"
+    );
+    edited.as_object_mut().unwrap().remove("net_sha256");
+    std::fs::write(file.with_extension("json"), edited.to_string()).unwrap();
+    let err = Follower::load(&file, None).unwrap_err().to_string();
+    assert!(err.contains("no net_sha256"), "{err}");
     std::fs::remove_file(file.with_extension("json")).unwrap();
     let err = Follower::load(&file, None).unwrap_err().to_string();
     assert!(err.contains("f.json"), "{err}");

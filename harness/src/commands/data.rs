@@ -41,7 +41,7 @@ pub enum DataCommand {
     /// directory or the base URL of a mirror with the same layout. The checksums are the
     /// source's MANIFEST.sha256 where it has one, else the pinned ones. Files already present
     /// with the right checksum are skipped; an interrupted download continues from its
-    /// `.part` file.
+    /// `.part` file. One fetch at a time fills a directory: a second is refused.
     Fetch {
         /// A local data directory or an http(s):// mirror base URL [default: the pinned
         /// upstream URLs]

@@ -102,6 +102,10 @@ pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
         },
     );
     let (dataset, graphs) = loaded?;
+    harness::runs::check_run_episodes(&args.predictions, &dataset)?;
+    if let Some(base) = &args.baseline {
+        harness::runs::check_run_episodes(base, &dataset)?;
+    }
     // Ends with the process: handing tens of thousands of small allocations back to the
     // allocator would only add to the wall time.
     let dataset = std::mem::ManuallyDrop::new(dataset);

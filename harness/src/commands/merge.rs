@@ -5,10 +5,11 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use harness::experiment::RunConfig;
+use harness::lock::Lock;
 use harness::runs::journal::{describe_difference, scan_records, Journal, JOURNAL_FILE};
 use harness::runs::record::EpisodeRecord;
 use harness::runs::shard::{select, Shard};
-use harness::runs::{finish_run, rescore};
+use harness::runs::{finish_run, rescore, shard_note};
 
 use super::args::{Globals, MetricsJson};
 
@@ -80,10 +81,13 @@ pub fn run(g: &Globals, args: MergeArgs) -> Result<()> {
     };
     let data = g.data()?;
     let (dataset, graphs) = config.split.load(&data)?;
+    config.check_data(&data, &args.dirs[0])?;
     // Each shard's records must be episodes of that shard; then every metric is recomputed.
     let mut checked = Vec::new();
+    let mut notes = Vec::new();
     for (c, journal, records) in read {
         let allowed = select(&dataset, c.shard, c.limit);
+        notes.extend(shard_note(&journal, c.shard, &records, allowed.len()));
         let own: Vec<_> = records.into_iter().map(|r| (journal.clone(), r)).collect();
         let rescored = rescore(own, &allowed, &dataset, &graphs)?;
         checked.extend(rescored.into_iter().map(|r| (journal.clone(), r)));
@@ -104,6 +108,10 @@ pub fn run(g: &Globals, args: MergeArgs) -> Result<()> {
                 .join(", ")
         );
     }
+    // Said once the merge is known to go ahead: a refused one gets its one line.
+    for note in notes {
+        eprintln!("note: {note}");
+    }
     shards.sort_by_key(|s| (s.count, s.index));
     shards.dedup();
     if let Some(n) = shards.first().map(|s| s.count) {
@@ -114,6 +122,8 @@ pub fn run(g: &Globals, args: MergeArgs) -> Result<()> {
             );
         }
     }
+    // Held until the summary is written, as a run holds its directory.
+    let _lock = Lock::dir(&args.out)?;
     replace_run(&args.out, &config, &records)?;
     finish_run(
         &args.out,

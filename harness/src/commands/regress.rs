@@ -41,35 +41,50 @@ fn cells() -> Vec<(SourceKind, usize)> {
 
 pub fn run(g: &Globals, args: RegressArgs) -> Result<()> {
     let start = Instant::now();
+    // The committed tables are read before any cell runs: a missing one fails at once.
+    let old: Vec<Option<String>> = cells()
+        .into_iter()
+        .map(|(obs, h)| {
+            if args.update {
+                return Ok(None);
+            }
+            let file = args.dir.join(format!("{}-h{h}.csv", obs.name()));
+            std::fs::read_to_string(&file).map(Some).with_context(|| {
+                format!(
+                    "cannot read {} (create the tables with `vln-bench regress --update`)",
+                    file.display()
+                )
+            })
+        })
+        .collect::<Result<_>>()?;
     let data = g.data()?;
     let exp = Experiment::load(&data, &Split::ValUnseen.into(), &args.models.models, true)?;
     let episodes = exp.episodes(Shard::ALL, Some(REGRESSION_EPISODES));
-    let scratch = tempfile_dir()?;
+    // Removed when dropped, on an error too: regress always recomputes, from nothing.
+    let scratch = tempfile::Builder::new()
+        .prefix("vln-bench-regress-")
+        .tempdir()
+        .context("cannot create a scratch directory under the system's temp dir")?;
     let mut changed = Vec::new();
     let timer = Timer::new(g.timing);
-    for (obs, h) in cells() {
+    for ((obs, h), old) in cells().into_iter().zip(old) {
         let plan = default_plan(h);
         let config = exp.config(obs, plan, Shard::ALL);
         let name = format!("{}-h{h}", obs.name());
         let clock = PhaseClock::default();
-        let records = exp.run_cell(&config, &episodes, &scratch.join(&name), &name, &clock)?;
+        let dir = scratch.path().join(&name);
+        let records = exp.run_cell(&config, &episodes, &dir, &name, &clock)?;
         timer.note(&format!("{name}: {}", clock.report()));
         let table = table(&records);
         let file = args.dir.join(format!("{name}.csv"));
-        if args.update {
+        let Some(old) = old else {
             std::fs::create_dir_all(&args.dir)
                 .with_context(|| format!("cannot create {}", args.dir.display()))?;
             r2r::fs::write_atomic(&file, table.as_bytes())
                 .with_context(|| format!("cannot write {}", file.display()))?;
             eprintln!("wrote {}", file.display());
             continue;
-        }
-        let old = std::fs::read_to_string(&file).with_context(|| {
-            format!(
-                "cannot read {} (create the tables with `vln-bench regress --update`)",
-                file.display()
-            )
-        })?;
+        };
         let diff = diff_tables(&old, &table);
         if diff.is_empty() {
             eprintln!("{name}: {} episodes unchanged", records.len());
@@ -80,7 +95,7 @@ pub fn run(g: &Globals, args: RegressArgs) -> Result<()> {
             changed.push(format!("{name} ({} episodes)", diff.len()));
         }
     }
-    let _ = std::fs::remove_dir_all(&scratch);
+    drop(scratch);
     eprintln!("regress: {:.1} s", seconds(start));
     if !changed.is_empty() {
         bail!(
@@ -96,17 +111,6 @@ pub fn run(g: &Globals, args: RegressArgs) -> Result<()> {
         args.dir.display()
     );
     Ok(())
-}
-
-/// A fresh scratch directory under the system's temp dir, so that no earlier journal is
-/// resumed: regress always recomputes.
-fn tempfile_dir() -> Result<PathBuf> {
-    let dir = std::env::temp_dir().join(format!("vln-bench-regress-{}", std::process::id()));
-    if dir.exists() {
-        std::fs::remove_dir_all(&dir).with_context(|| format!("cannot clear {}", dir.display()))?;
-    }
-    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    Ok(dir)
 }
 
 /// One CSV row per episode: the trajectory and the headline metrics at fixed precision.

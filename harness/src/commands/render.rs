@@ -14,6 +14,9 @@ use r2r::observation::store::ObsSettings;
 use super::Globals;
 use harness::draw::{chars_for, check_png_name, horizon_lines, save_png, strip_with_captions, Row};
 
+/// The most viewpoints `--path` draws (an R2R path has at most 7, an R4R path two joined).
+const MAX_PATH: usize = 32;
+
 /// Arguments of `vln-bench render`.
 #[derive(Debug, clap::Args)]
 pub struct RenderArgs {
@@ -23,7 +26,7 @@ pub struct RenderArgs {
     /// One viewpoint
     #[arg(long, conflicts_with = "path", required_unless_present = "path")]
     viewpoint: Option<String>,
-    /// A path: viewpoints separated by commas, drawn one under another
+    /// A path: viewpoints separated by commas, drawn one under another (at most 32)
     #[arg(long, value_delimiter = ',')]
     path: Vec<String>,
     /// The PNG to write
@@ -57,6 +60,12 @@ pub fn run(g: &Globals, args: RenderArgs) -> Result<()> {
     };
     if viewpoints.is_empty() {
         bail!("--path names no viewpoints");
+    }
+    if viewpoints.len() > MAX_PATH {
+        bail!(
+            "--path names {} viewpoints, more than the cap of {MAX_PATH} (the picture grows by a panorama each); draw a long path in parts",
+            viewpoints.len()
+        );
     }
     let data = g.data()?;
     let categories = Categories::load(&data)?;

@@ -7,6 +7,7 @@ use anyhow::{bail, Result};
 use harness::experiment::{
     default_dir, Experiment, RunConfig, DEFAULT_BEAM, DEFAULT_FOLLOWER_WEIGHT, MAX_MOVES,
 };
+use harness::lock::Lock;
 use harness::planner::{PhaseClock, PlanSettings, SourceKind};
 use harness::runs::finish_run;
 use harness::runs::shard::Shard;
@@ -91,6 +92,12 @@ pub fn run(g: &Globals, args: RunArgs) -> Result<()> {
                 .map(|n| format!(" (first {n} taken)"))
                 .unwrap_or_default()
         );
+    }
+    // Held until the summary is written: a merge into the directory meanwhile would leave
+    // the episodes of one and the summary of the other.
+    let _lock = Lock::dir(&dir)?;
+    if let Some(note) = exp.models.structure_only_note() {
+        eprintln!("note: {note}");
     }
     let label = format!("{} h={}", args.obs.name(), plan.plan_steps);
     timer.phase("load data and models");

@@ -3,7 +3,8 @@
 //!
 //! Rerunning the same command reopens the journal and skips the finished episodes. A run
 //! killed mid-write leaves at most one partial last line; it is cut off on reopening. A
-//! journal written with other settings is refused rather than mixed.
+//! journal written with other settings is refused rather than mixed, and an open journal
+//! holds its directory's lock ([`crate::lock`]), so that no second process writes it.
 
 use std::collections::BTreeMap;
 use std::fs::{File, OpenOptions};
@@ -16,6 +17,7 @@ use serde::de::DeserializeOwned;
 use serde::Serialize;
 
 use super::record::EpisodeRecord;
+use crate::lock::Lock;
 
 /// The journal's file in a run directory: one JSON line per finished episode.
 pub const JOURNAL_FILE: &str = "episodes.jsonl";
@@ -25,16 +27,17 @@ pub struct Journal {
     dir: PathBuf,
     done: BTreeMap<String, EpisodeRecord>,
     file: Mutex<File>,
+    _lock: Lock,
 }
 
 impl Journal {
-    /// Opens (or starts) the journal in `dir` for a run described by `config`. An existing
-    /// journal must have been written with an equal config.
+    /// Opens (or starts) the journal in `dir` for a run described by `config`, taking the
+    /// directory's lock. An existing journal must have been written with an equal config.
     pub fn open<C: Serialize + DeserializeOwned + PartialEq + std::fmt::Debug>(
         dir: &Path,
         config: &C,
     ) -> Result<Self> {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        let lock = Lock::dir(dir)?;
         let config_file = dir.join("config.json");
         let path = dir.join(JOURNAL_FILE);
         if !config_file.is_file() && !read_records(&path)?.is_empty() {
@@ -77,6 +80,7 @@ impl Journal {
             dir: dir.to_path_buf(),
             done,
             file: Mutex::new(file),
+            _lock: lock,
         })
     }
 

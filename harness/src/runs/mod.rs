@@ -15,6 +15,7 @@ use r2r::episode_file::SplitSource;
 use r2r::metrics::Summary;
 use r2r::submission::{write_predictions, Prediction};
 
+use crate::lock::Lock;
 use crate::report::{print_summary, Format};
 use journal::JOURNAL_FILE;
 use record::EpisodeRecord;
@@ -48,6 +49,72 @@ pub fn predictions_of_run(dir: &Path) -> Result<Vec<Prediction>> {
             trajectory: r.trajectory,
         })
         .collect())
+}
+
+/// What to say of a shard (the journal `journal`, read as `records`) that is not complete
+/// or still being written: how many of its `selected` episodes it holds, and who is
+/// writing it (`None` for a finished, complete shard).
+pub fn shard_note(
+    journal: &Path,
+    shard: shard::Shard,
+    records: &[EpisodeRecord],
+    selected: usize,
+) -> Option<String> {
+    let dir = journal.parent().unwrap_or(Path::new("."));
+    let held = records
+        .iter()
+        .map(|r| r.instr_id.as_str())
+        .collect::<std::collections::BTreeSet<_>>()
+        .len();
+    let writer = Lock::holder(dir, true);
+    if held >= selected && writer.is_none() {
+        return None;
+    }
+    Some(format!(
+        "{} (shard {shard}) holds {held} of its {selected} episodes{}",
+        dir.display(),
+        writer.map_or(String::new(), |w| format!(
+            "; it is still being written ({w})"
+        ))
+    ))
+}
+
+/// Refuses to score the run directory `path` (or its journal) against other episodes than
+/// the ones it was planned on, as its `config.json` records them: a variant of a split with
+/// the same instruction ids would otherwise be scored against the other one's gold paths.
+/// A predictions file, or a run directory without a config, is not checked.
+pub fn check_run_episodes(path: &Path, dataset: &r2r::Dataset) -> Result<()> {
+    /// Only the episodes of a config are read.
+    #[derive(serde::Deserialize)]
+    struct Planned {
+        split: SplitSource,
+    }
+    let dir = if path.is_dir() {
+        path
+    } else if path.file_name() == Some(std::ffi::OsStr::new(JOURNAL_FILE)) {
+        path.parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."))
+    } else {
+        return Ok(());
+    };
+    let config = dir.join("config.json");
+    let Ok(text) = std::fs::read_to_string(&config) else {
+        return Ok(());
+    };
+    let planned: Planned = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a run config", config.display()))?;
+    let now = dataset.source();
+    if planned.split != now {
+        bail!(
+            "{} was planned on {}, not {}: score it with --split {}",
+            path.display(),
+            planned.split.label(),
+            now.label(),
+            planned.split.label()
+        );
+    }
+    Ok(())
 }
 
 /// Checks records written by runs against the split they claim to belong to and recomputes

@@ -338,12 +338,18 @@ impl StructureGenerator {
         let weights = stages
             .remove(&stage)
             .ok_or_else(|| bad(format!("no {} weights", stage.prefix())))?;
+        let void_offset = offsets.get(&stage).copied().ok_or_else(|| {
+            bad(format!(
+                "has no void offset of its {} stage",
+                stage.prefix()
+            ))
+        })?;
         let vb = VarBuilder::from_tensors(weights, DTYPE, &Device::Cpu);
         let net = Net::new(vb, &cfg).map_err(|e| bad(format!("does not fit the network: {e}")))?;
         Ok(StructureGenerator {
             net,
             stage,
-            void_offset: offsets.get(&stage).copied().unwrap_or(0.0),
+            void_offset,
         })
     }
 
@@ -428,11 +434,15 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, WorldModelError> {
         "Structure Generator configuration",
     )?;
     cfg.validate().map_err(bad)?;
-    let offsets: HashMap<Stage, f32> = if staged.metadata.contains_key(OFFSETS_KEY) {
-        setting(path, &staged.metadata, OFFSETS_KEY, "void offsets")?
-    } else {
-        HashMap::new()
-    };
+    // Without its calibration a network predicts with offset 0, which plans worse: a
+    // checkpoint of the format before the offsets were calibrated is refused, not guessed.
+    if !staged.metadata.contains_key(OFFSETS_KEY) {
+        return Err(bad(format!(
+            "has no void offsets in its metadata ({OFFSETS_KEY}; a checkpoint from before they were calibrated): retrain it with `vln-bench train structure-gen`"
+        )));
+    }
+    let offsets: HashMap<Stage, f32> =
+        setting(path, &staged.metadata, OFFSETS_KEY, "void offsets")?;
     if let Some((stage, o)) = offsets.iter().find(|(_, o)| !o.is_finite()) {
         return Err(bad(format!("the void offset of {} is {o}", stage.prefix())));
     }

@@ -14,7 +14,7 @@ use harness::experiment::{
 };
 use harness::markdown::{Align, Table};
 use harness::planner::{PhaseClock, SourceKind};
-use harness::report::pct;
+use harness::report::{pct, same_place};
 use harness::runs::shard::Shard;
 use harness::table3::{paper, table, Cell, Difference, Run, Setting, Table3};
 use harness::timing::Timer;
@@ -52,15 +52,20 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
     }
     if let Some(n) = args.limit.limit {
         // A table of the first N episodes is not Table 3: it must not replace the
-        // committed one, and its file names do not say it was limited.
-        if args.out == Path::new(DEFAULT_OUT) {
+        // committed one, however the folder is spelled, and its file names do not say it
+        // was limited.
+        if same_place(&args.out, Path::new(DEFAULT_OUT)) {
             anyhow::bail!(
-                "--limit {n} gives a table of the first {n} episodes only; write it elsewhere with --out DIR, not over the tables in {DEFAULT_OUT}/"
+                "--limit {n} gives a table of the first {n} episodes only; write it elsewhere with --out DIR, not over the tables in {DEFAULT_OUT}/ ({} is that folder)",
+                args.out.display()
             );
         }
     }
     let data = g.data()?;
     let exp = Experiment::load(&data, &split.into(), &args.models.models, true)?;
+    if let Some(note) = exp.models.structure_only_note() {
+        eprintln!("note: {note}");
+    }
     let episodes = exp.episodes(Shard::ALL, args.limit.limit);
     // Every cell's records in the same (split) order, for the paired bootstrap.
     let mut runs: Vec<Run> = exp
@@ -106,7 +111,7 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
         wall_seconds: seconds(start),
     };
     let t = table(&runs, baselines, &episodes, setting)?;
-    write_tables(&args.out, split, &t)?;
+    write_tables(&args.out, split, args.limit.limit, &t)?;
     println!(
         "reproduce vln: {} cells on {} episodes in {:.1} s (wall)",
         t.cells.len(),
@@ -116,13 +121,15 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
     Ok(())
 }
 
-/// Writes `vln_<split>.json`, `.csv`, `.md` and `.png` into `dir`.
-fn write_tables(dir: &Path, split: Split, t: &Table3) -> Result<()> {
+/// Writes `vln_<split>.json`, `.csv`, `.md` and `.png` into `dir` (of the first `limit`
+/// episodes, when limited).
+fn write_tables(dir: &Path, split: Split, limit: Option<usize>, t: &Table3) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let stem = dir.join(format!("vln_{split}"));
     harness::report::write_json(&stem.with_extension("json"), t)?;
     write_csv(&stem.with_extension("csv"), t)?;
-    harness::report::write_file(&stem.with_extension("md"), markdown(split, t).as_bytes())?;
+    let md = markdown(split, limit, t);
+    harness::report::write_file(&stem.with_extension("md"), md.as_bytes())?;
     let png = dir.join(format!("vln_{split}.png"));
     harness::draw::save_png(&plot(split, t), &png)?;
     Ok(())
@@ -202,11 +209,24 @@ fn ours(c: &Cell) -> [String; 5] {
 }
 
 /// The Markdown report: the table with the paper's numbers beside, the gap Pathdreamer
-/// closes and Ground truth minus Repeated.
-fn markdown(split: Split, t: &Table3) -> String {
+/// closes and Ground truth minus Repeated; a table of the first `limit` episodes says so in
+/// its title.
+fn markdown(split: Split, limit: Option<usize>, t: &Table3) -> String {
+    let (title, flags) = match limit {
+        None => (
+            format!("# Look-ahead planning on R2R {split} (the paper's Table 3)"),
+            String::new(),
+        ),
+        Some(n) => (
+            format!(
+                "# Look-ahead planning on the first {n} episodes of R2R {split} (a quick look, not the paper's Table 3)"
+            ),
+            format!(" --limit {n}"),
+        ),
+    };
     let mut md = format!(
-        "# Look-ahead planning on R2R {split} (the paper's Table 3)\n\n\
-         Produced by `vln-bench reproduce vln --split {split}`. Ours: SR with a 95% paired-bootstrap \
+        "{title}\n\n\
+         Produced by `vln-bench reproduce vln --split {split}{flags}`. Ours: SR with a 95% paired-bootstrap \
          interval over R2R paths ({} resamples). Paper: Koh et al., ICCV 2021, Table 3 (RGB \
          panoramas; ours are what public derivatives of those images say: semantic panoramas \
          painted from REVERIE's object boxes and the detector's, and each view's caption and \
@@ -229,6 +249,7 @@ fn markdown(split: Split, t: &Table3) -> String {
         &[
             "Observations",
             "Plan steps",
+            "Episodes",
             "NE",
             "SR (95% CI)",
             "SPL",
@@ -240,10 +261,10 @@ fn markdown(split: Split, t: &Table3) -> String {
             "paper nDTW",
             "paper sDTW",
         ],
-        &[l, r, r, l, r, r, r, r, r, r, r, r],
+        &[l, r, r, r, l, r, r, r, r, r, r, r, r],
     );
     for c in &t.baselines {
-        let mut row = vec![c.obs.clone(), "–".to_string()];
+        let mut row = vec![c.obs.clone(), "–".to_string(), c.episodes.to_string()];
         row.extend(ours(c));
         row.extend(std::iter::repeat_n(String::new(), 5));
         cells.row(&row);
@@ -253,7 +274,11 @@ fn markdown(split: Split, t: &Table3) -> String {
             .iter()
             .find(|o| o.name() == c.obs)
             .map_or(c.obs.as_str(), |o| o.paper_name());
-        let mut row = vec![name.to_string(), c.plan_steps.to_string()];
+        let mut row = vec![
+            name.to_string(),
+            c.plan_steps.to_string(),
+            c.episodes.to_string(),
+        ];
         row.extend(ours(c));
         match paper(&c.obs, c.plan_steps) {
             Some(p) => {

@@ -71,8 +71,9 @@ type Models = Vec<(ModelChoice, Box<dyn WorldModel + Send>)>;
 pub fn run(g: &Globals, args: WorldmodelArgs) -> Result<()> {
     let start = Instant::now();
     if let Some(n) = args.limit {
-        // Tables of the first N paths are not Table 1: never over the committed ones.
-        if args.out_dir == Path::new("results") {
+        // Tables of the first N paths are not Table 1: never over the committed ones,
+        // however the folder is spelled.
+        if harness::report::same_place(&args.out_dir, Path::new("results")) {
             anyhow::bail!(
                 "--limit {n} gives tables of the first {n} paths only; write them elsewhere with --out-dir DIR, not over results/"
             );

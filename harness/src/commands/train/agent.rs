@@ -19,8 +19,10 @@ use agents::tokenizer::InstructionTokenizer;
 use agents::train::{evaluate, Forcing, LabeledEpisode, TrainSettings, Trainer};
 use anyhow::{bail, Context, Result};
 use harness::agent_eval::{keep_candle_elementwise_serial, with_gold};
+use harness::lock::Lock;
 use harness::progress::TrainingBar;
-use harness::report::{create_parent, pct, write_json};
+use harness::report::{pct, write_json};
+use harness::runs::journal::describe_difference;
 use harness::training::{open_log, sha256_of, with_facts, TrainingRun};
 use r2r::connectivity::load_graphs;
 use r2r::manifest::sha256_file;
@@ -147,6 +149,21 @@ struct ResumeInfo {
     /// records written before: the one fixed state file).
     #[serde(default)]
     state: Option<String>,
+    /// What else the result depends on (absent in records written before: such a run is
+    /// not resumed, since what it trained on cannot be told).
+    #[serde(default)]
+    inputs: Option<Inputs>,
+}
+
+/// The inputs of a run besides its settings: a resumed run must have the same, or its
+/// kept epoch would be chosen among epochs trained or validated on something else.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Inputs {
+    train_limit: Option<usize>,
+    val_limit: Option<usize>,
+    tokenizer_sha256: Option<String>,
+    init_sha256: Option<String>,
+    data_manifest_sha256: Option<String>,
 }
 
 /// The files of a run: the checkpoint (`--out`), its configuration, the log and the resume
@@ -265,8 +282,8 @@ struct Record<'a> {
     args: &'a AgentArgs,
     settings: TrainSettings,
     net: NetConfig,
+    inputs: Inputs,
     run: TrainingRun,
-    tokenizer_sha: Option<String>,
 }
 
 impl Record<'_> {
@@ -281,7 +298,7 @@ impl Record<'_> {
             "init": args.init.as_ref().map(|p| p.display().to_string()),
             "train_limit": args.train_limit,
             "val_limit": args.val_limit,
-            "tokenizer_sha256": self.tokenizer_sha,
+            "tokenizer_sha256": self.inputs.tokenizer_sha256,
             "wall_time_s": (elapsed * 10.0).round() / 10.0,
             "finished": finished,
             "best_epoch": best.map(|b| b.epoch),
@@ -292,10 +309,7 @@ impl Record<'_> {
             })),
             "history": history,
         });
-        let cfg = CheckpointConfig {
-            net: self.net,
-            training: with_facts(training, self.run.facts()),
-        };
+        let cfg = CheckpointConfig::new(self.net, with_facts(training, self.run.facts()))?;
         write_json(path, &cfg)
     }
 }
@@ -313,6 +327,7 @@ fn read_resume(
     args: &AgentArgs,
     settings: TrainSettings,
     net: NetConfig,
+    inputs: &Inputs,
 ) -> Result<Resumed> {
     let info_path = &files.info;
     let text = std::fs::read_to_string(info_path)
@@ -347,6 +362,18 @@ fn read_resume(
             state.display()
         );
     }
+    match &info.inputs {
+        None => bail!(
+            "cannot resume: {} does not record what the run trained on (written by an older version); rerun without --resume",
+            info_path.display()
+        ),
+        Some(old) if old != inputs => bail!(
+            "cannot resume: {} was written by a run with other inputs ({}); rerun with those or without --resume",
+            info_path.display(),
+            describe_difference(old, inputs)
+        ),
+        Some(_) => {}
+    }
     Ok(Resumed { info, state })
 }
 
@@ -356,15 +383,25 @@ pub fn run(g: &Globals, args: AgentArgs) -> Result<()> {
     if args.epochs == 0 || args.batch_size == 0 {
         bail!("--epochs and --batch-size must be at least 1");
     }
+    // The checkpoint, its record, log and resume state are this run's alone, and their
+    // folder must take them: both settled before an hour of training.
+    let _lock = Lock::file(&args.out)?;
     let data = g.data()?;
     let tokenizer = &args.tokenizer.tokenizer;
     let tok = InstructionTokenizer::load(tokenizer)?;
     let net_cfg = args.net_config(tok.vocab_size());
     let settings = args.settings();
     let files = Files::new(&args);
+    let inputs = Inputs {
+        train_limit: args.train_limit,
+        val_limit: args.val_limit,
+        tokenizer_sha256: sha256_of(tokenizer),
+        init_sha256: args.init.as_deref().and_then(sha256_of),
+        data_manifest_sha256: sha256_of(&data.manifest_file()),
+    };
     let resumed = args
         .resume
-        .then(|| read_resume(&files, &args, settings, net_cfg))
+        .then(|| read_resume(&files, &args, settings, net_cfg, &inputs))
         .transpose()?;
     let splits = [Split::Train, Split::ValSeen, Split::ValUnseen]
         .map(|s| Dataset::load(&data, s))
@@ -391,7 +428,6 @@ pub fn run(g: &Globals, args: AgentArgs) -> Result<()> {
     };
     let features = |g: &NavGraph, n| obs.get(g.scan(), n);
 
-    create_parent(&files.out)?;
     let mut params = match &args.init {
         Some(path) => Params::load(net_cfg, path)?,
         None => Params::init(net_cfg, args.seed)?,
@@ -419,8 +455,8 @@ pub fn run(g: &Globals, args: AgentArgs) -> Result<()> {
         args: &args,
         settings,
         net: net_cfg,
+        inputs,
         run: TrainingRun::start(&data),
-        tokenizer_sha: sha256_of(tokenizer),
     };
     train(
         &mut trainer,
@@ -483,6 +519,7 @@ fn train(
             elapsed_s: elapsed,
             history: history.clone(),
             state: state.file_name().map(|n| n.to_string_lossy().into_owned()),
+            inputs: Some(record.inputs.clone()),
         };
         write_json(&files.info, &info)?;
         // Only now is the previous epoch's state unused.

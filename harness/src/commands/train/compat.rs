@@ -16,6 +16,7 @@ use compat_model::steps::{STEP_DIM, STEP_DIM_V2};
 use compat_model::train::{train, EpochReport, Event, TrainConfig, TrainData};
 use compat_model::ModelConfig;
 use harness::agent_eval::fixed_observations_with;
+use harness::lock::Lock;
 use harness::progress::TrainingBar;
 use harness::report::{create_parent, write_json};
 use harness::training::{open_log, sha256_of, structure_record, with_facts, TrainingRun};
@@ -160,7 +161,7 @@ pub fn run(g: &Globals, args: CompatArgs) -> Result<()> {
         .log
         .clone()
         .unwrap_or_else(|| out.with_extension("log"));
-    create_parent(&out)?;
+    let _lock = Lock::file(&out)?;
     create_parent(&log_file)?;
     let mut log = open_log(&log_file, false)?;
     let tokenizer = InstructionTokenizer::load(&args.tokenizer.tokenizer)?;

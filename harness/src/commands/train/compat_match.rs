@@ -13,7 +13,7 @@ use compat_model::word_match::{WordMatch, FEATURE_NAMES, NUM_FEATURES};
 use compat_model::word_match_fit::FitSettings;
 use compat_model::Ensemble;
 use harness::compat_eval::{fit_word_match, load_model, DEFAULT_MODEL, WORD_MATCH_SCALES};
-use harness::report::create_parent;
+use harness::lock::Lock;
 use harness::training::{sha256_of, with_facts, TrainingRun};
 use r2r::connectivity::load_graphs;
 use r2r::observation::store::GroundTruth;
@@ -52,7 +52,7 @@ fn summary_text(s: &compat_model::metrics::Summary) -> String {
 }
 
 pub fn run(g: &Globals, args: CompatMatchArgs) -> Result<()> {
-    create_parent(&args.out)?;
+    let _lock = Lock::file(&args.out)?;
     let data = g.data()?;
     let run = TrainingRun::start(&data);
     let (model, tokenizer) = load_model(&args.ensemble, &args.tokenizer.tokenizer)?;

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 
 use agents::nn::Progress;
 use anyhow::{Context, Result};
+use harness::lock::Lock;
 use harness::progress::TrainingBar;
 use harness::report::write_json;
 use harness::training::{open_log, structure_record, with_facts, TrainingRun};
@@ -186,6 +187,7 @@ pub fn run(g: &Globals, args: StructureGenArgs) -> Result<()> {
         anyhow::bail!("--tf-steps and --rec-steps are both 0: nothing to train");
     }
     let cfg = args.config()?;
+    let _lock = Lock::file(&args.out)?;
     let data = g.data()?;
     let run = TrainingRun::start(&data);
     let world = World::load(&data)?;

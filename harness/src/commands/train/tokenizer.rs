@@ -5,6 +5,7 @@ use std::time::Instant;
 
 use agents::tokenizer::InstructionTokenizer;
 use anyhow::{bail, Context, Result};
+use harness::lock::Lock;
 use r2r::{Dataset, Split};
 
 use crate::commands::Globals;
@@ -22,6 +23,7 @@ pub struct TokenizerArgs {
 
 pub fn run(g: &Globals, args: TokenizerArgs) -> Result<()> {
     let start = Instant::now();
+    let _lock = Lock::file(&args.out)?;
     let data = g.data()?;
     // Only train instructions: the validation and test splits must stay unseen.
     let train = Dataset::load(&data, Split::Train)?;

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use agents::nn::Progress;
 use anyhow::Result;
+use harness::lock::Lock;
 use harness::progress::TrainingBar;
 use harness::report::write_json;
 use harness::training::{with_facts, TrainingRun};
@@ -130,6 +131,7 @@ pub fn run(g: &Globals, args: ViewGenArgs) -> Result<()> {
         },
         ..TrainConfig::default()
     };
+    let _lock = Lock::file(&args.out)?;
     let data = g.data()?;
     let run = TrainingRun::start(&data);
     let sg = load_stage(&args.structure.checkpoint, Stage::Recurrent)?;
