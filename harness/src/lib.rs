@@ -4,7 +4,8 @@
 //! - The planner: [`planner`] (one episode's loop, the [`planner::ObservationSource`]s, with
 //!   [`planner::sources::Visited`] the only door to real panoramas), [`models`] (the
 //!   checkpoints a run loads), [`experiment`] (a split loaded once, one cell run through its
-//!   journal) and [`runs`] (the journals: resumable, sharded, merged).
+//!   journal), [`runs`] (the journals: resumable, sharded, merged) and [`lock`] (one
+//!   writer per run directory, training output and data directory).
 //! - Scoring predictions: [`evaluation`]; the models on their own: [`agent_eval`],
 //!   [`compat_eval`], [`world_eval`], [`training`].
 //! - Results: [`report`], [`markdown`], [`table3`] (the paper's Table 3 beside ours),
@@ -18,6 +19,7 @@ pub mod draw;
 pub mod evaluation;
 pub mod experiment;
 pub mod fetch;
+pub mod lock;
 pub mod markdown;
 pub mod models;
 pub mod paired;
@@ -35,9 +37,19 @@ pub mod world_eval;
 /// error such as "No such file or directory (os error 2)" appears once. An error that lists
 /// items (every invalid entry of a predictions file) keeps them on indented lines below.
 pub fn error_line(e: &anyhow::Error) -> String {
+    error_report(e).0
+}
+
+/// [`error_line`], and the backtraces some causes carry (candle's errors do under
+/// `RUST_BACKTRACE=1`), to print below it.
+pub fn error_report(e: &anyhow::Error) -> (String, Vec<String>) {
     let mut line = String::new();
+    let mut backtraces = Vec::new();
     for cause in e.chain() {
-        let text = cause.to_string();
+        let (text, backtrace) = without_backtrace(&cause.to_string());
+        if let Some(b) = backtrace {
+            backtraces.push(b);
+        }
         if line.contains(&text) {
             continue;
         }
@@ -46,12 +58,31 @@ pub fn error_line(e: &anyhow::Error) -> String {
         }
         line.push_str(&text);
     }
-    let mut out = String::with_capacity(line.len());
-    for (i, piece) in line.split('\n').enumerate() {
+    (line, backtraces)
+}
+
+/// A message's own lines joined with spaces (an indented line, an item of a list, keeps its
+/// line), and the backtrace that follows them (from its first frame line, `   0: …`), if any.
+fn without_backtrace(text: &str) -> (String, Option<String>) {
+    let is_frame = |l: &str| {
+        l.trim_start()
+            .split_once(':')
+            .is_some_and(|(n, _)| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+    };
+    let lines: Vec<&str> = text.lines().collect();
+    let frame = lines
+        .iter()
+        .position(|l| l.starts_with(' ') && is_frame(l))
+        .filter(|&i| i > 0)
+        .unwrap_or(lines.len());
+    let (own, backtrace) = lines.split_at(frame);
+    let mut joined = String::with_capacity(text.len());
+    for (i, l) in own.iter().enumerate() {
         if i > 0 {
-            out.push(if piece.starts_with("  ") { '\n' } else { ' ' });
+            joined.push(if l.starts_with("  ") { '\n' } else { ' ' });
         }
-        out.push_str(piece);
+        joined.push_str(l);
     }
-    out
+    let backtrace = (!backtrace.is_empty()).then(|| backtrace.join("\n"));
+    (joined, backtrace)
 }

@@ -24,7 +24,11 @@ fn main() {
         }
     };
     if let Err(e) = commands::run(cli) {
-        eprintln!("error: {}", harness::error_line(&e));
+        let (line, backtraces) = harness::error_report(&e);
+        eprintln!("error: {line}");
+        for b in backtraces {
+            eprintln!("{b}");
+        }
         std::process::exit(2);
     }
 }

@@ -99,6 +99,10 @@ fn run(
         Source::Values(items) => (prediction_file_of(items), PathBuf::from("predictions")),
     };
     let (dataset, graphs) = harness::evaluation::load_gold(&data, &split)?;
+    if let Source::Path(p) = source {
+        // A run directory planned on other episodes is refused, as `eval` refuses it.
+        harness::runs::check_run_episodes(p, &dataset)?;
+    }
     let evaluation = harness::evaluation::evaluate(&label, &file, &dataset, &graphs, options)?;
     let rows = if per_episode {
         evaluation

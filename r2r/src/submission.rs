@@ -260,7 +260,7 @@ fn invalid_entries(path: &Path, entries: usize, invalid: Vec<InvalidEntry>) -> E
 /// each malformed entry can be named with what is wrong in it.
 pub fn parse_prediction_file(path: &Path, bytes: &[u8]) -> Result<PredictionFile> {
     // A byte-order mark is not JSON, but editors on Windows write one.
-    let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
+    let bytes = crate::fs::without_bom(bytes);
     if let Ok(predictions) = serde_json::from_slice::<Vec<Prediction>>(bytes) {
         if predictions
             .iter()
