@@ -273,7 +273,7 @@ fn malformed_inputs_are_errors_or_sound_results_never_panics() {
     let paths = serde_json::to_vec(&paths).unwrap();
     fuzz("paths", &paths, 8, tmp.path(), &|b| {
         put(b);
-        if let Ok(seqs) = worldmodel::eval::read_paths(&file, &graphs) {
+        if let Ok(seqs) = worldmodel::sequences::read_paths(&file, &graphs) {
             for q in seqs {
                 let g = &graphs[&q.scan];
                 assert!(q.nodes.len() >= 2);

@@ -8,13 +8,12 @@
 //!   planner's [`Proposer`]; [`train`]: its imitation learning.
 //! - [`trivial`]: the sanity agents (stop, random walk, shortest path); [`trajectory`]: walks
 //!   as leaderboard trajectories (headings along the direction of travel).
-//! - [`observations`]: fixed observations (`r2r::observation::fixed`), which compat reads too;
-//!   [`nn`]: the network parts and training plumbing that every crate's networks share.
+//! - [`nn`]: the network parts and training plumbing that every crate's networks share.
+//!   What the agents observe is `r2r::observation` (fixed observations: `fixed`).
 
 pub mod error;
 pub mod follower;
 pub mod nn;
-pub mod observations;
 pub mod tokenizer;
 pub mod train;
 pub mod trajectory;
@@ -26,9 +25,8 @@ mod test_world;
 pub use error::AgentError;
 pub use follower::{EpisodeStart, Follower};
 
+use r2r::observation::features::Features;
 use r2r::{NavGraph, Node};
-
-pub use r2r::observation::fixed::Features;
 
 /// Observes the viewpoint at the end of a path: the path so far (visited viewpoints, then
 /// imagined ones), ending at the viewpoint to observe.

@@ -12,7 +12,8 @@ use r2r::{DataDir, Dataset, NavGraph, Node, Split};
 use crate::follower::net::{NetConfig, Params};
 use crate::tokenizer::InstructionTokenizer;
 use crate::train::LabeledEpisode;
-use crate::{Features, Follower};
+use crate::Follower;
+use r2r::observation::features::Features;
 
 pub struct World {
     _dir: tempfile::TempDir,

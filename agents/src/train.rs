@@ -27,7 +27,7 @@ use crate::follower::inputs::check_features;
 use crate::follower::net::{Dropout, Net, Params, StepInputs};
 use crate::follower::{advance, push_row, EpisodeStart, Follower, HasWalk, Walk};
 use crate::nn::Progress;
-use crate::Features;
+use r2r::observation::features::Features;
 
 /// The features of a viewpoint of a graph (the training and validation observations).
 pub type FeatureFn<'a> = dyn Fn(&NavGraph, Node) -> Features + Sync + 'a;
@@ -682,7 +682,7 @@ mod tests {
     }
 
     fn v2_features(w: &World, g: &NavGraph, n: Node) -> Features {
-        Features::from(w.gt.features_v2(g.scan(), n).unwrap())
+        Features::from(w.gt.layered_features(g.scan(), n).unwrap())
     }
 
     #[test]

@@ -20,8 +20,9 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::walks::{overshoot_step, random_walk};
+use crate::negatives::overshoot_step;
 use crate::CompatError;
+use r2r::navgraph::random_walk;
 
 /// The header's format tag.
 pub const FORMAT: &str = "vln-bench compat distractors v1";

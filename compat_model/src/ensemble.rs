@@ -547,8 +547,8 @@ mod tests {
     use super::*;
     use crate::model::tests::{feats, graph, small};
     use crate::model::{save_checkpoint, CheckpointMeta, FORMAT};
-    use crate::Features;
     use candle_nn::VarMap;
+    use r2r::observation::features::Features;
     use r2r::Node;
 
     fn inputs<'a>(paths: &'a [Vec<Node>], fs: &'a [Vec<Features>]) -> Vec<TrajectoryInput<'a>> {
@@ -813,7 +813,7 @@ mod tests {
     fn a_word_match_head_adds_its_score_and_survives_saving() {
         use crate::word_match::WordMatch;
         use r2r::observation::language::MAX_WORDS;
-        use r2r::observation::v2::{LANGUAGE_OFFSET, V2_FEATURE_DIM};
+        use r2r::observation::layered::{LANGUAGE_OFFSET, LAYERED_FEATURE_DIM};
         let (_dir, g) = graph();
         let tmp = tempfile::tempdir().unwrap();
         let files = [member(tmp.path(), 1), member(tmp.path(), 2)];
@@ -832,9 +832,9 @@ mod tests {
         let with = Ensemble::load(&out).unwrap();
         assert_eq!(with.word_match(), Some(&head));
         let nodes = [[0u32, 1], [0, 4]];
-        let mut shows = vec![0.0f32; V2_FEATURE_DIM];
+        let mut shows = vec![0.0f32; LAYERED_FEATURE_DIM];
         shows[LANGUAGE_OFFSET + 7 * MAX_WORDS + 5] = 1.0;
-        let f: Vec<Features> = vec![vec![0.0f32; V2_FEATURE_DIM].into(), shows.into()];
+        let f: Vec<Features> = vec![vec![0.0f32; LAYERED_FEATURE_DIM].into(), shows.into()];
         let blank: Vec<Features> = vec![f[0].clone(), f[0].clone()];
         let trajs = [
             TrajectoryInput {

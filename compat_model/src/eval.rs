@@ -11,8 +11,9 @@ use crate::distractors::{DistractorSet, PathDistractors};
 use crate::ensemble::{dot, Ensemble};
 use crate::metrics::{InstructionScores, Summary};
 use crate::word_match::{combine, WordMatch, NUM_FEATURES};
-use crate::{CompatError, Features, TrajectoryInput};
-use agents::observations::Observations;
+use crate::{CompatError, TrajectoryInput};
+use r2r::observation::features::Features;
+use r2r::observation::fixed::Observations;
 
 /// Trajectories embedded together (a few paths' worth).
 const CHUNK_TRAJECTORIES: usize = 1024;

@@ -5,7 +5,7 @@
 //! - [`model`]: the encoders (candle) and checkpoints of one network.
 //! - [`ensemble`]: several networks scored as one, the [`Scorer`] implementation; [`shards`]:
 //!   its weights across files when one file would pass the size limit.
-//! - [`walks`]: random walks and the hard negatives of training.
+//! - [`negatives`]: the hard negatives of training (random walks, truncations, overshoots).
 //! - [`distractors`]: the fixed-seed distractor sets of the evaluation, written and read back.
 //! - [`metrics`]: ranks, AUC and progress consistency from score lists.
 //! - [`word_match`]: the word-match head added to the dual encoder's score.
@@ -16,19 +16,17 @@ pub mod ensemble;
 pub mod eval;
 pub mod metrics;
 pub mod model;
+pub mod negatives;
 pub mod shards;
 pub mod steps;
 pub mod train;
-pub mod walks;
 pub mod word_match;
 pub mod word_match_fit;
 
 pub use ensemble::Ensemble;
 pub use model::{CompatModel, ModelConfig};
 
-/// The observation features of one viewpoint (`r2r::observation::fixed::Features`), the
-/// same type the follower agent passes around.
-pub use agents::Features;
+use r2r::observation::features::Features;
 
 /// Errors of the compatibility model.
 #[derive(Debug, thiserror::Error)]

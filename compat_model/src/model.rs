@@ -674,7 +674,8 @@ pub(crate) fn write_checkpoint_files<M: Serialize>(
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::{Features, Scorer};
+    use crate::Scorer;
+    use r2r::observation::features::Features;
     use r2r::observation::features::FEATURE_DIM;
     use r2r::Node;
 

@@ -8,14 +8,14 @@
 //! building is laid out in world coordinates. A step is [`OBS_DIM`] observation numbers and
 //! [`GEO_DIM`] geometry numbers, then, for a model that reads every layer ([`STEP_DIM_V2`]),
 //! the language block (512) and the detection block (80) of the view nearest the direction of
-//! travel, as in [`r2r::observation::v2`] (0 in features holding the structure alone). With
+//! travel, as in [`r2r::observation::layered`] (0 in features holding the structure alone). With
 //! blank observations every observation number is zero and only the geometry remains.
 
 use r2r::geometry::nearest_view;
 use r2r::observation::coco::NUM_COCO;
 use r2r::observation::features::{FEATURES_PER_VIEW, FEATURE_DIM};
 use r2r::observation::language::MAX_WORDS;
-use r2r::observation::v2::{detection_view, language_view};
+use r2r::observation::layered::{detection_view, language_view};
 use r2r::{NavGraph, Node};
 
 use crate::{CompatError, TrajectoryInput};
@@ -188,11 +188,11 @@ pub fn write_steps(
 /// Checks that a feature vector is one viewpoint's (v2, or the structure block alone: this
 /// model reads the structure block, which both begin with).
 fn check_features(f: &[f32]) -> Result<(), CompatError> {
-    if !r2r::observation::v2::is_feature_len(f.len()) {
+    if !r2r::observation::layered::is_feature_len(f.len()) {
         return Err(CompatError::Input(format!(
             "observation features have {} numbers, expected {} or {FEATURE_DIM}",
             f.len(),
-            r2r::observation::v2::V2_FEATURE_DIM
+            r2r::observation::layered::LAYERED_FEATURE_DIM
         )));
     }
     Ok(())
@@ -214,23 +214,25 @@ mod tests {
         // Mark view with heading index 3 (90°, to the right of +y) at elevation 0.
         let mut f = vec![0.0f32; FEATURE_DIM];
         f[(12 + 3) * FEATURES_PER_VIEW] = 9.0;
-        let feats: Vec<crate::Features> = nodes.iter().map(|_| f.clone().into()).collect();
+        let feats: Vec<r2r::observation::features::Features> =
+            nodes.iter().map(|_| f.clone().into()).collect();
         let mut out = vec![0.0; nodes.len() * STEP_DIM];
         let traj = TrajectoryInput {
             nodes: &nodes,
             features: &feats,
         };
         write_steps(&g, &traj, STEP_DIM, &mut out).unwrap();
-        // The v2 layout begins with the same numbers; structure-only features leave the
-        // language and detection blocks 0, v2 features fill them from the travel view.
+        // The layered layout begins with the same numbers; structure-only features leave the
+        // language and detection blocks 0, layered features fill them from the travel view.
         let mut v2 = vec![1.0; nodes.len() * STEP_DIM_V2];
         write_steps(&g, &traj, STEP_DIM_V2, &mut v2).unwrap();
         assert_eq!(&v2[..STEP_DIM], &out[..STEP_DIM]);
         assert!(v2[STEP_DIM..STEP_DIM_V2].iter().all(|&x| x == 0.0));
-        let mut f2 = vec![0.0f32; r2r::observation::v2::V2_FEATURE_DIM];
+        let mut f2 = vec![0.0f32; r2r::observation::layered::LAYERED_FEATURE_DIM];
         // Heading 0, elevation 0 is view 12; word 7 of its caption.
-        f2[r2r::observation::v2::LANGUAGE_OFFSET + 12 * MAX_WORDS + 7] = 1.0;
-        let feats2: Vec<crate::Features> = nodes.iter().map(|_| f2.clone().into()).collect();
+        f2[r2r::observation::layered::LANGUAGE_OFFSET + 12 * MAX_WORDS + 7] = 1.0;
+        let feats2: Vec<r2r::observation::features::Features> =
+            nodes.iter().map(|_| f2.clone().into()).collect();
         let traj2 = TrajectoryInput {
             nodes: &nodes,
             features: &feats2,

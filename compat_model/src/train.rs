@@ -26,11 +26,12 @@ use crate::ensemble::Ensemble;
 use crate::eval::{evaluate, EvalData};
 use crate::metrics::Summary;
 use crate::model::{CompatModel, ModelConfig, PaddedSteps};
+use crate::negatives::{overshoot, walk_unlike, wrong_ending};
 use crate::steps::OBS_DIM;
-use crate::walks::{overshoot, walk_unlike, wrong_ending};
-use crate::{CompatError, Features, TrajectoryInput};
-use agents::observations::Observations;
+use crate::{CompatError, TrajectoryInput};
+use r2r::observation::features::Features;
 use r2r::observation::features::FEATURES_PER_VIEW;
+use r2r::observation::fixed::Observations;
 
 /// Trajectories per instruction in a batch.
 pub const SLOTS: usize = 8;

@@ -13,7 +13,7 @@
 
 use r2r::geometry::{nearest_view, NUM_VIEWS};
 use r2r::observation::language::MAX_WORDS;
-use r2r::observation::v2::language_view;
+use r2r::observation::layered::language_view;
 use r2r::NavGraph;
 
 use crate::steps::travel_directions;
@@ -287,7 +287,7 @@ pub fn combine(features: &[f32; NUM_FEATURES], weights: &[f32; NUM_FEATURES]) ->
 #[cfg(test)]
 mod tests {
     use super::*;
-    use r2r::observation::v2::{LANGUAGE_OFFSET, V2_FEATURE_DIM};
+    use r2r::observation::layered::{LANGUAGE_OFFSET, LAYERED_FEATURE_DIM};
 
     #[test]
     fn features_count_the_instruction_words_in_view() {
@@ -306,11 +306,11 @@ mod tests {
         let nodes = [0u32, 1];
         // Node 0 shows word 10 in its travel view (heading 0 along the corridor: view 12),
         // node 1 shows word 20 in a side view (view 0).
-        let mut f0 = vec![0.0f32; V2_FEATURE_DIM];
+        let mut f0 = vec![0.0f32; LAYERED_FEATURE_DIM];
         f0[LANGUAGE_OFFSET + 12 * MAX_WORDS + 10] = 1.0;
-        let mut f1 = vec![0.0f32; V2_FEATURE_DIM];
+        let mut f1 = vec![0.0f32; LAYERED_FEATURE_DIM];
         f1[LANGUAGE_OFFSET + 20] = 1.0;
-        let feats: Vec<crate::Features> = vec![f0.into(), f1.into()];
+        let feats: Vec<r2r::observation::features::Features> = vec![f0.into(), f1.into()];
         let traj = TrajectoryInput {
             nodes: &nodes,
             features: &feats,
@@ -345,9 +345,9 @@ mod tests {
         let s = head.score(&words, &g, &traj).unwrap();
         assert!((s - (third + 2.0 * third + 0.5 * 2.0 * third)).abs() < 1e-6);
         // Blank observations and word-less instructions give 0.
-        let blank: Vec<crate::Features> = vec![
-            vec![0.0; V2_FEATURE_DIM].into(),
-            vec![0.0; V2_FEATURE_DIM].into(),
+        let blank: Vec<r2r::observation::features::Features> = vec![
+            vec![0.0; LAYERED_FEATURE_DIM].into(),
+            vec![0.0; LAYERED_FEATURE_DIM].into(),
         ];
         let traj = TrajectoryInput {
             nodes: &nodes,

@@ -23,9 +23,9 @@ use harness::planner::{
 };
 use harness::runs::shard::Shard;
 use harness::runs::summarize;
-use r2r::observation::fixed::Features;
+use r2r::observation::features::Features;
+use r2r::observation::layered::{DETECTION_OFFSET, LANGUAGE_OFFSET, LAYERED_FEATURE_DIM};
 use r2r::observation::store::GroundTruth;
-use r2r::observation::v2::{DETECTION_OFFSET, LANGUAGE_OFFSET, V2_FEATURE_DIM};
 use r2r::{DataDir, Node, Split};
 use rayon::prelude::*;
 
@@ -129,11 +129,11 @@ impl ObservationSource for Mixed<'_> {
             .features;
         // A structure-only base (repeated before v2, say) leaves the other blocks blank.
         let mut features: Vec<f32> = base.features.to_vec();
-        features.resize(V2_FEATURE_DIM, 0.0);
+        features.resize(LAYERED_FEATURE_DIM, 0.0);
         let blocks = [
             0..LANGUAGE_OFFSET,
             LANGUAGE_OFFSET..DETECTION_OFFSET,
-            DETECTION_OFFSET..V2_FEATURE_DIM,
+            DETECTION_OFFSET..LAYERED_FEATURE_DIM,
         ];
         for (replace, block) in self.mix.replace.into_iter().zip(blocks) {
             if let (true, Some(to), Some(from)) =

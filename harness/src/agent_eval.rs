@@ -6,11 +6,11 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use agents::follower::{BatchObserve, CheckpointConfig, EpisodeStart};
-use agents::observations::{ObservationKind, Observations};
 use agents::tokenizer::InstructionTokenizer;
 use agents::{EpisodeState, Follower};
 use anyhow::{Context, Result};
 use r2r::metrics::{collapse, score, EpisodeMetrics};
+use r2r::observation::fixed::{ObservationKind, Observations};
 use r2r::observation::store::{GroundTruth, ObsSettings};
 use r2r::{DataDir, Dataset, Episode, NavGraph, Node};
 use rayon::prelude::*;

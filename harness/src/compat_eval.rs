@@ -5,15 +5,16 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
 
-use agents::observations::ObservationKind;
 use agents::tokenizer::InstructionTokenizer;
 use anyhow::{bail, Context, Result};
 use compat_model::distractors::{DistractorSet, DEFAULT_COUNT, DEFAULT_SEED};
 use compat_model::eval::{evaluate, evaluate_parts, feature_parts, EvalData};
 use compat_model::word_match::{WordMatch, NUM_FEATURES};
 use compat_model::word_match_fit::{self, FitResult, FitSettings};
-use compat_model::{Ensemble, Features, Scorer, TrajectoryInput};
+use compat_model::{Ensemble, Scorer, TrajectoryInput};
 use r2r::connectivity::load_graphs;
+use r2r::observation::features::Features;
+use r2r::observation::fixed::ObservationKind;
 use r2r::stats::quantile_of_sorted;
 use r2r::{DataDir, Dataset, NavGraph, Split};
 use rayon::prelude::*;
@@ -167,7 +168,8 @@ pub fn bench(
         .start()
         .and_then(|v| graph.node(v))
         .context("the first val_unseen path does not start on its graph")?;
-    let walks = compat_model::walks::seeded_walks(graph, start, steps, trajectories, DEFAULT_SEED);
+    let walks =
+        compat_model::negatives::seeded_walks(graph, start, steps, trajectories, DEFAULT_SEED);
     let feats: Vec<Vec<Features>> = walks.iter().map(|w| obs.along(graph.scan(), w)).collect();
     let inputs: Vec<TrajectoryInput<'_>> = walks
         .iter()

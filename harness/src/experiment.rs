@@ -380,12 +380,13 @@ impl Experiment {
                 Ok((graph, start, self.models.tokens(e.instruction())?))
             })
             .collect::<Result<Vec<_>>>()?;
-        let features = |graph: &NavGraph, path: &[r2r::Node]| -> agents::Features {
-            path.last()
-                .and_then(|&n| self.truth.features_v2(graph.scan(), n))
-                .map(agents::Features::from)
-                .unwrap_or_else(|| agents::Features::from(Vec::new()))
-        };
+        let features =
+            |graph: &NavGraph, path: &[r2r::Node]| -> r2r::observation::features::Features {
+                path.last()
+                    .and_then(|&n| self.truth.layered_features(graph.scan(), n))
+                    .map(r2r::observation::features::Features::from)
+                    .unwrap_or_else(|| r2r::observation::features::Features::from(Vec::new()))
+            };
         let starts: Vec<agents::EpisodeStart<'_>> = episodes
             .iter()
             .zip(&prepared)
@@ -398,7 +399,7 @@ impl Experiment {
             .collect();
         let observe = |i: usize, path: &[r2r::Node]| match prepared.get(i) {
             Some((graph, _, _)) => features(graph, path),
-            None => agents::Features::from(Vec::new()),
+            None => r2r::observation::features::Features::from(Vec::new()),
         };
         let bar = progress(episodes.len(), 0, "greedy");
         let greedy = follower_walks(

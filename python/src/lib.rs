@@ -66,10 +66,13 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<planner::Experiment>()?;
     m.add_class::<planner::Candidate>()?;
     m.add_class::<planner::CompatScorer>()?;
-    m.add("FEATURE_DIM", r2r::observation::v2::V2_FEATURE_DIM)?;
+    m.add(
+        "FEATURE_DIM",
+        r2r::observation::layered::LAYERED_FEATURE_DIM,
+    )?;
     m.add("STRUCTURE_DIM", r2r::observation::features::FEATURE_DIM)?;
     let layout = pyo3::types::PyDict::new(m.py());
-    use r2r::observation::v2::{
+    use r2r::observation::layered::{
         DETECTION_DIM, DETECTION_OFFSET, LANGUAGE_DIM, LANGUAGE_OFFSET, STRUCTURE_OFFSET,
     };
     layout.set_item(

@@ -15,8 +15,8 @@ use r2r::geometry::NUM_VIEWS;
 use r2r::observation::coco::{COCO, NUM_COCO};
 use r2r::observation::features::FEATURES_PER_VIEW;
 use r2r::observation::language::MAX_WORDS;
+use r2r::observation::layered::{DETECTION_OFFSET, LANGUAGE_OFFSET, STRUCTURE_OFFSET};
 use r2r::observation::store::GroundTruth;
-use r2r::observation::v2::{DETECTION_OFFSET, LANGUAGE_OFFSET, STRUCTURE_OFFSET};
 use r2r::{NavGraph, Node};
 
 use crate::convert::value_error;
@@ -326,7 +326,7 @@ impl Observation {
         let f = self
             .store
             .truth
-            .features_v2(&self.scan, self.node)
+            .layered_features(&self.scan, self.node)
             .ok_or_else(|| value_error(format!("no features for {}", self.viewpoint)))?;
         Ok(PyArray1::from_vec(py, f).into_any())
     }
@@ -340,7 +340,7 @@ impl Observation {
         let f = self
             .store
             .truth
-            .features_v2(&self.scan, self.node)
+            .layered_features(&self.scan, self.node)
             .ok_or_else(|| value_error(format!("no features for {}", self.viewpoint)))?;
         let a = Array2::from_shape_vec((NUM_VIEWS, PER_VIEW), by_view(&f))
             .map_err(|e| value_error(format!("features of the wrong size: {e}")))?;

@@ -7,7 +7,6 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
-use agents::Features;
 use compat_model::{CompatError, Scorer, TextEmbedding, TrajectoryInput};
 use numpy::ndarray::Array2;
 use numpy::{PyArray2, PyArrayMethods};
@@ -15,7 +14,8 @@ use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyList, PyString};
 use r2r::episode_file::SplitArg;
-use r2r::observation::v2::{is_feature_len, V2_FEATURE_DIM};
+use r2r::observation::features::Features;
+use r2r::observation::layered::{is_feature_len, LAYERED_FEATURE_DIM};
 use r2r::{NavGraph, Node};
 
 use harness::experiment::{
@@ -72,12 +72,15 @@ impl Candidate {
     /// zero past the structure block).
     #[getter]
     fn features<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let mut flat = Vec::with_capacity(self.features.len() * V2_FEATURE_DIM);
+        let mut flat = Vec::with_capacity(self.features.len() * LAYERED_FEATURE_DIM);
         for f in &self.features {
             flat.extend_from_slice(f);
-            flat.resize(flat.len() + V2_FEATURE_DIM.saturating_sub(f.len()), 0.0);
+            flat.resize(
+                flat.len() + LAYERED_FEATURE_DIM.saturating_sub(f.len()),
+                0.0,
+            );
         }
-        let a = Array2::from_shape_vec((self.features.len(), V2_FEATURE_DIM), flat)
+        let a = Array2::from_shape_vec((self.features.len(), LAYERED_FEATURE_DIM), flat)
             .map_err(|e| value_error(format!("features of the wrong size: {e}")))?;
         Ok(PyArray2::from_owned_array(py, a))
     }
@@ -201,7 +204,7 @@ fn features_of(v: &Bound<'_, PyAny>) -> PyResult<Features> {
     };
     if !is_feature_len(values.len()) {
         return Err(value_error(format!(
-            "observe() returned {} numbers; expected {V2_FEATURE_DIM} (every layer, \
+            "observe() returned {} numbers; expected {LAYERED_FEATURE_DIM} (every layer, \
              vln_bench.FEATURE_DIM) or {} (the structure block alone)",
             values.len(),
             r2r::observation::features::FEATURE_DIM

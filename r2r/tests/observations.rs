@@ -5,10 +5,10 @@ use r2r::categories::Categories;
 use r2r::connectivity::load_graph;
 use r2r::observation::detections::{DetectionSettings, DETECTED_ID_BASE};
 use r2r::observation::features::{view_features, FEATURE_DIM};
+use r2r::observation::layered::{self, LAYERED_FEATURE_DIM};
 use r2r::observation::painting::Layers;
 use r2r::observation::pano::PanoSize;
 use r2r::observation::store::{GroundTruth, ObsSettings, Origin};
-use r2r::observation::v2::{self, V2_FEATURE_DIM};
 use r2r::DataDir;
 
 fn world() -> (tempfile::TempDir, r2r::synthetic::SyntheticWorld) {
@@ -237,17 +237,17 @@ fn every_layer_is_in_the_v2_features_and_survives_the_cache() {
     for scan in ["synthA", "synthB"] {
         assert_eq!(built.is_train_scan(scan), read.is_train_scan(scan));
         for n in 0..built.num_viewpoints_of(scan).unwrap() as u32 {
-            let f = built.features_v2(scan, n).unwrap();
-            assert_eq!(f.len(), V2_FEATURE_DIM);
-            assert_eq!(f, read.features_v2(scan, n).unwrap());
+            let f = built.layered_features(scan, n).unwrap();
+            assert_eq!(f.len(), LAYERED_FEATURE_DIM);
+            assert_eq!(f, read.layered_features(scan, n).unwrap());
             assert_eq!(&f[..FEATURE_DIM], built.features(scan, n).unwrap());
             let obs = built.observation(scan, n).unwrap();
-            assert_eq!(f, v2::features(&obs, built.frusta()));
+            assert_eq!(f, layered::features(&obs, built.frusta()));
             for v in 0..36 {
                 assert_eq!(built.caption(scan, n, v), read.caption(scan, n, v));
                 let bag = built.words(scan, n).unwrap().view(v).to_vec();
                 words += bag.len();
-                let lang = v2::language_view(&f, v);
+                let lang = layered::language_view(&f, v);
                 assert_eq!(lang.iter().filter(|&&x| x == 1.0).count(), bag.len());
             }
             assert_eq!(built.detections(scan, n), read.detections(scan, n));

@@ -1,28 +1,26 @@
 //! Imagination: the Pathdreamer-style world model, in two stages — the Structure Generator
 //! predicts semantics and depth at an unvisited viewpoint, the View Generator the language
-//! layer of its 36 views from that structure and the language the point cloud carries. The
-//! planner uses the [`WorldModel`] trait: given the guidance an episode's point cloud
-//! re-projects into target viewpoints, a panorama (class probabilities and depth) at each,
-//! then the language layer of its views ([`WorldModel::imagine`] gives both).
+//! of its 36 views from that structure and the language the point cloud carries. The planner
+//! uses [`WorldModel`]: from the guidance an episode's point cloud re-projects into target
+//! viewpoints, a panorama at each, then its views' language ([`WorldModel::imagine`]: both).
 //!
 //! - [`cloud`]: the point cloud ([`PointCloud`]) and its re-projection ([`Guidance`]);
-//!   [`baselines`]: guidance only, nearest neighbour, filled boxes; [`walks`]: random walks.
-//! - The structure: [`structure_gen`] (network, inference, checkpoints), [`train`], [`eval`]
-//!   (rollouts, Table 1's [`miou`], best-of-k), [`bounds`]; [`checkpoint`]: the staged format.
-//! - The language: [`language`], [`view_gen`]; [`pathdreamer`]: both stages as one model.
+//!   [`baselines`]: guidance only, nearest neighbour, filled boxes; [`random_walks`]: the
+//!   walks both generators train on; [`sequences`]: the paths both layers are scored along.
+//! - The generators, laid out alike: [`structure_gen`] and [`view_gen`] (network, inference,
+//!   checkpoints, `train`); [`checkpoint`]: their staged format; [`pathdreamer`]: both as one.
+//! - The layers scored, alike: [`structure`], [`language`] (`eval`, `bounds`, their metrics).
 
 pub mod baselines;
-pub mod bounds;
 pub mod checkpoint;
 pub mod cloud;
-pub mod eval;
 pub mod language;
-pub mod miou;
 pub mod pathdreamer;
+pub mod random_walks;
+pub mod sequences;
+pub mod structure;
 pub mod structure_gen;
-pub mod train;
 pub mod view_gen;
-pub mod walks;
 
 pub use baselines::{BoxFill, GuidanceOnly, NearestNeighbor};
 pub use cloud::{Guidance, PointCloud};

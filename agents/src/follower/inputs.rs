@@ -14,8 +14,8 @@ use r2r::geometry::{nearest_view, view_elevation, view_heading, NUM_VIEWS};
 use r2r::observation::coco::NUM_COCO;
 use r2r::observation::features::{FEATURES_PER_VIEW, FEATURE_DIM};
 use r2r::observation::language::MAX_WORDS;
-use r2r::observation::v2::{
-    detection_view, is_feature_len, language_view, structure_view, V2_FEATURE_DIM,
+use r2r::observation::layered::{
+    detection_view, is_feature_len, language_view, structure_view, LAYERED_FEATURE_DIM,
 };
 use r2r::{NavGraph, Node};
 
@@ -29,7 +29,7 @@ pub const CAND_GEOMETRY: usize = 5;
 /// Which layers of a view the network reads, and so the sizes of its inputs. What is seen in
 /// a view is its structure block (v1: class coverage and depth) and, for a network that
 /// reads every layer ([`Layout::all_layers`]), also its language block (the caption's bag of
-/// words) and its detection block, in that order: the layout of [`r2r::observation::v2`],
+/// words) and its detection block, in that order: the layout of [`r2r::observation::layered`],
 /// view by view. Features holding the structure block alone (a source that predicts only
 /// the structure) give blank language and detections.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -81,7 +81,7 @@ pub fn check_features(graph: &NavGraph, node: Node, features: &[f32]) -> Result<
         return Err(AgentError::Observation {
             viewpoint: format!("{} of scan {}", graph.id(node), graph.scan()),
             msg: format!(
-                "{} numbers, expected {V2_FEATURE_DIM} (v2) or {FEATURE_DIM} (36 views x {FEATURES_PER_VIEW}, the structure alone)",
+                "{} numbers, expected {LAYERED_FEATURE_DIM} (v2) or {FEATURE_DIM} (36 views x {FEATURES_PER_VIEW}, the structure alone)",
                 features.len()
             ),
         });

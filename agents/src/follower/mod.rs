@@ -21,9 +21,10 @@ use r2r::{NavGraph, Node};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{AgentError, Result};
-use crate::{Candidate, EpisodeState, Features, Observe, Proposer};
+use crate::{Candidate, EpisodeState, Observe, Proposer};
 use inputs::{candidate_input, check_features, push_candidate_input, push_view_inputs, Layout};
 use net::{Encoded, Net, NetConfig, Params, StepInputs};
+use r2r::observation::features::Features;
 
 /// The start of an episode, for the greedy decoders.
 #[derive(Debug, Clone, Copy)]

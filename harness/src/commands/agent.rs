@@ -5,9 +5,8 @@
 use std::path::PathBuf;
 
 use agents::follower::EpisodeStart;
-use agents::observations::ObservationKind;
 use agents::trajectory::to_prediction;
-use agents::{trivial, Features};
+use agents::trivial;
 use anyhow::{bail, Result};
 use harness::agent_eval::{
     eval_episodes, fixed_observations, follower_walks, keep_candle_elementwise_serial,
@@ -16,6 +15,8 @@ use harness::agent_eval::{
 use harness::report::{print_summary, write_per_episode};
 use harness::timing::Timer;
 use r2r::metrics::Summary;
+use r2r::observation::features::Features;
+use r2r::observation::fixed::ObservationKind;
 use r2r::submission::write_predictions;
 use r2r::{DataDir, Node};
 

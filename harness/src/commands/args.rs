@@ -5,12 +5,12 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use agents::observations::ObservationKind;
 use anyhow::{bail, Result};
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use harness::report::Format;
 use harness::world_eval::DEFAULT_CHECKPOINT;
 use r2r::episode_file::SplitArg;
+use r2r::observation::fixed::ObservationKind;
 use r2r::{DataDir, Dataset, NavGraph, Split};
 
 /// Options every subcommand takes.

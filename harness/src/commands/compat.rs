@@ -4,7 +4,6 @@
 
 use std::path::{Path, PathBuf};
 
-use agents::observations::ObservationKind;
 use anyhow::{bail, Result};
 use compat_model::distractors::{DistractorSet, DEFAULT_COUNT, DEFAULT_SEED};
 use compat_model::Ensemble;
@@ -12,6 +11,7 @@ use harness::compat_eval::{self, EvalSetup, DEFAULT_MODEL};
 use harness::markdown::{Align, Table};
 use harness::models::sha256_or_note;
 use harness::timing::Timer;
+use r2r::observation::fixed::ObservationKind;
 
 use super::args::{at_least_one, observation_kind, Globals, GoldSplit, Json, Tokenizer};
 

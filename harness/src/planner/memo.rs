@@ -113,7 +113,7 @@ impl ObservationSource for MemoSource<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use agents::Features;
+    use r2r::observation::features::Features;
 
     fn key(k: u32) -> Key {
         ("scan".to_string(), vec![0], vec![k])

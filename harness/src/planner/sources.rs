@@ -3,13 +3,13 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-use agents::Features;
 use anyhow::{anyhow, Result};
 use r2r::observation::features::view_features;
+use r2r::observation::features::Features;
 use r2r::observation::language::MAX_WORDS;
+use r2r::observation::layered::{features_with_structure, Language, Observation};
 use r2r::observation::pano::SemanticPano;
 use r2r::observation::store::GroundTruth;
-use r2r::observation::v2::{features_with_structure, Language, Observation};
 use r2r::{NavGraph, Node};
 use serde::{Deserialize, Serialize};
 use worldmodel::language::metrics::decode_share;
@@ -137,11 +137,11 @@ impl<'a> Visited<'a> {
             .ok_or_else(|| anyhow!("no panorama for {} in {}", self.graph.id(node), self.scan))
     }
 
-    /// The real features of a visited viewpoint, every layer (v2).
+    /// The real features of a visited viewpoint, every layer.
     pub fn features(&self, node: Node) -> Result<Features> {
         self.pano(node)?;
         self.truth
-            .features_v2(self.scan, node)
+            .layered_features(self.scan, node)
             .map(Features::from)
             .ok_or_else(|| anyhow!("no features for {} in {}", self.graph.id(node), self.scan))
     }
@@ -229,7 +229,7 @@ impl ObservationSource for GroundTruthSource<'_> {
         let scan = visited.scan();
         let features = self
             .truth
-            .features_v2(scan, node)
+            .layered_features(scan, node)
             .ok_or_else(|| anyhow!("no features for node {node} of {scan}"))?;
         Ok(Imagined {
             features: Features::from(features),

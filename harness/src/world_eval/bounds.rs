@@ -1,13 +1,14 @@
 //! How much of each target the context determines: oracle upper bounds beside the guidance
-//! for the structure (see [`worldmodel::bounds`]) and copy oracles for the captions (see
+//! for the structure (see [`worldmodel::structure::bounds`]) and copy oracles for the captions (see
 //! [`worldmodel::language::bounds`]), for `worldmodel bounds` and `reproduce worldmodel`.
 
 use anyhow::Result;
 use indicatif::ProgressBar;
 use serde::Serialize;
-use worldmodel::eval::{Row, Sequence};
 use worldmodel::language::bounds::copy_bounds;
 use worldmodel::language::eval::MetricRow;
+use worldmodel::sequences::Sequence;
+use worldmodel::structure::eval::Row;
 
 use super::language::{language_per_step_table, language_table};
 use super::{markdown_table, per_step_table, step_header, World};
@@ -51,7 +52,7 @@ pub fn measure(world: &World, seqs: &[Sequence], contexts: &[usize]) -> Result<B
     let mut seen_share = Vec::new();
     for &k in contexts {
         let pb = context_bar(seqs, k, "bounds")?;
-        let b = worldmodel::bounds::bounds(&ew, seqs, k, &|d| pb.inc(d as u64))?;
+        let b = worldmodel::structure::bounds::bounds(&ew, seqs, k, &|d| pb.inc(d as u64))?;
         pb.finish_and_clear();
         rows.extend(b.evaluations.iter().map(|(bound, e)| e.row(bound.name())));
         seen_share.push(SeenShare {

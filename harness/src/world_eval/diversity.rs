@@ -4,8 +4,9 @@
 
 use anyhow::Result;
 use serde::Serialize;
-use worldmodel::eval::{best_of_k, BestOfK, Sequence};
 use worldmodel::language::eval::best_of_k_language;
+use worldmodel::sequences::Sequence;
+use worldmodel::structure::eval::{best_of_k, BestOfK};
 use worldmodel::{Pathdreamer, StructureGenerator};
 
 use super::World;

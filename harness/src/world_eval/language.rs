@@ -4,8 +4,8 @@
 use std::path::Path;
 
 use anyhow::Result;
-use worldmodel::eval::Sequence;
 use worldmodel::language::eval::{evaluate_language, LanguageModel, MetricRow};
+use worldmodel::sequences::Sequence;
 
 use super::{ModelChoice, World};
 use crate::markdown::Table;

@@ -20,8 +20,9 @@ use r2r::observation::pano::SemanticPano;
 use r2r::observation::store::{GroundTruth, ObsSettings};
 use r2r::{DataDir, NavGraph, Split};
 use serde::Serialize;
-use worldmodel::eval::{evaluate, EvalWorld, Row, Sequence};
-use worldmodel::miou::Confusion;
+use worldmodel::sequences::{EvalWorld, Sequence};
+use worldmodel::structure::eval::{evaluate, Row};
+use worldmodel::structure::miou::Confusion;
 use worldmodel::{
     BoxFill, GuidanceOnly, NearestNeighbor, Pathdreamer, Stage, StructureGenerator, ViewGenerator,
     WorldModel,
@@ -258,7 +259,7 @@ impl World {
     ) -> Result<(Vec<Sequence>, String)> {
         if let Some(file) = paths {
             return Ok((
-                worldmodel::eval::read_paths(file, self.graphs())?,
+                worldmodel::sequences::read_paths(file, self.graphs())?,
                 file.display().to_string(),
             ));
         }
@@ -272,7 +273,7 @@ impl World {
         }
         let dataset = r2r::Dataset::load(&self.data, split)?;
         Ok((
-            worldmodel::eval::split_sequences(&dataset, self.graphs())?,
+            worldmodel::sequences::split_sequences(&dataset, self.graphs())?,
             split.name().to_string(),
         ))
     }

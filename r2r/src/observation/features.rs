@@ -24,6 +24,12 @@ pub const FEATURE_DIM: usize = NUM_VIEWS * FEATURES_PER_VIEW;
 /// Depths are divided by the annotation radius, so they are mostly in 0..1.
 pub const DEPTH_SCALE: f32 = 3.0;
 
+/// The observation features of one viewpoint, what every model reads:
+/// [`LAYERED_FEATURE_DIM`](super::layered::LAYERED_FEATURE_DIM) numbers (every layer), or
+/// [`FEATURE_DIM`] (the structure block alone, from sources that predict only the
+/// structure). Shared, because the same viewpoint is read many times.
+pub type Features = std::sync::Arc<[f32]>;
+
 /// The features of a panorama; `frusta` must be for the panorama's size (they are rebuilt
 /// when it is not).
 pub fn view_features<P: PanoView + ?Sized>(pano: &P, frusta: &Frusta) -> Vec<f32> {

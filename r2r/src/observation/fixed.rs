@@ -4,25 +4,20 @@
 //! it with the others blanked (the per-layer ablations), or a blank everywhere (geometry
 //! only).
 //!
-//! Every kind gives the v2 features of [`super::v2`] ([`V2_FEATURE_DIM`] numbers), so that a
+//! Every kind gives the layered features of [`super::layered`] ([`LAYERED_FEATURE_DIM`] numbers), so that a
 //! model reads the same layout whatever it is shown; a model trained on the structure alone
 //! reads the structure block, which is the v1 layout.
 
 use std::collections::BTreeMap;
 use std::str::FromStr;
-use std::sync::Arc;
 
 use rayon::prelude::*;
 
+use super::features::Features;
+use super::layered::{self, Observation, DETECTION_OFFSET, LANGUAGE_OFFSET, LAYERED_FEATURE_DIM};
 use super::store::GroundTruth;
-use super::v2::{self, Observation, DETECTION_OFFSET, LANGUAGE_OFFSET, V2_FEATURE_DIM};
 use crate::error::{Error, Result};
 use crate::navgraph::{NavGraph, Node};
-
-/// The observation features of one viewpoint: [`V2_FEATURE_DIM`] numbers (or
-/// [`super::features::FEATURE_DIM`], the structure block alone, from sources that predict
-/// only the structure). Shared, because the same viewpoint is read many times.
-pub type Features = Arc<[f32]>;
 
 /// Which fixed observations (`--obs` of the commands that read them).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -80,7 +75,7 @@ impl ObservationKind {
         }
     }
 
-    /// Which blocks of the v2 features it keeps: structure, language, detections.
+    /// Which blocks of the layered features it keeps: structure, language, detections.
     pub fn keeps(self) -> [bool; 3] {
         match self {
             ObservationKind::Gt => [true, true, true],
@@ -102,7 +97,7 @@ impl ObservationKind {
         let blocks = [
             0..LANGUAGE_OFFSET,
             LANGUAGE_OFFSET..DETECTION_OFFSET,
-            DETECTION_OFFSET..V2_FEATURE_DIM,
+            DETECTION_OFFSET..LAYERED_FEATURE_DIM,
         ];
         for (keep, range) in self.keeps().into_iter().zip(blocks) {
             if !keep {
@@ -139,7 +134,7 @@ impl std::fmt::Display for ObservationKind {
 /// other observation.
 pub fn blank_features() -> Features {
     let size = super::pano::PanoSize::DEFAULT;
-    v2::features(&Observation::BLANK, &super::pano::Frusta::new(size)).into()
+    layered::features(&Observation::BLANK, &super::pano::Frusta::new(size)).into()
 }
 
 /// Features of every viewpoint of every scan, of one [`ObservationKind`].
@@ -176,7 +171,7 @@ impl Observations {
             .map(|(scan, g)| {
                 let feats = (0..g.len() as Node)
                     .map(|n| {
-                        let mut f = gt.features_v2(scan, n).ok_or_else(|| {
+                        let mut f = gt.layered_features(scan, n).ok_or_else(|| {
                             Error::Invalid(format!(
                                 "no ground-truth observation of viewpoint {} of scan {scan}",
                                 g.id(n)
@@ -247,7 +242,7 @@ mod tests {
 
     #[test]
     fn each_layer_kind_keeps_its_block_only() {
-        let all: Vec<f32> = (0..V2_FEATURE_DIM).map(|i| 1.0 + i as f32).collect();
+        let all: Vec<f32> = (0..LAYERED_FEATURE_DIM).map(|i| 1.0 + i as f32).collect();
         let kept = |k: ObservationKind| {
             let mut f = all.clone();
             k.mask(&mut f);
@@ -273,7 +268,7 @@ mod tests {
     #[test]
     fn blank_features_are_a_blank_panoramas_structure_and_nothing_else() {
         let b = blank_features();
-        assert_eq!(b.len(), V2_FEATURE_DIM);
+        assert_eq!(b.len(), LAYERED_FEATURE_DIM);
         let size = PanoSize::DEFAULT;
         let v1 = view_features(&SemanticPano::blank(size), &Frusta::new(size));
         assert_eq!(&b[..FEATURE_DIM], v1.as_slice());

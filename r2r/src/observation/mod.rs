@@ -1,6 +1,6 @@
 //! What an agent sees: the observation of a viewpoint in three layers, and the features
-//! models read from it ([`features`]: v1, the structure block; [`v2`]: one [`v2::Observation`]
-//! type for every source, all layers; [`fixed`]: fixed observations of every viewpoint;
+//! models read ([`features`]: [`features::Features`] and the structure block; [`layered`]:
+//! one [`layered::Observation`] for every source, all layers; [`fixed`]: fixed observations;
 //! [`store`]: every viewpoint's ground truth, cached). RGB and depth images of Matterport3D
 //! are licensed, so an observation is what public derivatives say a camera at (scan,
 //! viewpoint) sees, never built from an instruction or a path:
@@ -20,9 +20,9 @@ pub mod grounding;
 pub mod langnav;
 pub mod language;
 pub mod layer_stats;
+pub mod layered;
 pub mod lexicon;
 pub mod painting;
 pub mod pano;
 pub mod store;
-pub mod v2;
 pub mod word_grounding;

@@ -20,10 +20,10 @@ use super::features::{view_features, FEATURE_DIM};
 // importing this store (which builds on them).
 use super::langnav::{Detection, ScanLangNav};
 use super::language::{CaptionVocab, LanguageIndex, ScanWords, ViewWords};
+use super::layered::{self, Detections, Language, Observation, Structure};
 pub use super::painting::ObsSettings;
 use super::painting::{ScanPainter, ZStats};
 use super::pano::{Frusta, SemanticPano};
-use super::v2::{self, Detections, Language, Observation, Structure};
 use crate::categories::Categories;
 use crate::data_dir::DataDir;
 use crate::error::{Error, Result};
@@ -299,11 +299,11 @@ impl GroundTruth {
         })
     }
 
-    /// The v2 features of a viewpoint ([`v2::V2_FEATURE_DIM`] numbers), computed on demand:
+    /// The layered features of a viewpoint ([`layered::LAYERED_FEATURE_DIM`] numbers), computed on demand:
     /// all viewpoints' would take 0.9 GB.
-    pub fn features_v2(&self, scan: &str, node: Node) -> Option<Vec<f32>> {
+    pub fn layered_features(&self, scan: &str, node: Node) -> Option<Vec<f32>> {
         let obs = self.observation(scan, node)?;
-        Some(v2::features_with_structure(
+        Some(layered::features_with_structure(
             self.features(scan, node)?,
             &obs,
         ))

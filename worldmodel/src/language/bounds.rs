@@ -1,5 +1,5 @@
 //! How much of a target's captions the context determines: copy oracles for the language
-//! layer, the counterpart of the structure's [`crate::bounds`].
+//! layer, the counterpart of the structure's [`crate::structure::bounds`].
 //!
 //! A caption of a view two metres on is often word for word a caption the context already
 //! holds, but not the one in the same world direction that the repeated baseline copies.
@@ -18,7 +18,7 @@ use r2r::Node;
 use super::eval::{scan_bags, score_layer, words, LanguageEvaluation, StepSums};
 use super::metrics::f1;
 use super::VIEW_BAGS;
-use crate::eval::{usable_sequences, EvalWorld, Sequence};
+use crate::sequences::{usable_sequences, EvalWorld, Sequence};
 use crate::WorldModelError;
 
 /// One copy oracle.

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use super::metrics::{decode, f1, ScanBags};
 use super::{dense, view_bag, VIEW_BAGS};
 use crate::cloud::{Guidance, PointCloud};
-use crate::eval::{usable_sequences, EvalWorld, Sequence, MAX_REPORTED_STEP};
+use crate::sequences::{usable_sequences, EvalWorld, Sequence, MAX_REPORTED_STEP};
 use crate::{Prediction, WorldModel, WorldModelError};
 
 /// Sequences evaluated together.
@@ -288,7 +288,7 @@ pub fn best_of_k_language(
     ks: &[usize],
     seed: u64,
     progress: &(dyn Fn(usize) + Sync),
-) -> Result<crate::eval::BestOfK, WorldModelError> {
+) -> Result<crate::structure::eval::BestOfK, WorldModelError> {
     let views = model.views.as_ref().ok_or_else(|| {
         WorldModelError::Invalid("best-of-k of the language layer needs a View Generator".into())
     })?;

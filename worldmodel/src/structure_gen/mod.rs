@@ -1,6 +1,6 @@
 //! The Structure Generator as a [`WorldModel`]: input encoding, inference with the prior
 //! mean or prior samples, and checkpoints. The network itself is [`net`] (its convolutions
-//! [`conv`]); its training is [`crate::train`].
+//! [`conv`]); its training is [`train`].
 //!
 //! A checkpoint is one safetensors file holding the weights of both training stages
 //! (`teacher_forcing/…` after the teacher-forcing phase, `recurrent/…` after recurrent
@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 
 pub mod conv;
 pub mod net;
+pub mod train;
 
 use agents::nn::Init;
 
@@ -453,8 +454,8 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, WorldModelError> {
 #[cfg(test)]
 mod tests {
     use super::net::tests::tiny;
+    use super::train::new_net;
     use super::*;
-    use crate::train::new_net;
 
     #[test]
     fn the_pixel_major_softmax_is_candles_to_the_last_bit() {
@@ -490,7 +491,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let file = dir.path().join("sg.safetensors");
         let (vm, _net) = new_net(&tiny(), 7).unwrap();
-        let weights = crate::train::snapshot(&vm).unwrap();
+        let weights = super::train::snapshot(&vm).unwrap();
         write_checkpoint(
             &file,
             &tiny(),

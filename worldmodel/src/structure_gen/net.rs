@@ -93,7 +93,7 @@ pub struct Conv {
 
 impl Conv {
     /// Reads or creates the weights; new weights are zero until
-    /// [`crate::train::new_net`] draws them from its seed (candle's CPU generator cannot be
+    /// [`super::train::new_net`] draws them from its seed (candle's CPU generator cannot be
     /// seeded).
     fn new(vb: VarBuilder, c_in: usize, c_out: usize, k: usize) -> candle_core::Result<Self> {
         let w = vb.get_with_hints((c_out, c_in, k, k), "weight", candle_nn::Init::Const(0.0))?;

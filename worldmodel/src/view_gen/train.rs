@@ -30,8 +30,8 @@ use super::net::{bce_sum, kl, Net, NetConfig, INPUT};
 use super::{candidates, encode_inputs, ViewGenerator, CANDIDATES};
 use crate::cloud::{Guidance, PointCloud};
 use crate::language::dense;
+use crate::random_walks::{cumulative_sizes, draw_walk, TrainWorld, Walk};
 use crate::structure_gen::{normal_noise, Latent, Stage, StructureGenerator};
-use crate::train::{cumulative_sizes, draw_walk, TrainWorld, Walk};
 use crate::{WorldModel, WorldModelError};
 
 /// Walks rolled out together (one batch through both networks per step).

@@ -16,7 +16,8 @@ use harness::world_eval::{
 };
 use image::RgbImage;
 use r2r::Split;
-use worldmodel::eval::{random_walk_paths, Row, Sequence};
+use worldmodel::sequences::{random_walk_paths, Sequence};
+use worldmodel::structure::eval::Row;
 use worldmodel::{Stage, WorldModel};
 
 use super::worldmodel_language::{language_tables, Checkpoints};

@@ -15,8 +15,8 @@ use harness::world_eval::language::{
 use harness::world_eval::{bounds, diversity};
 use harness::world_eval::{load_stage, load_view_stage, ModelChoice, World};
 use r2r::Split;
-use worldmodel::eval::Sequence;
 use worldmodel::language::eval::MetricRow;
+use worldmodel::sequences::Sequence;
 use worldmodel::{Pathdreamer, Stage};
 
 /// The checkpoints of both stages.

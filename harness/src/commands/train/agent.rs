@@ -14,7 +14,6 @@ use std::time::Instant;
 use agents::follower::net::{NetConfig, Params};
 use agents::follower::CheckpointConfig;
 use agents::nn::Progress;
-use agents::observations::{ObservationKind, Observations};
 use agents::tokenizer::InstructionTokenizer;
 use agents::train::{evaluate, Forcing, LabeledEpisode, TrainSettings, Trainer};
 use anyhow::{bail, Context, Result};
@@ -27,6 +26,7 @@ use harness::training::{open_log, sha256_of, with_facts, TrainingRun};
 use r2r::connectivity::load_graphs;
 use r2r::manifest::sha256_file;
 use r2r::metrics::Summary;
+use r2r::observation::fixed::{ObservationKind, Observations};
 use r2r::observation::store::GroundTruth;
 use r2r::{Dataset, NavGraph, Split};
 use serde::{Deserialize, Serialize};
@@ -476,7 +476,7 @@ fn train(
     files: &Files,
     resumed: Option<Resumed>,
     eps: &Episodes<'_>,
-    features: &(dyn Fn(&NavGraph, r2r::Node) -> agents::Features + Sync),
+    features: &(dyn Fn(&NavGraph, r2r::Node) -> r2r::observation::features::Features + Sync),
     start: Instant,
 ) -> Result<()> {
     let (args, settings) = (record.args, record.settings);
@@ -566,7 +566,7 @@ fn train_epoch(
     trainer: &mut Trainer,
     epoch: usize,
     eps: &Episodes<'_>,
-    features: &(dyn Fn(&NavGraph, r2r::Node) -> agents::Features + Sync),
+    features: &(dyn Fn(&NavGraph, r2r::Node) -> r2r::observation::features::Features + Sync),
     best: f64,
 ) -> Result<EpochLog> {
     let epochs = trainer.settings().epochs;

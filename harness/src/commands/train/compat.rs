@@ -7,7 +7,6 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use agents::nn::Progress;
-use agents::observations::ObservationKind;
 use agents::tokenizer::InstructionTokenizer;
 use anyhow::{Context, Result};
 use compat_model::distractors::{DistractorSet, DEFAULT_COUNT, DEFAULT_SEED};
@@ -21,6 +20,7 @@ use harness::progress::TrainingBar;
 use harness::report::{create_parent, write_json};
 use harness::training::{open_log, sha256_of, structure_record, with_facts, TrainingRun};
 use r2r::connectivity::load_graphs;
+use r2r::observation::fixed::ObservationKind;
 use r2r::observation::store::ObsSettings;
 use r2r::{Dataset, Split};
 

@@ -5,7 +5,6 @@
 
 use std::path::PathBuf;
 
-use agents::observations::Observations;
 use anyhow::Result;
 use compat_model::distractors::{DistractorSet, DEFAULT_COUNT, DEFAULT_SEED};
 use compat_model::eval::EvalData;
@@ -16,6 +15,7 @@ use harness::compat_eval::{fit_word_match, load_model, DEFAULT_MODEL, WORD_MATCH
 use harness::lock::Lock;
 use harness::training::{sha256_of, with_facts, TrainingRun};
 use r2r::connectivity::load_graphs;
+use r2r::observation::fixed::Observations;
 use r2r::observation::store::GroundTruth;
 use r2r::{Dataset, Split};
 

@@ -15,10 +15,11 @@ use harness::world_eval::World;
 use r2r::observation::store::ObsSettings;
 use r2r::Split;
 use serde_json::json;
-use worldmodel::eval::evaluate;
+use worldmodel::random_walks::TrainWorld;
+use worldmodel::structure::eval::evaluate;
 use worldmodel::structure_gen::net::NetConfig;
+use worldmodel::structure_gen::train::{train, Event, Phase, StepLog, TrainConfig, Trained};
 use worldmodel::structure_gen::write_checkpoint;
-use worldmodel::train::{train, Event, Phase, StepLog, TrainConfig, TrainWorld, Trained};
 use worldmodel::{Stage, StructureGenerator};
 
 use crate::commands::args::{at_least_one, positive, Globals};

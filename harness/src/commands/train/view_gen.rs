@@ -14,7 +14,7 @@ use harness::world_eval::{load_stage, World};
 use r2r::Split;
 use serde_json::json;
 use worldmodel::language::eval::{evaluate_language, LanguageModel};
-use worldmodel::train::TrainWorld;
+use worldmodel::random_walks::TrainWorld;
 use worldmodel::view_gen::net::NetConfig;
 use worldmodel::view_gen::train::{train, Event, StepLog, TrainConfig};
 use worldmodel::view_gen::{write_checkpoint, ViewGenerator};

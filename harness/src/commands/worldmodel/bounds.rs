@@ -1,5 +1,5 @@
 //! `vln-bench worldmodel bounds`: how much of each target the context determines — oracle
-//! upper bounds beside the guidance for the structure ([`worldmodel::bounds`]), copy
+//! upper bounds beside the guidance for the structure ([`worldmodel::structure::bounds`]), copy
 //! oracles for the captions ([`worldmodel::language::bounds`]).
 
 use anyhow::Result;

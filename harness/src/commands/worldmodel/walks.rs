@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use harness::report::write_file;
 use harness::world_eval::World;
-use worldmodel::eval::random_walk_paths;
+use worldmodel::sequences::random_walk_paths;
 
 use crate::commands::args::{at_least_one, count_in, Globals, SplitName};
 

@@ -1,10 +1,10 @@
-//! Random walks and the hard negatives of training.
+//! The hard negatives of training: random walks unlike the gold path, truncated paths and
+//! overshoots.
 
+use r2r::navgraph::random_walk;
 use r2r::{NavGraph, Node};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-
-pub use r2r::navgraph::random_walk;
 
 /// One step beyond the end of `path`: a random neighbour of its last node other than the
 /// node it came from (that one only when there is no other). `None` for an isolated node.

@@ -9,7 +9,7 @@
 //! with an oracle that looks at the target's ground truth, so that the table says which error
 //! costs what; none of them is a model: they read the answer. The cloud holds the context's
 //! ground truth only (no predictions are added), and every step is compared against the
-//! ground truth with one confusion matrix per step, as in [`crate::eval::evaluate`].
+//! ground truth with one confusion matrix per step, as in [`super::eval::evaluate`].
 
 use std::collections::HashSet;
 
@@ -17,9 +17,10 @@ use rayon::prelude::*;
 
 use r2r::observation::pano::SemanticPano;
 
+use super::eval::Evaluation;
+use super::miou::Confusion;
 use crate::cloud::PointCloud;
-use crate::eval::{usable_sequences, EvalWorld, Evaluation, Sequence};
-use crate::miou::Confusion;
+use crate::sequences::{usable_sequences, EvalWorld, Sequence};
 use crate::WorldModelError;
 
 /// One oracle of the table.
@@ -231,7 +232,7 @@ mod tests {
         };
         let g = &ann.graphs()["synthA"];
         let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
-        let walk = crate::walks::self_avoiding_walk(g, &mut rng, 5).unwrap();
+        let walk = crate::random_walks::self_avoiding_walk(g, &mut rng, 5).unwrap();
         let a = walk[0];
         let seqs = [
             // The target is the context viewpoint itself: everything is seen and exact.

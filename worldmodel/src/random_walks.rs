@@ -1,9 +1,14 @@
-//! Self-avoiding random walks over a navigation graph: the training sequences of the
-//! Structure Generator and the `--paths` files of `worldmodel walks`. (The random agent's
-//! walk, which may revisit, is `r2r::navgraph::random_walk`.)
+//! Self-avoiding random walks over a navigation graph: what both generators train on (walks
+//! over the train scans, [`TrainWorld`]) and the `--paths` files of `worldmodel walks`. (The
+//! random agent's walk, which may revisit, is `r2r::navgraph::random_walk`.)
 
+use r2r::observation::pano::SemanticPano;
+use r2r::observation::store::GroundTruth;
 use r2r::{NavGraph, Node};
 use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::WorldModelError;
 
 /// How many start viewpoints a walk tries before giving up.
 const TRIES: usize = 64;
@@ -36,11 +41,72 @@ pub fn self_avoiding_walk<R: Rng>(graph: &NavGraph, rng: &mut R, len: usize) -> 
     None
 }
 
+/// A walk with the index of its graph.
+pub(crate) struct Walk {
+    pub(crate) graph: usize,
+    pub(crate) nodes: Vec<Node>,
+}
+
+/// Draws a walk: a train scan with probability proportional to its viewpoints, a length in
+/// `min_len..=max_len`.
+pub(crate) fn draw_walk(
+    world: &TrainWorld,
+    cumulative: &[usize],
+    (min_len, max_len): (usize, usize),
+    rng: &mut ChaCha8Rng,
+) -> Walk {
+    let total = cumulative.last().copied().unwrap_or(0).max(1);
+    loop {
+        let pick = rng.random_range(0..total);
+        let graph = cumulative.partition_point(|&c| c <= pick);
+        let len = rng.random_range(min_len..=max_len);
+        if let Some(nodes) = world
+            .graphs
+            .get(graph)
+            .and_then(|g| self_avoiding_walk(g, rng, len))
+        {
+            return Walk { graph, nodes };
+        }
+    }
+}
+
+/// The running totals of the train scans' viewpoint counts, for [`draw_walk`].
+pub(crate) fn cumulative_sizes(world: &TrainWorld) -> Vec<usize> {
+    world
+        .graphs
+        .iter()
+        .scan(0, |acc, g| {
+            *acc += g.len();
+            Some(*acc)
+        })
+        .collect()
+}
+
+/// The train scans: their graphs and ground truth.
+pub struct TrainWorld<'a> {
+    /// The navigation graphs of the train scans (only those).
+    pub graphs: Vec<&'a NavGraph>,
+    /// Ground truth of (at least) those scans.
+    pub gt: &'a GroundTruth,
+}
+
+impl TrainWorld<'_> {
+    pub(crate) fn pano(&self, g: usize, node: Node) -> Result<&SemanticPano, WorldModelError> {
+        let graph = self.graphs[g];
+        self.gt.pano(graph.scan(), node).ok_or_else(|| {
+            WorldModelError::Invalid(format!(
+                "no ground truth for viewpoint {} of {}",
+                graph.id(node),
+                graph.scan()
+            ))
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use rand::SeedableRng;
-    use rand_chacha::ChaCha8Rng;
 
     #[test]
     fn walks_are_connected_distinct_and_seeded() {

@@ -18,20 +18,18 @@ use agents::nn::{CosineSchedule, Init, Progress};
 use candle_core::{Device, Tensor, Var};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
 use r2r::observation::pano::{PanoSize, SemanticPano};
-use r2r::observation::store::GroundTruth;
-use r2r::{NavGraph, Node};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::cloud::{transform_columns, Guidance, PointCloud};
-use crate::miou::Confusion;
+use crate::random_walks::{cumulative_sizes, draw_walk, TrainWorld, Walk};
+use crate::structure::miou::Confusion;
 use crate::structure_gen::net::{kl_mean, tensor, Net, NetConfig, DTYPE};
 use crate::structure_gen::{
     forward, guidance_tensor, normal_noise, predict_net, target_tensor, Latent,
 };
-use crate::walks::self_avoiding_walk;
 use crate::WorldModelError;
 
 /// The training hyper-parameters.
@@ -242,38 +240,6 @@ pub fn calibrate_void_offset(
     })
 }
 
-pub(crate) fn cumulative_sizes(world: &TrainWorld) -> Vec<usize> {
-    world
-        .graphs
-        .iter()
-        .scan(0, |acc, g| {
-            *acc += g.len();
-            Some(*acc)
-        })
-        .collect()
-}
-
-/// The train scans: their graphs and ground truth.
-pub struct TrainWorld<'a> {
-    /// The navigation graphs of the train scans (only those).
-    pub graphs: Vec<&'a NavGraph>,
-    /// Ground truth of (at least) those scans.
-    pub gt: &'a GroundTruth,
-}
-
-impl TrainWorld<'_> {
-    pub(crate) fn pano(&self, g: usize, node: Node) -> Result<&SemanticPano, WorldModelError> {
-        let graph = self.graphs[g];
-        self.gt.pano(graph.scan(), node).ok_or_else(|| {
-            WorldModelError::Invalid(format!(
-                "no ground truth for viewpoint {} of {}",
-                graph.id(node),
-                graph.scan()
-            ))
-        })
-    }
-}
-
 /// Initial gain of the copy path.
 const COPY_GAIN_INIT: f64 = 6.0;
 /// Initial void logit (the others start at 0): about the void share of the pixels.
@@ -419,35 +385,6 @@ fn batch_loss(
         kl.to_scalar::<f32>()?,
     ];
     Ok((total, parts))
-}
-
-/// A walk with the index of its graph.
-pub(crate) struct Walk {
-    pub(crate) graph: usize,
-    pub(crate) nodes: Vec<Node>,
-}
-
-/// Draws a walk: a train scan with probability proportional to its viewpoints, a length in
-/// `min_len..=max_len`.
-pub(crate) fn draw_walk(
-    world: &TrainWorld,
-    cumulative: &[usize],
-    (min_len, max_len): (usize, usize),
-    rng: &mut ChaCha8Rng,
-) -> Walk {
-    let total = cumulative.last().copied().unwrap_or(0).max(1);
-    loop {
-        let pick = rng.random_range(0..total);
-        let graph = cumulative.partition_point(|&c| c <= pick);
-        let len = rng.random_range(min_len..=max_len);
-        if let Some(nodes) = world
-            .graphs
-            .get(graph)
-            .and_then(|g| self_avoiding_walk(g, rng, len))
-        {
-            return Walk { graph, nodes };
-        }
-    }
 }
 
 /// The cloud of a walk's first `k` ground-truth panoramas.

@@ -1,11 +1,11 @@
-//! One observation of a viewpoint in all its layers, and the v2 features models read.
+//! One observation of a viewpoint in all its layers, and the layered features models read.
 //!
 //! An [`Observation`] is what a camera at a viewpoint sees, whatever produced it: the
 //! ground truth, a world model's prediction, the last real observation repeated, or a blank.
 //! Each layer may be hard (ground truth), soft (predicted) or blank, and [`features`] turns
 //! any mix into the same numbers, so that every observation source is interchangeable.
 //!
-//! The [`V2_FEATURE_DIM`] numbers are three blocks, each view-major (view `ix` = 12 ·
+//! The [`LAYERED_FEATURE_DIM`] numbers are three blocks, each view-major (view `ix` = 12 ·
 //! elevation index + heading index, as in the simulator): the structure block at
 //! [`STRUCTURE_OFFSET`], the language block at [`LANGUAGE_OFFSET`] and the detection block at
 //! [`DETECTION_OFFSET`]. A blank layer gives zeros, so a blank observation has all-zero
@@ -35,13 +35,13 @@ pub const DETECTION_OFFSET: usize = LANGUAGE_OFFSET + LANGUAGE_DIM;
 /// Numbers of the detection block.
 pub const DETECTION_DIM: usize = NUM_VIEWS * NUM_COCO;
 /// Numbers per viewpoint.
-pub const V2_FEATURE_DIM: usize = DETECTION_OFFSET + DETECTION_DIM;
+pub const LAYERED_FEATURE_DIM: usize = DETECTION_OFFSET + DETECTION_DIM;
 
-/// Whether `n` numbers are one viewpoint's features: the v2 features of all layers, or the
+/// Whether `n` numbers are one viewpoint's features: the layered features of all layers, or the
 /// structure block alone (from sources that predict only the structure; the other layers
 /// are then blank).
 pub fn is_feature_len(n: usize) -> bool {
-    n == V2_FEATURE_DIM || n == FEATURE_DIM
+    n == LAYERED_FEATURE_DIM || n == FEATURE_DIM
 }
 
 /// The structure layer: a semantic panorama.
@@ -97,11 +97,11 @@ impl Observation<'_> {
     };
 }
 
-/// The v2 features of an observation ([`V2_FEATURE_DIM`] numbers; layout in the module
+/// The layered features of an observation ([`LAYERED_FEATURE_DIM`] numbers; layout in the module
 /// docs). `frusta` should be for the structure panorama's size (other sizes are handled at
 /// some cost).
 pub fn features(obs: &Observation<'_>, frusta: &Frusta) -> Vec<f32> {
-    let mut out = vec![0.0f32; V2_FEATURE_DIM];
+    let mut out = vec![0.0f32; LAYERED_FEATURE_DIM];
     let structure = match obs.structure {
         Structure::Hard(p) => Some(view_features(p, frusta)),
         Structure::Soft(p) => Some(view_features(p, frusta)),
@@ -115,10 +115,10 @@ pub fn features(obs: &Observation<'_>, frusta: &Frusta) -> Vec<f32> {
     out
 }
 
-/// The v2 features of an observation whose structure features are already known (`FEATURE_DIM`
+/// The layered features of an observation whose structure features are already known (`FEATURE_DIM`
 /// numbers, e.g. the ground truth's stored ones).
 pub fn features_with_structure(structure: &[f32], obs: &Observation<'_>) -> Vec<f32> {
-    let mut out = vec![0.0f32; V2_FEATURE_DIM];
+    let mut out = vec![0.0f32; LAYERED_FEATURE_DIM];
     if let Some(dst) =
         out.get_mut(STRUCTURE_OFFSET..STRUCTURE_OFFSET + structure.len().min(FEATURE_DIM))
     {
@@ -197,7 +197,7 @@ mod tests {
     fn the_layout_constants_add_up() {
         assert_eq!(LANGUAGE_OFFSET, 1_476);
         assert_eq!(DETECTION_OFFSET, 1_476 + 36 * 512);
-        assert_eq!(V2_FEATURE_DIM, DETECTION_OFFSET + 36 * 80);
+        assert_eq!(LAYERED_FEATURE_DIM, DETECTION_OFFSET + 36 * 80);
     }
 
     #[test]
@@ -232,7 +232,7 @@ mod tests {
             detections: Detections::Boxes(&dets),
         };
         let f = features(&gt, &frusta);
-        assert_eq!(f.len(), V2_FEATURE_DIM);
+        assert_eq!(f.len(), LAYERED_FEATURE_DIM);
         assert_eq!(&f[..FEATURE_DIM], view_features(&pano, &frusta).as_slice());
         assert_eq!(language_view(&f, 4)[0], 1.0);
         assert_eq!(language_view(&f, 5)[0], 0.0);
