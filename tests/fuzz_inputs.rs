@@ -14,6 +14,8 @@ use std::path::Path;
 
 use harness::experiment::RunConfig;
 use harness::runs::journal::scan_records;
+use r2r::metrics::length::TL;
+use r2r::metrics::nav_error::NE;
 use r2r::{DataDir, Dataset, NavGraph, Split};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -201,7 +203,7 @@ fn malformed_inputs_are_errors_or_sound_results_never_panics() {
                     assert!(!e.nodes.is_empty());
                     let g = &graphs[&e.episode.path.scan];
                     let m = r2r::metrics::score(g, &e.reference, &e.nodes);
-                    assert!(m.nav_error.is_finite() && m.length.is_finite());
+                    assert!(m[&NE].is_finite() && m[&TL].is_finite());
                 }
             }
         }
@@ -241,7 +243,7 @@ fn malformed_inputs_are_errors_or_sound_results_never_panics() {
             {
                 for r in rescored {
                     let m = r.metrics.expect("val_seen has gold paths");
-                    assert!(m.nav_error.is_finite());
+                    assert!(m[&NE].is_finite());
                 }
             }
         }

@@ -587,6 +587,7 @@ mod tests {
     use super::*;
     use crate::follower::net::NetConfig;
     use crate::test_world::World;
+    use r2r::metrics::success::SR;
     use r2r::Split;
 
     fn settings(seed: u64, epochs: usize) -> TrainSettings {
@@ -761,9 +762,6 @@ mod tests {
         }
         let (_, _, after) = evaluate(t.follower(), &eps, &features, 8).unwrap();
         assert!(losses[39] < 0.5 * losses[0], "{losses:?}");
-        assert!(
-            after.success_rate > before.success_rate.max(0.5),
-            "{before:?} {after:?}"
-        );
+        assert!(after[&SR] > before[&SR].max(0.5), "{before:?} {after:?}");
     }
 }

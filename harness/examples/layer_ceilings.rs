@@ -23,6 +23,8 @@ use harness::planner::{
 };
 use harness::runs::shard::Shard;
 use harness::runs::summarize;
+use r2r::metrics::spl::SPL;
+use r2r::metrics::success::SR;
 use r2r::observation::features::Features;
 use r2r::observation::layered::{DETECTION_OFFSET, LANGUAGE_OFFSET, LAYERED_FEATURE_DIM};
 use r2r::observation::store::GroundTruth;
@@ -197,8 +199,8 @@ fn main() -> Result<()> {
         println!(
             "| {} | {name} | {:.2} | {:.2} | {:.0} |",
             args.base.name(),
-            100.0 * s.success_rate,
-            100.0 * s.spl,
+            100.0 * s[&SR],
+            100.0 * s[&SPL],
             start.elapsed().as_secs_f64()
         );
     }

@@ -14,6 +14,8 @@ use harness::experiment::{default_plan, Experiment};
 use harness::planner::{target, Imagined, ObservationSource, Visited};
 use harness::runs::shard::Shard;
 use harness::runs::summarize;
+use r2r::metrics::spl::SPL;
+use r2r::metrics::success::SR;
 use r2r::{DataDir, Node, Split};
 
 /// The real observation of the visited viewpoint nearest to the one imagined.
@@ -62,8 +64,8 @@ fn main() -> Result<()> {
     println!(
         "nearest visited, 3 plan steps, first {} val_unseen episodes: SR {:.1}, SPL {:.1}",
         s.episodes,
-        100.0 * s.success_rate,
-        100.0 * s.spl
+        100.0 * s[&SR],
+        100.0 * s[&SPL]
     );
     Ok(())
 }

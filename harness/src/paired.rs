@@ -9,12 +9,13 @@
 use std::collections::{BTreeMap, HashMap};
 
 use anyhow::Result;
-use r2r::metrics::{EpisodeMetrics, Summary};
+use r2r::metrics::{EpisodeMetrics, Summary, COUNT, METRICS};
 use r2r::Episode;
 use serde::Serialize;
 
 use crate::bootstrap::{interval95, path_indices, PathSums, RESAMPLES, SEED};
 use crate::markdown::Table;
+use crate::report::metric_cell;
 
 /// One metric's difference, these episodes minus the baseline's.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -30,7 +31,7 @@ pub struct Difference {
 pub struct Paired {
     /// The baseline's summary over the same instructions.
     pub baseline: Summary,
-    /// Per metric ([`Summary::NAMES`]), these episodes minus the baseline's.
+    /// Per metric (by its summary key), these episodes minus the baseline's.
     pub difference: BTreeMap<&'static str, Difference>,
     /// Instructions compared.
     pub instructions: usize,
@@ -64,7 +65,9 @@ pub fn compare(
 ) -> Result<Paired> {
     let base = by_id(baseline);
     // Cells 2k and 2k + 1: metric k of these episodes and of the baseline's.
-    let mut cells = vec![Vec::with_capacity(scored.len()); 2 * Summary::NAMES.len()];
+    let mut cells: Vec<Vec<f64>> = (0..2 * COUNT)
+        .map(|_| Vec::with_capacity(scored.len()))
+        .collect();
     for (e, m) in scored {
         let id = e.instr_id();
         let b = base
@@ -89,14 +92,14 @@ pub fn compare(
     let theirs = Summary::of(baseline.iter().map(|(_, m)| m));
     let mine = Summary::of(scored.iter().map(|(_, m)| m)).values();
     let their_values = theirs.values();
-    let difference = Summary::NAMES
+    let difference = METRICS
         .iter()
         .enumerate()
-        .map(|(k, &name)| {
+        .map(|(k, metric)| {
             let value = mine[k] - their_values[k];
             let d: Vec<f64> = draws.iter().map(|c| c[2 * k] - c[2 * k + 1]).collect();
             let ci = interval95(&d).unwrap_or([value; 2]);
-            (name, Difference { value, ci })
+            (metric.mean_key, Difference { value, ci })
         })
         .collect();
     Ok(Paired {
@@ -113,22 +116,15 @@ pub fn compare(
 /// difference and its interval (rates in percent, distances in metres).
 pub fn table(ours: &Summary, paired: &Paired) -> Table {
     let mut t = Table::labelled(&["Metric", "This", "Baseline", "Difference", "95% CI"]);
-    for (k, &name) in Summary::NAMES.iter().enumerate() {
-        let metres = matches!(name, "nav_error" | "oracle_error" | "length");
-        let f = |x: f64| {
-            if metres {
-                format!("{x:.2}")
-            } else {
-                format!("{:.1}", 100.0 * x)
-            }
-        };
-        let Some(d) = paired.difference.get(name) else {
+    for metric in METRICS {
+        let f = |x: f64| metric_cell(metric, x);
+        let Some(d) = paired.difference.get(metric.mean_key) else {
             continue;
         };
         t.row(&[
-            name.to_string(),
-            f(ours.values()[k]),
-            f(paired.baseline.values()[k]),
+            metric.mean_key.to_string(),
+            f(ours[metric]),
+            f(paired.baseline[metric]),
             format!("{}{}", if d.value >= 0.0 { "+" } else { "" }, f(d.value)),
             format!("{} to {}", f(d.ci[0]), f(d.ci[1])),
         ]);
@@ -139,20 +135,22 @@ pub fn table(ours: &Summary, paired: &Paired) -> Table {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use r2r::metrics::success::SR;
     use r2r::{Dataset, R2rPath, Split};
 
+    /// NE, OE, SR, OSR, SPL, TL, nDTW, sDTW, CLS.
     fn metrics(success: f64) -> EpisodeMetrics {
-        EpisodeMetrics {
-            nav_error: 3.0 * (1.0 - success),
-            oracle_error: 0.0,
+        EpisodeMetrics::from_values([
+            3.0 * (1.0 - success),
+            0.0,
             success,
-            oracle_success: 1.0,
-            spl: success / 2.0,
-            length: 10.0,
-            ndtw: 0.5,
-            sdtw: success / 2.0,
-            cls: 0.5,
-        }
+            1.0,
+            success / 2.0,
+            10.0,
+            0.5,
+            success / 2.0,
+            0.5,
+        ])
     }
 
     /// A split of `paths` R2R paths with three instructions each.
@@ -191,7 +189,7 @@ mod tests {
         assert!((sr.value - 1.0 / 3.0).abs() < 1e-12, "{p:?}");
         assert!((sr.ci[0] - 1.0 / 3.0).abs() < 1e-12 && (sr.ci[1] - 1.0 / 3.0).abs() < 1e-12);
         assert_eq!((p.instructions, p.paths), (180, 60));
-        assert!((p.baseline.success_rate - 1.0 / 3.0).abs() < 1e-12);
+        assert!((p.baseline[&SR] - 1.0 / 3.0).abs() < 1e-12);
         // Unrelated outcomes: the interval is wide and holds the difference.
         let noisy: Vec<f64> = (0..180).map(|i| f64::from((i * 7) % 5 < 2)).collect();
         let q = compare(&episodes(&noisy), &episodes(&base), "new", "base").unwrap();

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use r2r::metrics::{EpisodeMetrics, Summary};
+use r2r::metrics::{summary_columns, EpisodeMetrics, Metric, Summary, Unit, METRICS};
 
 use crate::markdown::Table;
 
@@ -27,23 +27,24 @@ pub fn pct_or_dash(percent: Option<f64>) -> String {
     percent.map_or("—".to_string(), |x| format!("{x:.1}"))
 }
 
-/// A summary as one Markdown table row (`label` first), in percent.
+/// A metric's value as its tables show it: metres with two decimals, rates in percent.
+pub fn metric_cell(metric: &Metric, value: f64) -> String {
+    match metric.unit {
+        Unit::Metres => format!("{value:.2}"),
+        Unit::Fraction => pct(value),
+    }
+}
+
+/// A summary as one Markdown table row (`label` first): the metrics of the summary table
+/// (`r2r::metrics::summary_columns`), rates in percent.
 pub fn summary_table(label: &str, s: &Summary) -> Table {
-    let mut t = Table::labelled(&[
-        "Run", "Episodes", "TL (m)", "NE (m)", "OSR", "SR", "SPL", "nDTW", "sDTW", "CLS",
-    ]);
-    t.row(&[
-        label.to_string(),
-        s.episodes.to_string(),
-        format!("{:.2}", s.length),
-        format!("{:.2}", s.nav_error),
-        pct(s.oracle_success_rate),
-        pct(s.success_rate),
-        pct(s.spl),
-        pct(s.ndtw),
-        pct(s.sdtw),
-        pct(s.cls),
-    ]);
+    let columns = summary_columns();
+    let mut header = vec!["Run".to_string(), "Episodes".to_string()];
+    header.extend(columns.iter().map(|m| m.header()));
+    let mut t = Table::labelled(&header);
+    let mut row = vec![label.to_string(), s.episodes.to_string()];
+    row.extend(columns.iter().map(|m| metric_cell(m, s[m])));
+    t.row(&row);
     t
 }
 
@@ -56,15 +57,15 @@ pub fn print_summary(label: &str, s: &Summary, format: Format) -> Result<()> {
     Ok(())
 }
 
-/// Writes the per-episode CSV:
-/// `instr_id,nav_error,oracle_error,success,oracle_success,spl,length,ndtw,sdtw,cls`.
+/// Writes the per-episode CSV: `instr_id`, then every metric's key (`r2r::metrics::METRICS`:
+/// `nav_error,oracle_error,success,oracle_success,spl,length,ndtw,sdtw,cls`).
 pub fn write_per_episode<'a>(
     path: &Path,
     rows: impl IntoIterator<Item = (String, &'a EpisodeMetrics)>,
 ) -> Result<()> {
     let mut w = csv::Writer::from_writer(Vec::new());
     let mut header = vec!["instr_id"];
-    header.extend(EpisodeMetrics::NAMES);
+    header.extend(METRICS.iter().map(|m| m.key));
     w.write_record(&header)?;
     for (id, m) in rows {
         let mut rec = vec![id];

@@ -6,6 +6,11 @@
 
 use std::collections::BTreeMap;
 
+use r2r::metrics::nav_error::NE;
+use r2r::metrics::ndtw::NDTW;
+use r2r::metrics::sdtw::SDTW;
+use r2r::metrics::spl::SPL;
+use r2r::metrics::success::SR;
 use r2r::Episode;
 use serde::Serialize;
 
@@ -173,7 +178,7 @@ pub fn table(
         .map(|r| {
             r.records
                 .iter()
-                .map(|x| x.metrics.as_ref().map_or(0.0, |m| m.success))
+                .map(|x| x.metrics.as_ref().map_or(0.0, |m| m[&SR]))
                 .collect()
         })
         .collect();
@@ -186,12 +191,12 @@ pub fn table(
             obs: r.name.clone(),
             plan_steps: r.plan_steps,
             episodes: s.episodes,
-            nav_error: s.nav_error,
-            success_rate: s.success_rate,
-            spl: s.spl,
-            ndtw: s.ndtw,
-            sdtw: s.sdtw,
-            sr_ci: interval95(&col(i)).unwrap_or([s.success_rate; 2]),
+            nav_error: s[&NE],
+            success_rate: s[&SR],
+            spl: s[&SPL],
+            ndtw: s[&NDTW],
+            sdtw: s[&SDTW],
+            sr_ci: interval95(&col(i)).unwrap_or([s[&SR]; 2]),
             wall_seconds: r.wall_seconds,
         }
     };
@@ -200,7 +205,7 @@ pub fn table(
             .position(|r| r.name == obs.name() && r.plan_steps == h)
             .ok_or_else(|| anyhow::anyhow!("Table 3 has no {} run at {h} plan steps", obs.name()))
     };
-    let sr = |i: usize| summarize(&runs[i].records).success_rate;
+    let sr = |i: usize| summarize(&runs[i].records)[&SR];
     let mut gaps = Vec::new();
     let mut diffs = Vec::new();
     let mut learned = Vec::new();

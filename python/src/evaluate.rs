@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString};
 use r2r::episode_file::SplitArg;
-use r2r::metrics::EpisodeMetrics;
+use r2r::metrics::{EpisodeMetrics, METRICS};
 use r2r::submission::{prediction_file_of, CheckOptions};
 use serde_json::Value;
 
@@ -71,8 +71,8 @@ pub fn evaluate<'py>(
     for (id, m) in rows {
         let row = PyDict::new(py);
         row.set_item("instr_id", id)?;
-        for (name, v) in EpisodeMetrics::NAMES.iter().zip(m.values()) {
-            row.set_item(*name, v)?;
+        for (metric, v) in METRICS.iter().zip(m.values()) {
+            row.set_item(metric.key, v)?;
         }
         list.append(row)?;
     }

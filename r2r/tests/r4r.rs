@@ -6,6 +6,11 @@ use std::path::PathBuf;
 
 use r2r::connectivity::{load_graph, load_graphs};
 use r2r::episode_file::{check_episodes, load_episode_file};
+use r2r::metrics::cls::CLS;
+use r2r::metrics::length::TL;
+use r2r::metrics::ndtw::NDTW;
+use r2r::metrics::spl::SPL;
+use r2r::metrics::success::SR;
 use r2r::metrics::{score, Summary};
 use r2r::r4r::{self, R4rPath, MAX_JOIN_DISTANCE};
 use r2r::{DataDir, Dataset, NavGraph, Node, Split};
@@ -183,16 +188,16 @@ fn the_written_file_reads_back_as_a_split() {
             let (start, goal) = (gold[0], *gold.last().unwrap());
             if start == goal {
                 loops += 1;
-                assert_eq!(m.spl, 1.0);
+                assert_eq!(m[&SPL], 1.0);
             } else {
-                assert!((m.spl - g.distance(start, goal) / m.length).abs() < 1e-12);
+                assert!((m[&SPL] - g.distance(start, goal) / m[&TL]).abs() < 1e-12);
             }
             m
         })
         .collect();
     let s = Summary::of(&metrics);
-    assert_eq!((s.success_rate, s.ndtw, s.cls), (1.0, 1.0, 1.0));
-    assert!(s.spl > 0.0 && s.spl < 1.0, "{s:?}");
+    assert_eq!((s[&SR], s[&NDTW], s[&CLS]), (1.0, 1.0, 1.0));
+    assert!(s[&SPL] > 0.0 && s[&SPL] < 1.0, "{s:?}");
     assert!(loops > 0, "the synthetic R4R has loops");
 }
 

@@ -11,6 +11,10 @@ use harness::planner::{PhaseClock, SourceKind};
 use harness::runs::record::EpisodeRecord;
 use harness::runs::shard::Shard;
 use harness::timing::Timer;
+use r2r::metrics::nav_error::NE;
+use r2r::metrics::ndtw::NDTW;
+use r2r::metrics::spl::SPL;
+use r2r::metrics::success::SR;
 use r2r::Split;
 
 use super::args::{Globals, ModelsDir};
@@ -124,10 +128,10 @@ fn table(records: &[EpisodeRecord]) -> String {
             "{},{},{},{},{},{}\n",
             r.instr_id,
             traj.join(" "),
-            f(m.map(|m| m.nav_error)),
-            f(m.map(|m| m.success)),
-            f(m.map(|m| m.spl)),
-            f(m.map(|m| m.ndtw)),
+            f(m.map(|m| m[&NE])),
+            f(m.map(|m| m[&SR])),
+            f(m.map(|m| m[&SPL])),
+            f(m.map(|m| m[&NDTW])),
         ));
     }
     out

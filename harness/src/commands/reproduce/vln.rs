@@ -19,6 +19,7 @@ use harness::runs::shard::Shard;
 use harness::table3::{paper, table, Cell, Difference, Run, Setting, Table3};
 use harness::timing::Timer;
 use r2r::episode_file::SplitSource;
+use r2r::metrics::success::SR;
 use r2r::Split;
 
 use crate::commands::args::{Globals, Limit, ModelsDir, SplitNameOrUnseen};
@@ -92,7 +93,7 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
             let wall = seconds(cell_start);
             eprintln!(
                 "{label}: SR {:.1} ({wall:.0} s)",
-                100.0 * summarize(&records).success_rate
+                100.0 * summarize(&records)[&SR]
             );
             runs.push(Run {
                 name: obs.name().to_string(),

@@ -25,6 +25,11 @@ use harness::runs::journal::describe_difference;
 use harness::training::{open_log, sha256_of, with_facts, TrainingRun};
 use r2r::connectivity::load_graphs;
 use r2r::manifest::sha256_file;
+use r2r::metrics::nav_error::NE;
+use r2r::metrics::ndtw::NDTW;
+use r2r::metrics::sdtw::SDTW;
+use r2r::metrics::spl::SPL;
+use r2r::metrics::success::SR;
 use r2r::metrics::Summary;
 use r2r::observation::fixed::{ObservationKind, Observations};
 use r2r::observation::store::GroundTruth;
@@ -233,13 +238,13 @@ fn epoch_line(l: &EpochLog) -> String {
         l.epoch,
         l.forcing,
         l.loss,
-        pct(l.val_seen.success_rate),
-        pct(l.val_seen.spl),
-        pct(l.val_unseen.success_rate),
-        pct(l.val_unseen.spl),
-        pct(l.val_unseen.ndtw),
-        pct(l.val_unseen.sdtw),
-        l.val_unseen.nav_error,
+        pct(l.val_seen[&SR]),
+        pct(l.val_seen[&SPL]),
+        pct(l.val_unseen[&SR]),
+        pct(l.val_unseen[&SPL]),
+        pct(l.val_unseen[&NDTW]),
+        pct(l.val_unseen[&SDTW]),
+        l.val_unseen[&NE],
         l.train_s,
         l.val_s,
         if l.best { "  * best" } else { "" }
@@ -492,7 +497,7 @@ fn train(
     let mut best = history
         .iter()
         .filter(|h| h.best)
-        .map(|h| h.val_seen.spl)
+        .map(|h| h.val_seen[&SPL])
         .fold(f64::NEG_INFINITY, f64::max);
     for epoch in first_epoch..settings.epochs {
         let entry = train_epoch(trainer, epoch, eps, features, best)?;
@@ -501,7 +506,7 @@ fn train(
         writeln!(log, "{line}").with_context(|| format!("cannot write {}", files.log.display()))?;
         let is_best = entry.best;
         if is_best {
-            best = entry.val_seen.spl;
+            best = entry.val_seen[&SPL];
         }
         history.push(entry);
         let elapsed = elapsed_before + start.elapsed().as_secs_f64();
@@ -546,13 +551,13 @@ fn print_best(b: &EpochLog, epochs: usize, files: &Files, elapsed: f64) {
         "follower: best epoch {} of {}: val_unseen SR {} SPL {} nDTW {} sDTW {} NE {:.2}; val_seen SR {} SPL {}; wrote {} (sha256 {}) and {} in {:.0} s",
         b.epoch,
         epochs,
-        pct(b.val_unseen.success_rate),
-        pct(b.val_unseen.spl),
-        pct(b.val_unseen.ndtw),
-        pct(b.val_unseen.sdtw),
-        b.val_unseen.nav_error,
-        pct(b.val_seen.success_rate),
-        pct(b.val_seen.spl),
+        pct(b.val_unseen[&SR]),
+        pct(b.val_unseen[&SPL]),
+        pct(b.val_unseen[&NDTW]),
+        pct(b.val_unseen[&SDTW]),
+        b.val_unseen[&NE],
+        pct(b.val_seen[&SR]),
+        pct(b.val_seen[&SPL]),
         files.out.display(),
         sha256_file(&files.out).unwrap_or_default(),
         files.json.display(),
@@ -590,7 +595,7 @@ fn train_epoch(
         loss: stats.loss,
         train_s,
         val_s: t1.elapsed().as_secs_f64(),
-        best: vs.spl > best,
+        best: vs[&SPL] > best,
         val_seen: vs,
         val_unseen: vu,
     })
