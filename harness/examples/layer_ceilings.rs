@@ -17,7 +17,7 @@ use std::time::Instant;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Parser;
 use harness::experiment::{default_plan, Experiment};
-use harness::planner::sources::GroundTruthSource;
+use harness::planner::sources::gt::GroundTruthSource;
 use harness::planner::{
     memo, target, Imagined, MemoSource, ObservationSource, SourceKind, Visited,
 };

@@ -15,7 +15,8 @@ use std::path::Path;
 
 use anyhow::{anyhow, Context, Result};
 use clap::{Parser, ValueEnum};
-use harness::world_eval::{load_stage, ModelChoice, World, DEFAULT_CHECKPOINT};
+use harness::world_eval::world_models::{Checkpoints, WorldModelKind};
+use harness::world_eval::{load_stage, World, DEFAULT_CHECKPOINT, DEFAULT_VIEW_CHECKPOINT};
 use r2r::observation::features::{view_features, CLASS_FEATURES, FEATURES_PER_VIEW};
 use r2r::{DataDir, Split};
 use worldmodel::language::eval::context_cloud;
@@ -97,9 +98,12 @@ impl Sums {
 /// A baseline by its `worldmodel eval --model` name, else the recurrent stage of the
 /// Structure Generator checkpoint at `spec` (with `void_offset` when given).
 fn load(spec: &str, void_offset: Option<f32>) -> Result<Box<dyn WorldModel + Send>> {
-    if let Ok(choice) = ModelChoice::from_str(spec, true) {
+    if let Ok(choice) = WorldModelKind::from_str(spec, true) {
         if !choice.needs_structure_gen() {
-            return choice.load(Path::new(DEFAULT_CHECKPOINT));
+            return choice.load(&Checkpoints {
+                structure: Path::new(DEFAULT_CHECKPOINT),
+                views: Path::new(DEFAULT_VIEW_CHECKPOINT),
+            });
         }
     }
     let sg = load_stage(Path::new(spec), Stage::Recurrent)

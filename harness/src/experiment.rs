@@ -12,14 +12,12 @@ use r2r::observation::store::{GroundTruth, ObsSettings};
 use r2r::{DataDir, Dataset, Episode, NavGraph};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use worldmodel::GuidanceOnly;
+use worldmodel::{GuidanceOnly, WorldModel};
 
 use crate::agent_eval::{follower_walks, Decoding};
 use crate::models::Models;
-use crate::planner::sources::{
-    BlankSource, GroundTruthSource, ObservationSource, RepeatedSource, WorldModelSource,
-    SHOWN_WORDS,
-};
+use crate::planner::sources::registry::{Needs, SourceParts};
+use crate::planner::sources::{ObservationSource, SHOWN_WORDS};
 use crate::planner::{
     memo, plan_episode, MemoSource, Phase, PhaseClock, PlanSettings, SourceKind, Timed,
 };
@@ -438,30 +436,24 @@ impl Experiment {
     }
 
     /// The observation source `kind` over `truth` (the experiment's own, or — for the
-    /// no-leak test — one with the unvisited viewpoints replaced).
+    /// no-leak test — one with the unvisited viewpoints replaced), with the world model its
+    /// needs ask for.
     pub fn source<'a>(
         &'a self,
         kind: SourceKind,
         truth: &'a GroundTruth,
     ) -> Result<Box<dyn ObservationSource + 'a>> {
-        Ok(match kind {
-            SourceKind::Gt => Box::new(GroundTruthSource { truth }),
-            SourceKind::Repeated => Box::new(RepeatedSource),
-            SourceKind::Blank => Box::new(BlankSource::new(truth)),
-            SourceKind::Guidance => Box::new(WorldModelSource {
-                model: &GuidanceOnly,
-                truth,
-            }),
-            SourceKind::Pathdreamer => Box::new(WorldModelSource {
-                model: self.models.world_model()?,
-                truth,
-            }),
-        })
+        let world_model: Option<&dyn WorldModel> = match kind.needs() {
+            Needs::GuidanceOnly => Some(&GuidanceOnly),
+            Needs::ShippedWorldModel => Some(self.models.world_model()?),
+            Needs::Nothing | Needs::FutureGroundTruth => None,
+        };
+        kind.build(SourceParts { truth, world_model })
     }
 }
 
 /// The default run directory of a cell: `runs/<split>/<obs>-h<steps>`, or for an episode
-/// file `runs/<file stem>-<sha256 prefix>/…`; `obs` is the source's name (a shipped one's
+/// file `runs/<file stem>-<sha256 prefix>/…`; `obs` is the source's name (a registered one's
 /// `SourceKind::name`, or a plug-in's).
 pub fn default_dir(split: &SplitSource, obs: &str, plan_steps: usize, shard: Shard) -> PathBuf {
     let mut name = format!("{obs}-h{plan_steps}");

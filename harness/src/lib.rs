@@ -32,6 +32,9 @@ pub mod timing;
 pub mod training;
 pub mod world_eval;
 
+#[cfg(test)]
+mod option_tests;
+
 /// The error and its causes on one line. A cause that the message before it already quotes
 /// (a context that formats its source, like `cannot read X: {e}`) is not repeated, so an
 /// error such as "No such file or directory (os error 2)" appears once. An error that lists

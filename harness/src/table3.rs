@@ -2,7 +2,7 @@
 //! metrics with paired-bootstrap intervals over R2R paths, the share of the Repeated →
 //! Ground-truth success-rate gap that Pathdreamer closes, Ground truth minus Repeated, and
 //! Pathdreamer minus its re-projection alone (`reproduce vln`; the paper's numbers are in
-//! `PAPER` below).
+//! the sources' registry entries).
 
 use std::collections::BTreeMap;
 
@@ -16,31 +16,14 @@ use serde::Serialize;
 
 use crate::bootstrap::{interval95, path_indices, PathSums, RESAMPLES, SEED};
 use crate::experiment::summarize;
+use crate::planner::sources::{gt, guidance, pathdreamer, repeated};
 use crate::planner::SourceKind;
 use crate::runs::record::EpisodeRecord;
 
-/// The paper's Table 3 (R2R val_unseen): source, plan steps, NE, SR, SPL, nDTW, sDTW.
-const PAPER: [(SourceKind, usize, [f64; 5]); 12] = [
-    (SourceKind::Repeated, 1, [6.75, 35.7, 33.8, 52.0, 31.2]),
-    (SourceKind::Blank, 1, [7.29, 35.9, 33.7, 50.9, 31.5]),
-    (SourceKind::Pathdreamer, 1, [6.55, 39.9, 38.3, 54.6, 35.2]),
-    (SourceKind::Gt, 1, [5.80, 44.6, 42.7, 58.9, 39.4]),
-    (SourceKind::Repeated, 2, [6.76, 36.8, 34.0, 51.8, 31.7]),
-    (SourceKind::Blank, 2, [6.65, 40.0, 37.2, 53.3, 34.8]),
-    (SourceKind::Pathdreamer, 2, [5.8, 46.5, 43.9, 59.1, 41.2]),
-    (SourceKind::Gt, 2, [4.95, 54.3, 51.3, 64.9, 48.3]),
-    (SourceKind::Repeated, 3, [6.25, 40.6, 37.7, 55.6, 35.2]),
-    (SourceKind::Blank, 3, [6.48, 41.9, 38.8, 54.2, 36.1]),
-    (SourceKind::Pathdreamer, 3, [5.32, 50.4, 47.3, 61.8, 44.4]),
-    (SourceKind::Gt, 3, [4.44, 59.3, 55.8, 67.9, 52.7]),
-];
-
-/// The paper's NE, SR, SPL, nDTW and sDTW of a source (by name) at a horizon.
+/// The paper's NE, SR, SPL, nDTW and sDTW of a source (by name) at a horizon (R2R
+/// val_unseen; each source's numbers are in its registry entry).
 pub fn paper(obs: &str, h: usize) -> Option<[f64; 5]> {
-    PAPER
-        .iter()
-        .find(|(o, hh, _)| o.name() == obs && *hh == h)
-        .map(|p| p.2)
+    SourceKind::named(obs)?.paper(h)
 }
 
 /// One run of the table: its name (a source's, or a baseline's), plan steps (0 for the
@@ -211,9 +194,9 @@ pub fn table(
     let mut learned = Vec::new();
     for h in 1..=3 {
         let (rep, pd, gt) = (
-            index(SourceKind::Repeated, h)?,
-            index(SourceKind::Pathdreamer, h)?,
-            index(SourceKind::Gt, h)?,
+            index(repeated::SOURCE, h)?,
+            index(pathdreamer::SOURCE, h)?,
+            index(gt::SOURCE, h)?,
         );
         let shares: Vec<Option<f64>> = draws.iter().map(|d| share(d[rep], d[pd], d[gt])).collect();
         let defined: Vec<f64> = shares.iter().flatten().copied().collect();
@@ -233,7 +216,7 @@ pub fn table(
             }
         };
         diffs.push(difference(gt, rep));
-        learned.push(difference(pd, index(SourceKind::Guidance, h)?));
+        learned.push(difference(pd, index(guidance::SOURCE, h)?));
     }
     Ok(Table3 {
         baselines: (0..baselines).map(cell).collect(),

@@ -16,7 +16,8 @@ use crate::convert::value_error;
 use crate::errors::to_py;
 use crate::observations::{Store, StoreHandle};
 use harness::planner::sources::{imagine_along, shown_words, Imagination};
-use harness::world_eval::{ModelChoice, DEFAULT_VIEW_CHECKPOINT};
+use harness::world_eval::world_models::{Checkpoints, WorldModelKind, MODELS};
+use harness::world_eval::DEFAULT_VIEW_CHECKPOINT;
 
 /// A world model loaded by name, over the observations of a data directory.
 #[pyclass(module = "vln_bench", name = "WorldModel", frozen)]
@@ -29,10 +30,10 @@ pub struct WorldModel {
 /// The names `load` takes (`vln-bench worldmodel eval --model`'s), language-only ones left
 /// out.
 fn names() -> Vec<String> {
-    ModelChoice::value_variants()
+    MODELS
         .iter()
-        .filter(|m| **m != ModelChoice::Repeated)
-        .filter_map(|m| m.to_possible_value().map(|v| v.get_name().to_string()))
+        .filter(|m| m.predicts_structure())
+        .map(|m| m.name().to_string())
         .collect()
 }
 
@@ -50,9 +51,9 @@ impl WorldModel {
         models_dir: Option<PathBuf>,
         data_dir: Option<PathBuf>,
     ) -> PyResult<Self> {
-        let choice = ModelChoice::from_str(name, true)
+        let choice = WorldModelKind::from_str(name, true)
             .ok()
-            .filter(|m| *m != ModelChoice::Repeated)
+            .filter(|m| m.predicts_structure())
             .ok_or_else(|| {
                 value_error(format!(
                     "unknown world model {name:?} (expected one of {})",
@@ -68,7 +69,10 @@ impl WorldModel {
                         .file_name()
                         .unwrap_or_default(),
                 );
-                choice.load_with(&dir.join("structure_gen.safetensors"), &views)
+                choice.load(&Checkpoints {
+                    structure: &dir.join("structure_gen.safetensors"),
+                    views: &views,
+                })
             })
             .map_err(to_py)?;
         Ok(WorldModel {

@@ -35,9 +35,9 @@ pub struct RegressArgs {
     models: ModelsDir,
 }
 
-/// The cells rerun: every source at every horizon.
+/// The cells rerun: every registered source at every horizon.
 fn cells() -> Vec<(SourceKind, usize)> {
-    SourceKind::ALL
+    SourceKind::in_table_order()
         .into_iter()
         .flat_map(|o| (1..=3).map(move |h| (o, h)))
         .collect()

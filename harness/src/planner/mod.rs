@@ -4,9 +4,10 @@
 //!
 //! Visited viewpoints always use their real observations. The unvisited viewpoints of a
 //! candidate — also the deeper steps the follower's beam search scores itself — are observed
-//! only through an [`ObservationSource`]: the ground truth, the world model's prediction,
-//! the last real panorama repeated, or a blank panorama. Only the `gt` source ever reads the
-//! ground truth of a viewpoint that has not been visited.
+//! only through an [`ObservationSource`]: the shipped ones are registered in
+//! [`sources::registry`] (the ground truth, the world model's prediction, its re-projection
+//! alone, the last real panorama repeated, a blank panorama). Only an upper bound (`gt`)
+//! ever reads the ground truth of a viewpoint that has not been visited.
 
 pub mod episode;
 pub mod memo;
@@ -19,4 +20,5 @@ mod no_leak_tests;
 pub use episode::{plan_episode, PlanSettings};
 pub use memo::MemoSource;
 pub use phase_clock::{Phase, PhaseClock, Timed};
-pub use sources::{target, Imagined, ObservationSource, SourceKind, Visited};
+pub use sources::registry::SourceKind;
+pub use sources::{target, Imagined, ObservationSource, Visited};

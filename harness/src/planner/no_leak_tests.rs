@@ -1,4 +1,5 @@
-//! Proposals must not leak the future: under every source but `gt`, the planner's decisions
+//! Proposals must not leak the future: under every source but an upper bound (`gt`), the
+//! planner's decisions
 //! are a function of the visited viewpoints' real panoramas only. The test runs real
 //! val_unseen episodes with the shipped checkpoints, then reruns them after replacing the
 //! ground-truth panorama of every viewpoint the episode did not visit, and compares every
@@ -9,6 +10,8 @@ use std::path::{Path, PathBuf};
 use r2r::observation::store::GroundTruth;
 use r2r::{DataDir, Node, Split};
 
+use super::sources::registry::{Needs, SOURCES};
+use super::sources::{guidance, pathdreamer};
 use super::{plan_episode, MemoSource, ObservationSource, PlanSettings, SourceKind};
 use crate::experiment::Experiment;
 use crate::runs::record::EpisodeRecord;
@@ -65,7 +68,7 @@ fn replacing_unvisited_panoramas_changes_no_decision_except_under_ground_truth()
         let episode = exp.dataset.episodes().nth(index).expect("episode");
         let scan = episode.path.scan.clone();
         let graph = &exp.graphs[&scan];
-        for kind in SourceKind::ALL {
+        for &kind in SOURCES {
             let before = plan(&exp, &exp.truth, kind, index);
             let visited: Vec<Node> = before
                 .trajectory
@@ -79,7 +82,7 @@ fn replacing_unvisited_panoramas_changes_no_decision_except_under_ground_truth()
                 (s == scan && !visited.contains(&n)).then_some((n + 1) % count)
             });
             let after = plan(&exp, &replaced, kind, index);
-            if kind == SourceKind::Gt {
+            if kind.needs() == Needs::FutureGroundTruth {
                 gt_changed += usize::from(after.decisions != before.decisions);
             } else {
                 assert_eq!(
@@ -107,7 +110,7 @@ fn a_memo_shared_by_episodes_changes_no_record() {
     let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
     let exp =
         Experiment::load(&data_dir(), &Split::ValUnseen.into(), &models, true).expect("experiment");
-    for kind in [SourceKind::Pathdreamer, SourceKind::Guidance] {
+    for kind in [pathdreamer::SOURCE, guidance::SOURCE] {
         let src = exp.source(kind, &exp.truth).expect("the source");
         let memo = MemoSource::new(src.as_ref(), super::memo::CAPACITY);
         for index in [0, 1, 2] {

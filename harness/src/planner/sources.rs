@@ -1,4 +1,16 @@
-//! Where the observations of unvisited viewpoints come from.
+//! Where the observations of unvisited viewpoints come from: the [`ObservationSource`]
+//! trait, what a source may know ([`Visited`]), the world-model sources' machinery
+//! ([`WorldModelSource`]), one decision's observations ([`DecisionObservations`]), and the
+//! shipped sources of `--obs`, one file each, listed in [`registry`].
+
+pub mod blank;
+pub mod gt;
+pub mod guidance;
+pub mod pathdreamer;
+pub mod registry;
+pub mod repeated;
+#[cfg(test)]
+pub mod start_pano;
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -11,68 +23,9 @@ use r2r::observation::layered::{features_with_structure, Language, Observation};
 use r2r::observation::pano::SemanticPano;
 use r2r::observation::store::GroundTruth;
 use r2r::{NavGraph, Node};
-use serde::{Deserialize, Serialize};
 use worldmodel::language::metrics::decode_share;
 use worldmodel::language::{dense, VIEW_BAGS};
 use worldmodel::{Guidance, PointCloud, Prediction, WorldModel};
-
-/// The observation sources (`--obs`): the paper's four of Table 3, and the re-projection
-/// ablation that separates what Pathdreamer's learned generators add to plain geometry.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "snake_case")]
-pub enum SourceKind {
-    /// The real panorama of each future viewpoint (an upper bound: it peeks).
-    Gt,
-    /// The world model's prediction from the episode's real observations so far plus its own
-    /// earlier predictions along the candidate.
-    Pathdreamer,
-    /// The world model's re-projection alone, no learned generator: the structure and
-    /// language guidance of the real observations and of earlier guidance along the
-    /// candidate (unseen pixels void, unseen views blank).
-    Guidance,
-    /// The last real panorama, repeated.
-    Repeated,
-    /// A blank panorama.
-    Blank,
-}
-
-impl SourceKind {
-    /// All five, in the order of the paper's table, the ablation before Pathdreamer.
-    pub const ALL: [SourceKind; 5] = [
-        SourceKind::Repeated,
-        SourceKind::Blank,
-        SourceKind::Guidance,
-        SourceKind::Pathdreamer,
-        SourceKind::Gt,
-    ];
-
-    /// The command-line name.
-    pub fn name(self) -> &'static str {
-        match self {
-            SourceKind::Gt => "gt",
-            SourceKind::Pathdreamer => "pathdreamer",
-            SourceKind::Guidance => "guidance",
-            SourceKind::Repeated => "repeated",
-            SourceKind::Blank => "blank",
-        }
-    }
-
-    /// The name in the paper's table (the ablation, not in the paper, says what it is).
-    pub fn paper_name(self) -> &'static str {
-        match self {
-            SourceKind::Gt => "Ground truth",
-            SourceKind::Pathdreamer => "Pathdreamer",
-            SourceKind::Guidance => "Re-projection only",
-            SourceKind::Repeated => "Repeated pano",
-            SourceKind::Blank => "Blank pano",
-        }
-    }
-
-    /// Whether the source needs the shipped world model's checkpoints.
-    pub fn needs_world_model(self) -> bool {
-        self == SourceKind::Pathdreamer
-    }
-}
 
 /// What the planner may know of an episode at a decision: the real observations of the
 /// viewpoints visited so far, and nothing else of the ground truth.
@@ -209,83 +162,6 @@ pub fn target(imagined: &[Node]) -> Result<Node> {
         .last()
         .copied()
         .ok_or_else(|| anyhow!("nothing to imagine"))
-}
-
-/// The real panorama of each future viewpoint: the one source that reads the ground truth of
-/// viewpoints not yet visited.
-pub struct GroundTruthSource<'a> {
-    /// The ground truth of every viewpoint.
-    pub truth: &'a GroundTruth,
-}
-
-impl ObservationSource for GroundTruthSource<'_> {
-    fn imagine(
-        &self,
-        visited: &Visited<'_>,
-        imagined: &[Node],
-        _: &dyn Fn(usize) -> Result<Imagined>,
-    ) -> Result<Imagined> {
-        let node = target(imagined)?;
-        let scan = visited.scan();
-        let features = self
-            .truth
-            .layered_features(scan, node)
-            .ok_or_else(|| anyhow!("no features for node {node} of {scan}"))?;
-        Ok(Imagined {
-            features: Features::from(features),
-            prediction: None,
-        })
-    }
-}
-
-/// The last real panorama, wherever the candidate goes.
-pub struct RepeatedSource;
-
-impl ObservationSource for RepeatedSource {
-    fn imagine(
-        &self,
-        visited: &Visited<'_>,
-        _: &[Node],
-        _: &dyn Fn(usize) -> Result<Imagined>,
-    ) -> Result<Imagined> {
-        let last = *visited
-            .nodes()
-            .last()
-            .ok_or_else(|| anyhow!("no visited viewpoint"))?;
-        Ok(Imagined {
-            features: visited.features(last)?,
-            prediction: None,
-        })
-    }
-}
-
-/// A blank panorama: nothing annotated anywhere.
-pub struct BlankSource {
-    features: Features,
-}
-
-impl BlankSource {
-    /// The blank features of `truth`'s panorama size.
-    pub fn new(truth: &GroundTruth) -> Self {
-        let blank = SemanticPano::blank(truth.settings().size);
-        BlankSource {
-            features: Features::from(view_features(&blank, truth.frusta())),
-        }
-    }
-}
-
-impl ObservationSource for BlankSource {
-    fn imagine(
-        &self,
-        _: &Visited<'_>,
-        _: &[Node],
-        _: &dyn Fn(usize) -> Result<Imagined>,
-    ) -> Result<Imagined> {
-        Ok(Imagined {
-            features: self.features.clone(),
-            prediction: None,
-        })
-    }
 }
 
 /// The share of a predicted view's expected word count that the agents are shown of it,

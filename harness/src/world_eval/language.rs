@@ -1,13 +1,12 @@
 //! The world model's language layer seen from the harness: the rows of `worldmodel eval
 //! --layer language` (caption-word F1 and view retrieval R@1 per step) and their tables.
 
-use std::path::Path;
-
 use anyhow::Result;
 use worldmodel::language::eval::{evaluate_language, LanguageModel, MetricRow};
 use worldmodel::sequences::Sequence;
 
-use super::{ModelChoice, World};
+use super::world_models::{Checkpoints, LanguagePredictor, WorldModelKind};
+use super::World;
 use crate::markdown::Table;
 use crate::progress::bar;
 
@@ -15,34 +14,25 @@ use crate::progress::bar;
 /// two rows (`caption_f1`, `view_r_at_1`) per context.
 pub fn evaluate_language_rows(
     world: &World,
-    choice: ModelChoice,
-    structure: &Path,
-    views: &Path,
+    kind: WorldModelKind,
+    checkpoints: &Checkpoints<'_>,
     seqs: &[Sequence],
     contexts: &[usize],
 ) -> Result<Vec<MetricRow>> {
-    if matches!(choice, ModelChoice::Sg | ModelChoice::SgTf) {
-        anyhow::bail!(
-            "--model {} is the structure stage alone and predicts no language; use pathdreamer (both stages)",
-            if choice == ModelChoice::Sg { "sg" } else { "sg-tf" }
-        );
-    }
-    let loaded = match choice {
-        ModelChoice::Repeated => None,
-        other => Some(other.load_with(structure, views)?),
-    };
+    let loaded = kind.load_language(checkpoints)?;
     let model = match &loaded {
-        Some(m) => LanguageModel::World(&**m),
-        None => LanguageModel::Repeated,
+        LanguagePredictor::Model(m) => LanguageModel::World(&**m),
+        LanguagePredictor::RepeatedViews => LanguageModel::Repeated,
     };
+    let name = kind.language_name().unwrap_or(kind.name());
     let ew = world.eval_world();
     let mut rows = Vec::new();
     for &k in contexts {
         let n = seqs.iter().filter(|s| s.nodes.len() > k).count();
-        let pb = bar(n, &format!("{} context {k}", choice.language_display()));
+        let pb = bar(n, &format!("{name} context {k}"));
         let e = evaluate_language(model, &ew, seqs, k, &|d| pb.inc(d as u64))?;
         pb.finish_and_clear();
-        rows.extend(e.rows(choice.language_display()));
+        rows.extend(e.rows(name));
     }
     Ok(rows)
 }

@@ -1,7 +1,7 @@
 //! The world model seen from the harness: the world it is evaluated in (every scan's graph
-//! and ground truth), the models that can be evaluated with the paper's Table 1 numbers
-//! beside them, their evaluation at several context lengths, and the tables of the results
-//! — for `vln-bench worldmodel …`, `dream`, `reproduce worldmodel` and `train
+//! and ground truth), the models that can be evaluated ([`world_models`], a registry, with
+//! the paper's Table 1 numbers), their evaluation at several context lengths, and the tables
+//! of the results — for `vln-bench worldmodel …`, `dream`, `reproduce worldmodel` and `train
 //! structure-gen`.
 
 pub mod bench;
@@ -9,6 +9,7 @@ pub mod bounds;
 pub mod diversity;
 pub mod dream;
 pub mod language;
+pub mod world_models;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -23,170 +24,17 @@ use serde::Serialize;
 use worldmodel::sequences::{EvalWorld, Sequence};
 use worldmodel::structure::eval::{evaluate, Row};
 use worldmodel::structure::miou::Confusion;
-use worldmodel::{
-    BoxFill, GuidanceOnly, NearestNeighbor, Pathdreamer, Stage, StructureGenerator, ViewGenerator,
-    WorldModel,
-};
+use worldmodel::{Stage, StructureGenerator, ViewGenerator, WorldModel};
 
 use crate::markdown::Table;
 use crate::progress::bar;
 use crate::report::pct_or_dash;
+use world_models::WorldModelKind;
 
 /// Where the shipped Structure Generator lives, relative to the repository root.
 pub const DEFAULT_CHECKPOINT: &str = "models/structure_gen.safetensors";
 /// Where the shipped View Generator lives, relative to the repository root.
 pub const DEFAULT_VIEW_CHECKPOINT: &str = "models/view_gen.safetensors";
-
-/// The world models the harness can evaluate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum ModelChoice {
-    /// Guidance only: unguided pixels stay void, unguided views blank
-    Guidance,
-    /// Nearest-neighbour fill of the guidance holes (pixels, and views from the nearest
-    /// guided view)
-    Nn,
-    /// Each guided object's bounding box filled (a rule for panoramas painted from boxes;
-    /// views as the guidance's)
-    Boxes,
-    /// Structure Generator, recurrent-stage weights (the shipped model; its structure
-    /// stage alone)
-    Sg,
-    /// Structure Generator, weights after teacher forcing only
-    SgTf,
-    /// Both stages: the shipped Structure Generator, then the View Generator's
-    /// recurrent-stage weights (on the structure layer the same as `sg`)
-    Pathdreamer,
-    /// The shipped Structure Generator, then the View Generator's weights after teacher
-    /// forcing only
-    PathdreamerTf,
-    /// Language layer only: each view is the last real viewpoint's view in the same
-    /// direction
-    Repeated,
-}
-
-impl ModelChoice {
-    /// The rows of Table 1: the paper's in its order, with two it does not have, guidance
-    /// only first and filled boxes after its nearest neighbour.
-    pub const ALL: [ModelChoice; 5] = [
-        ModelChoice::Guidance,
-        ModelChoice::Nn,
-        ModelChoice::Boxes,
-        ModelChoice::SgTf,
-        ModelChoice::Sg,
-    ];
-
-    /// The rows of the language table, in order.
-    pub const LANGUAGE: [ModelChoice; 5] = [
-        ModelChoice::Repeated,
-        ModelChoice::Guidance,
-        ModelChoice::Nn,
-        ModelChoice::PathdreamerTf,
-        ModelChoice::Pathdreamer,
-    ];
-
-    /// The name used in tables and JSON.
-    pub fn display(self) -> &'static str {
-        match self {
-            ModelChoice::Guidance => "Guidance only",
-            ModelChoice::Nn => "Nearest Neighbor",
-            ModelChoice::Boxes => "Boxes filled",
-            ModelChoice::SgTf => "Structure Generator (teacher forcing)",
-            ModelChoice::Sg | ModelChoice::Pathdreamer | ModelChoice::PathdreamerTf => {
-                "Structure Generator (recurrent)"
-            }
-            ModelChoice::Repeated => "Repeated",
-        }
-    }
-
-    /// The name in the language table and JSON.
-    pub fn language_display(self) -> &'static str {
-        match self {
-            ModelChoice::Pathdreamer => "View Generator (recurrent)",
-            ModelChoice::PathdreamerTf => "View Generator (teacher forcing)",
-            ModelChoice::Sg | ModelChoice::SgTf => "Structure Generator (no language)",
-            other => other.display(),
-        }
-    }
-
-    /// The model's structure stage: what it predicts of the structure layer (Pathdreamer's
-    /// is the recurrent Structure Generator, whichever View Generator stage follows it).
-    pub fn structure_stage(self) -> Self {
-        match self {
-            ModelChoice::Pathdreamer | ModelChoice::PathdreamerTf => ModelChoice::Sg,
-            other => other,
-        }
-    }
-
-    /// Whether the model reads the Structure Generator's checkpoint.
-    pub fn needs_structure_gen(self) -> bool {
-        matches!(
-            self,
-            ModelChoice::Sg
-                | ModelChoice::SgTf
-                | ModelChoice::Pathdreamer
-                | ModelChoice::PathdreamerTf
-        )
-    }
-
-    /// The paper's Table 1 numbers (1 step, 1–6 steps) for context 1, 2, 3 on a split.
-    pub fn paper(self, split: &str) -> Option<[(f64, f64); 3]> {
-        let unseen = split == "val_unseen";
-        match (self, unseen) {
-            (ModelChoice::Nn, true) => Some([(59.1, 30.6), (56.5, 33.8), (56.1, 37.7)]),
-            (ModelChoice::SgTf, true) => Some([(78.3, 50.8), (77.4, 55.5), (77.3, 60.4)]),
-            (ModelChoice::Nn, false) => Some([(59.5, 32.0), (57.4, 35.2), (57.4, 38.7)]),
-            (ModelChoice::SgTf, false) => Some([(84.9, 59.2), (85.4, 64.6), (85.1, 68.5)]),
-            (ModelChoice::Sg | ModelChoice::Pathdreamer, true) => {
-                Some([(77.5, 50.9), (76.6, 55.7), (76.8, 60.8)])
-            }
-            (ModelChoice::Sg | ModelChoice::Pathdreamer, false) => {
-                Some([(84.7, 65.9), (85.1, 70.2), (84.6, 72.7)])
-            }
-            _ => None,
-        }
-    }
-
-    /// The paper's (1 step, 1–6 steps) for a table row: its model's name and context.
-    pub fn paper_for_row(row: &Row, split: &str) -> Option<(f64, f64)> {
-        ModelChoice::ALL
-            .iter()
-            .find(|m| m.display() == row.model)
-            .and_then(|m| m.paper(split))
-            .and_then(|p| p.get(row.context.wrapping_sub(1)).copied())
-    }
-
-    /// Loads the model (the Structure Generator from `checkpoint`, which must exist).
-    /// `repeated` is no world model: it answers an error here (see
-    /// [`language::evaluate_language_rows`]).
-    pub fn load(self, checkpoint: &Path) -> Result<Box<dyn WorldModel + Send>> {
-        self.load_with(checkpoint, Path::new(DEFAULT_VIEW_CHECKPOINT))
-    }
-
-    /// [`load`](Self::load) with the View Generator from `views` (for `pathdreamer` and
-    /// `pathdreamer-tf`, which need it to exist).
-    pub fn load_with(self, checkpoint: &Path, views: &Path) -> Result<Box<dyn WorldModel + Send>> {
-        let view_stage = |stage: Stage| -> Result<Box<dyn WorldModel + Send>> {
-            let structure = load_stage(checkpoint, Stage::Recurrent)?;
-            let size = structure.size();
-            Ok(Box::new(Pathdreamer {
-                structure,
-                views: Some(load_view_stage(views, stage, size)?),
-            }))
-        };
-        Ok(match self {
-            ModelChoice::Guidance => Box::new(GuidanceOnly),
-            ModelChoice::Nn => Box::new(NearestNeighbor),
-            ModelChoice::Boxes => Box::new(BoxFill),
-            ModelChoice::Sg => Box::new(load_stage(checkpoint, Stage::Recurrent)?),
-            ModelChoice::SgTf => Box::new(load_stage(checkpoint, Stage::TeacherForcing)?),
-            ModelChoice::Pathdreamer => view_stage(Stage::Recurrent)?,
-            ModelChoice::PathdreamerTf => view_stage(Stage::TeacherForcing)?,
-            ModelChoice::Repeated => {
-                anyhow::bail!("`repeated` predicts the language layer only (use --layer language)")
-            }
-        })
-    }
-}
 
 /// One stage of a Structure Generator checkpoint, which must exist.
 pub fn load_stage(checkpoint: &Path, stage: Stage) -> Result<StructureGenerator> {
@@ -316,11 +164,12 @@ pub struct Rows<'a> {
     pub rows: &'a [Row],
 }
 
-/// Evaluates one model at each context length, with a progress bar.
+/// Evaluates one model at each context length, with a progress bar; the rows are named
+/// `name`.
 pub fn evaluate_rows(
     world: &World,
     model: &dyn WorldModel,
-    choice: ModelChoice,
+    name: &str,
     seqs: &[Sequence],
     contexts: &[usize],
 ) -> Result<Vec<Row>> {
@@ -328,12 +177,21 @@ pub fn evaluate_rows(
     let mut rows = Vec::new();
     for &k in contexts {
         let n = seqs.iter().filter(|s| s.nodes.len() > k).count();
-        let pb = bar(n, &format!("{} context {k}", choice.display()));
+        let pb = bar(n, &format!("{name} context {k}"));
         let e = evaluate(model, &ew, seqs, k, &|d| pb.inc(d as u64))?;
         pb.finish_and_clear();
-        rows.push(e.row(choice.display()));
+        rows.push(e.row(name));
     }
     Ok(rows)
+}
+
+/// The paper's (1 step, 1–6 steps) for a row of Table 1: its model's name and context.
+pub fn paper_for_row(row: &Row, split: &str) -> Option<(f64, f64)> {
+    WorldModelKind::table1()
+        .into_iter()
+        .find(|m| m.structure_name() == Some(row.model.as_str()))
+        .and_then(|m| m.paper(split))
+        .and_then(|p| p.get(row.context.wrapping_sub(1)).copied())
 }
 
 /// The mIOU (void excluded) of a predicted panorama against the ground truth.
@@ -380,7 +238,7 @@ pub fn markdown_table(rows: &[Row], split: Option<&str>) -> String {
     for r in rows {
         let mut cells = row_cells(r, pct_or_dash);
         if let Some(split) = split {
-            match ModelChoice::paper_for_row(r, split) {
+            match paper_for_row(r, split) {
                 Some((a, b)) => cells.extend([format!("{a:.1}"), format!("{b:.1}")]),
                 None => cells.extend(["—".to_string(), "—".to_string()]),
             }

@@ -82,7 +82,7 @@ pub fn run(g: &Globals, args: VlnArgs) -> Result<()> {
     let baselines = runs.len();
     let timer = Timer::new(g.timing);
     for h in 1..=3 {
-        for obs in SourceKind::ALL {
+        for obs in SourceKind::in_table_order() {
             let config = exp.config(obs, default_plan(h), Shard::ALL);
             let dir = default_dir(&SplitSource::Split(split), obs.name(), h, Shard::ALL);
             let label = format!("{} h={h}", obs.name());
@@ -271,10 +271,7 @@ fn markdown(split: Split, limit: Option<usize>, t: &Table3) -> String {
         cells.row(&row);
     }
     for c in &t.cells {
-        let name = SourceKind::ALL
-            .iter()
-            .find(|o| o.name() == c.obs)
-            .map_or(c.obs.as_str(), |o| o.paper_name());
+        let name = SourceKind::named(&c.obs).map_or(c.obs.as_str(), |o| o.paper_name());
         let mut row = vec![
             name.to_string(),
             c.plan_steps.to_string(),
@@ -359,7 +356,7 @@ fn differences(ds: &[Difference]) -> String {
 
 /// SR against plan steps, one line per source with its intervals.
 fn plot(split: Split, t: &Table3) -> image::RgbImage {
-    let series: Vec<Series> = SourceKind::ALL
+    let series: Vec<Series> = SourceKind::in_table_order()
         .iter()
         .enumerate()
         .map(|(i, o)| {

@@ -10,9 +10,10 @@ use std::time::Instant;
 use anyhow::Result;
 use harness::draw::plot::{color, line_plot, Series};
 use harness::report::{pct_or_dash as pct, write_file};
+use harness::world_eval::world_models::{Checkpoints, WorldModelKind};
 use harness::world_eval::{
-    bounds, checkpoint_path, diversity, evaluate_rows, load_stage, markdown_table, per_step_table,
-    row_cells, ModelChoice, World,
+    bounds, checkpoint_path, diversity, evaluate_rows, load_stage, markdown_table, paper_for_row,
+    per_step_table, row_cells, World, DEFAULT_VIEW_CHECKPOINT,
 };
 use image::RgbImage;
 use r2r::Split;
@@ -20,7 +21,7 @@ use worldmodel::sequences::{random_walk_paths, Sequence};
 use worldmodel::structure::eval::Row;
 use worldmodel::{Stage, WorldModel};
 
-use super::worldmodel_language::{language_tables, Checkpoints};
+use super::worldmodel_language::language_tables;
 use crate::commands::args::{at_least_one, count_in, Globals, SgCheckpoint};
 
 /// The layers `reproduce worldmodel` writes tables of.
@@ -67,7 +68,7 @@ pub struct WorldmodelArgs {
 const CONTEXTS: [usize; 3] = [1, 2, 3];
 
 /// The models of Table 1, loaded once.
-type Models = Vec<(ModelChoice, Box<dyn WorldModel + Send>)>;
+type Models = Vec<(WorldModelKind, Box<dyn WorldModel + Send>)>;
 
 pub fn run(g: &Globals, args: WorldmodelArgs) -> Result<()> {
     let start = Instant::now();
@@ -131,9 +132,13 @@ fn structure_tables(
     checkpoint: &Path,
     args: &WorldmodelArgs,
 ) -> Result<Vec<String>> {
-    let models = ModelChoice::ALL
-        .iter()
-        .map(|&m| Ok((m, m.load(checkpoint)?)))
+    let checkpoints = Checkpoints {
+        structure: checkpoint,
+        views: Path::new(DEFAULT_VIEW_CHECKPOINT),
+    };
+    let models = WorldModelKind::table1()
+        .into_iter()
+        .map(|m| Ok((m, m.load_structure(&checkpoints)?)))
         .collect::<Result<Models>>()?;
     let sha = r2r::manifest::sha256_file(checkpoint).unwrap_or_default();
     let provenance = format!(
@@ -189,7 +194,8 @@ fn rows_of(
 ) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     for (m, model) in models {
-        rows.extend(evaluate_rows(world, &**model, *m, seqs, contexts)?);
+        let name = m.structure_name().unwrap_or(m.name());
+        rows.extend(evaluate_rows(world, &**model, name, seqs, contexts)?);
     }
     Ok(rows)
 }
@@ -322,7 +328,7 @@ fn write_tables(
     ])?;
     let f = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:.3}"));
     for r in rows {
-        let paper = split.and_then(|s| ModelChoice::paper_for_row(r, s));
+        let paper = split.and_then(|s| paper_for_row(r, s));
         let mut record = row_cells(r, f);
         record.extend([
             f(paper.map(|p| p.0)),
@@ -355,9 +361,9 @@ fn plot(title: String, rows: &[Row]) -> RgbImage {
     let series: Vec<Series> = rows
         .iter()
         .map(|r| {
-            let model = ModelChoice::ALL
+            let model = WorldModelKind::table1()
                 .iter()
-                .position(|m| m.display() == r.model)
+                .position(|m| m.structure_name() == Some(r.model.as_str()))
                 .unwrap_or(0);
             let short = r
                 .model

@@ -12,20 +12,13 @@ use harness::report::write_file;
 use harness::world_eval::language::{
     evaluate_language_rows, language_per_step_table, language_table,
 };
+use harness::world_eval::world_models::{Checkpoints, WorldModelKind};
 use harness::world_eval::{bounds, diversity};
-use harness::world_eval::{load_stage, load_view_stage, ModelChoice, World};
+use harness::world_eval::{load_stage, load_view_stage, World};
 use r2r::Split;
 use worldmodel::language::eval::MetricRow;
 use worldmodel::sequences::Sequence;
 use worldmodel::{Pathdreamer, Stage};
-
-/// The checkpoints of both stages.
-pub struct Checkpoints<'a> {
-    /// The Structure Generator.
-    pub structure: &'a Path,
-    /// The View Generator.
-    pub views: &'a Path,
-}
 
 const NOTE: &str = "Caption-word F1: each view's predicted bag decoded to its round(Σp) most probable words, against the words of the real caption. View R@1: the real view's bag ranked among the distinct bags of every view of the same scan by cosine similarity to the prediction (a hit when strictly first). Both are means over every view whose real caption has a vocabulary word, and fractions (not percent). Context = real viewpoints (panoramas and captions) given; every later step is predicted from the point cloud of the context and the earlier predictions of both stages. Repeated: each view is the last real viewpoint's view in the same world direction; Guidance only: the language the point cloud re-projects into each view, blank where nothing lands; Nearest Neighbor: unguided views take the nearest guided view's bag; the View Generator runs over the shipped Structure Generator's prediction.";
 
@@ -36,15 +29,8 @@ fn rows_of(
     contexts: &[usize],
 ) -> Result<Vec<MetricRow>> {
     let mut rows = Vec::new();
-    for m in ModelChoice::LANGUAGE {
-        rows.extend(evaluate_language_rows(
-            world,
-            m,
-            ck.structure,
-            ck.views,
-            seqs,
-            contexts,
-        )?);
+    for m in WorldModelKind::language_table() {
+        rows.extend(evaluate_language_rows(world, m, ck, seqs, contexts)?);
     }
     Ok(rows)
 }

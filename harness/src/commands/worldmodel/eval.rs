@@ -10,9 +10,10 @@ use harness::timing::Timer;
 use harness::world_eval::language::{
     evaluate_language_rows, language_per_step_table, language_table,
 };
+use harness::world_eval::world_models::{Checkpoints, WorldModelKind};
 use harness::world_eval::{
-    checkpoint_path, evaluate_rows, markdown_table, parse_contexts, per_step_table, ModelChoice,
-    Rows, World, DEFAULT_VIEW_CHECKPOINT,
+    checkpoint_path, evaluate_rows, markdown_table, parse_contexts, per_step_table, Rows, World,
+    DEFAULT_VIEW_CHECKPOINT,
 };
 
 use crate::commands::args::{Globals, Json, Layer, Sequences, SgCheckpoint};
@@ -25,7 +26,7 @@ pub struct EvalArgs {
     sequences: Sequences,
     /// The world model
     #[arg(long, value_enum)]
-    model: ModelChoice,
+    model: WorldModelKind,
     /// The layer to score
     #[arg(long, value_enum, default_value = "structure")]
     layer: Layer,
@@ -49,19 +50,16 @@ pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
     } else {
         args.checkpoint.checkpoint.clone()
     };
+    let checkpoints = Checkpoints {
+        structure: &checkpoint,
+        views: &args.view_checkpoint,
+    };
     if args.layer == Layer::Language {
         let world = World::load(&g.data()?)?;
         let (seqs, label) =
             world.sequences(args.sequences.split, args.sequences.paths.as_deref())?;
         timer.phase("load");
-        let rows = evaluate_language_rows(
-            &world,
-            args.model,
-            &checkpoint,
-            &args.view_checkpoint,
-            &seqs,
-            &contexts,
-        )?;
+        let rows = evaluate_language_rows(&world, args.model, &checkpoints, &seqs, &contexts)?;
         timer.phase("evaluate");
         args.json.print(
             &serde_json::json!({ "rows": rows }),
@@ -74,11 +72,12 @@ pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
         return Ok(());
     }
     // The structure layer needs no View Generator, so none is read.
-    let model = args.model.structure_stage().load(&checkpoint)?;
+    let model = args.model.load_structure(&checkpoints)?;
     let world = World::load(&g.data()?)?;
     let (seqs, label) = world.sequences(args.sequences.split, args.sequences.paths.as_deref())?;
     timer.phase("load");
-    let rows = evaluate_rows(&world, &*model, args.model, &seqs, &contexts)?;
+    let name = args.model.structure_name().unwrap_or(args.model.name());
+    let rows = evaluate_rows(&world, &*model, name, &seqs, &contexts)?;
     timer.phase("evaluate");
     args.json.print(
         &Rows { rows: &rows },
