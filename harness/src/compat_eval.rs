@@ -21,6 +21,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::agent_eval::fixed_observations;
+use crate::markdown::{Align, Table};
 use crate::progress::bar;
 use crate::timing::Timer;
 
@@ -62,6 +63,54 @@ pub struct EvalReport {
     /// The metrics.
     #[serde(flatten)]
     pub summary: compat_model::metrics::Summary,
+}
+
+impl EvalReport {
+    /// The report for people: what was ranked, a table of the metrics, and the parts of
+    /// progress consistency.
+    pub fn text(&self) -> String {
+        let s = &self.summary;
+        let mut t = Table::new(
+            &[
+                "split",
+                "obs",
+                "auc",
+                "R@1",
+                "R@5",
+                "mean rank",
+                "progress consistency",
+            ],
+            &[
+                Align::Left,
+                Align::Left,
+                Align::Right,
+                Align::Right,
+                Align::Right,
+                Align::Right,
+                Align::Right,
+            ],
+        );
+        t.row(&[
+            self.split.clone(),
+            self.obs.to_string(),
+            format!("{:.3}", s.auc),
+            format!("{:.3}", s.r_at_1),
+            format!("{:.3}", s.r_at_5),
+            format!("{:.2}", s.mean_rank),
+            format!("{:.3}", s.progress_consistency),
+        ]);
+        format!(
+            "compat eval on {}, {} observations, {} instructions, {:.1} distractors each ({})\n{t}progress parts: gold > minus one {:.3}, minus one > minus two {:.3}, gold > overshoot {:.3}\n",
+            self.split,
+            self.obs,
+            s.instructions,
+            s.distractors,
+            self.distractors_from,
+            s.gold_over_minus_one,
+            s.minus_one_over_minus_two,
+            s.gold_over_overshoot
+        )
+    }
 }
 
 /// What `compat eval` evaluates.
@@ -143,6 +192,24 @@ pub struct BenchReport {
     pub p90_ms: f64,
     /// Fastest call.
     pub min_ms: f64,
+}
+
+impl BenchReport {
+    /// The timings for people, on one line.
+    pub fn text(&self) -> String {
+        format!(
+            "score {} trajectories of {} viewpoints against one instruction ({} timed calls, {} threads): mean {:.2} ms, median {:.2} ms, p90 {:.2} ms, min {:.2} ms; embedding the instruction once: {:.2} ms",
+            self.trajectories,
+            self.steps,
+            self.iters,
+            self.threads,
+            self.mean_ms,
+            self.median_ms,
+            self.p90_ms,
+            self.min_ms,
+            self.embed_instruction_ms
+        )
+    }
 }
 
 /// Times scoring `trajectories` seeded walks of `steps` viewpoints from the first val_unseen

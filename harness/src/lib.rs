@@ -1,16 +1,15 @@
 //! The look-ahead planning harness as a library; the `vln-bench` binary (`src/main.rs`,
 //! `src/commands/`) is a thin command line over it (ARCHITECTURE.md maps it all).
 //!
-//! - The planner: [`planner`] (one episode's loop, the [`planner::ObservationSource`]s, with
-//!   [`planner::sources::Visited`] the only door to real panoramas), [`models`] (the
-//!   checkpoints a run loads), [`experiment`] (a split loaded once, one cell run through its
-//!   journal), [`runs`] (the journals: resumable, sharded, merged) and [`lock`] (one
-//!   writer per run directory, training output and data directory).
+//! - The planner: [`planner`] (one episode's loop, the registered observation sources, with
+//!   [`planner::sources::Visited`] the only door to real panoramas), [`models`] (checkpoints),
+//!   [`experiment`] (a split loaded once, one cell run through its journal), [`runs`]
+//!   (journals, shards, regression tables) and [`lock`] (one writer per output).
 //! - Scoring predictions: [`evaluation`]; the models on their own: [`agent_eval`],
-//!   [`compat_eval`], [`world_eval`], [`training`].
-//! - Results: [`report`], [`markdown`], [`table3`] (the paper's Table 3 beside ours),
-//!   [`bootstrap`], [`paired`] (`eval --baseline`), [`draw`] (PNGs), [`progress`], [`timing`]
-//!   (`--timing`); and [`fetch`] (filling a data directory).
+//!   [`compat_eval`], [`world_eval`] (with its registry of world models); training every
+//!   model: [`training`].
+//! - Results: [`table3`], [`report`], [`markdown`], [`bootstrap`], [`paired`], [`grounding`],
+//!   [`draw`], [`progress`], [`timing`]; and [`fetch`] (filling a data directory).
 
 pub mod agent_eval;
 pub mod bootstrap;
@@ -19,6 +18,7 @@ pub mod draw;
 pub mod evaluation;
 pub mod experiment;
 pub mod fetch;
+pub mod grounding;
 pub mod lock;
 pub mod markdown;
 pub mod models;

@@ -12,9 +12,12 @@ use r2r::{DataDir, Split};
 use crate::planner::sources::registry::SourceParts;
 use crate::planner::sources::{DecisionObservations, Visited};
 use crate::planner::SourceKind;
+use crate::table3::files::markdown;
+use crate::table3::{Cell, Table3};
 use crate::world_eval::language::{evaluate_language_rows, language_table};
+use crate::world_eval::table1::markdown_table;
 use crate::world_eval::world_models::{Checkpoints, WorldModelKind};
-use crate::world_eval::{evaluate_rows, markdown_table, World};
+use crate::world_eval::{evaluate_rows, World};
 
 /// The two flags as the commands declare them.
 #[derive(Debug, Parser)]
@@ -100,6 +103,54 @@ fn the_source_is_built_by_the_registry_and_placed_in_table_3() {
     let seen = decision.features(&[0, 1, unvisited]).unwrap();
     let start = truth.layered_features("synthA", 0).unwrap();
     assert_eq!(&*seen, start.as_slice());
+    // Its cells are rows of Table 3 under its paper name, in its tier's place.
+    let cell = |obs: &str, plan_steps: usize| Cell {
+        obs: obs.to_string(),
+        plan_steps,
+        episodes: 3,
+        nav_error: 5.0,
+        success_rate: 0.5,
+        spl: 0.4,
+        ndtw: 0.6,
+        sdtw: 0.3,
+        sr_ci: [0.4, 0.6],
+        wall_seconds: Some(1.0),
+    };
+    let table = Table3 {
+        cells: SourceKind::in_table_order()
+            .iter()
+            .map(|s| cell(s.name(), 1))
+            .collect(),
+        gap_closed: Vec::new(),
+        wall_seconds: 1.0,
+        baselines: vec![cell("greedy", 0)],
+        gt_minus_repeated: Vec::new(),
+        pathdreamer_minus_guidance: Vec::new(),
+        split: "val_unseen".to_string(),
+        resamples: 10,
+        beam: 12,
+        max_moves: 15,
+        follower_weight: 2.0,
+        models: Default::default(),
+    };
+    let md = markdown(Split::ValUnseen, None, &table);
+    let rows: Vec<&str> = md
+        .lines()
+        .filter(|l| l.contains("| 1 | 3 |"))
+        .filter_map(|l| l.split('|').nth(1))
+        .map(str::trim)
+        .collect();
+    assert_eq!(
+        rows,
+        [
+            "Repeated pano",
+            "Blank pano",
+            "Start pano",
+            "Re-projection only",
+            "Pathdreamer",
+            "Ground truth"
+        ]
+    );
 }
 
 #[test]

@@ -8,7 +8,6 @@ use anyhow::{bail, Result};
 use compat_model::distractors::{DistractorSet, DEFAULT_COUNT, DEFAULT_SEED};
 use compat_model::Ensemble;
 use harness::compat_eval::{self, EvalSetup, DEFAULT_MODEL};
-use harness::markdown::{Align, Table};
 use harness::models::sha256_or_note;
 use harness::timing::Timer;
 use r2r::observation::fixed::ObservationKind;
@@ -131,7 +130,6 @@ fn run_eval(g: &Globals, args: EvalArgs) -> Result<()> {
         .split
         .load_gold(&data, "the compatibility model cannot be evaluated on it")?;
     timer.phase("load episodes and graphs");
-    let split = dataset.label();
     let setup = EvalSetup {
         dataset: &dataset,
         graphs: &graphs,
@@ -142,49 +140,10 @@ fn run_eval(g: &Globals, args: EvalArgs) -> Result<()> {
         seed: args.seed.seed,
     };
     let report = compat_eval::eval(&data, setup, &mut timer)?;
-    let s = &report.summary;
     if args.json.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
-        let kind = args.obs;
-        println!(
-            "compat eval on {split}, {} observations, {} instructions, {:.1} distractors each ({})",
-            kind, s.instructions, s.distractors, report.distractors_from
-        );
-        let mut t = Table::new(
-            &[
-                "split",
-                "obs",
-                "auc",
-                "R@1",
-                "R@5",
-                "mean rank",
-                "progress consistency",
-            ],
-            &[
-                Align::Left,
-                Align::Left,
-                Align::Right,
-                Align::Right,
-                Align::Right,
-                Align::Right,
-                Align::Right,
-            ],
-        );
-        t.row(&[
-            split.to_string(),
-            kind.to_string(),
-            format!("{:.3}", s.auc),
-            format!("{:.3}", s.r_at_1),
-            format!("{:.3}", s.r_at_5),
-            format!("{:.2}", s.mean_rank),
-            format!("{:.3}", s.progress_consistency),
-        ]);
-        print!("{t}");
-        println!(
-            "progress parts: gold > minus one {:.3}, minus one > minus two {:.3}, gold > overshoot {:.3}",
-            s.gold_over_minus_one, s.minus_one_over_minus_two, s.gold_over_overshoot
-        );
+        print!("{}", report.text());
     }
     Ok(())
 }
@@ -244,18 +203,7 @@ fn run_bench(g: &Globals, args: BenchArgs) -> Result<()> {
     if args.json.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
-        println!(
-            "score {} trajectories of {} viewpoints against one instruction ({} timed calls, {} threads): mean {:.2} ms, median {:.2} ms, p90 {:.2} ms, min {:.2} ms; embedding the instruction once: {:.2} ms",
-            report.trajectories,
-            report.steps,
-            report.iters,
-            report.threads,
-            report.mean_ms,
-            report.median_ms,
-            report.p90_ms,
-            report.min_ms,
-            report.embed_instruction_ms
-        );
+        println!("{}", report.text());
     }
     Ok(())
 }

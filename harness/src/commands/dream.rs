@@ -7,15 +7,13 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
-use harness::draw::{chars_for, horizon_lines, save_png, strip_with_captions, upscale, Row};
+use harness::draw::save_png;
 use harness::report::pct_or_dash as pct;
-use harness::world_eval::dream::{dream, path_nodes, DreamStep};
+use harness::world_eval::dream::{draw_step, dream, path_nodes, Captions};
 use harness::world_eval::{
     load_stage, miou_against, optional_view_stage, World, DEFAULT_VIEW_CHECKPOINT,
 };
 use r2r::categories::Categories;
-use r2r::observation::language::{LanguageIndex, MAX_WORDS};
-use r2r::NavGraph;
 use worldmodel::{Pathdreamer, Stage};
 
 use super::args::{at_least_one, count_in, Globals, SgCheckpoint, MAX_SAMPLES};
@@ -97,10 +95,15 @@ pub fn run(g: &Globals, args: DreamArgs) -> Result<()> {
                 index: &index,
                 scan: graph.scan(),
             };
-            save_png(
-                &draw_step(&d, graph, &args, guided, &categories, &captions),
-                &file,
-            )?;
+            let strip = draw_step(
+                &d,
+                graph,
+                (args.context, args.width),
+                guided,
+                &categories,
+                &captions,
+            );
+            save_png(&strip, &file)?;
             let sample_scores: Vec<String> = d
                 .samples
                 .iter()
@@ -116,88 +119,4 @@ pub fn run(g: &Globals, args: DreamArgs) -> Result<()> {
             Ok(())
         },
     )
-}
-
-/// What turns a language layer back into text.
-struct Captions<'a> {
-    world: &'a World,
-    index: &'a LanguageIndex,
-    scan: &'a str,
-}
-
-impl Captions<'_> {
-    /// The horizon lines of a predicted layer (none for an empty one).
-    fn predicted(&self, layer: &[f32], width: usize) -> Vec<String> {
-        if layer.is_empty() {
-            return Vec::new();
-        }
-        let texts: Vec<String> = (0..r2r::geometry::NUM_VIEWS)
-            .map(|ix| {
-                let bag = layer
-                    .get(ix * MAX_WORDS..(ix + 1) * MAX_WORDS)
-                    .unwrap_or(&[]);
-                self.index
-                    .nearest(bag)
-                    .map_or("(nothing)".to_string(), |(c, _)| format!("~ {c}"))
-            })
-            .collect();
-        horizon_lines(|ix| texts[ix].as_str(), chars_for(width))
-    }
-
-    /// The horizon lines of the real captions.
-    fn real(&self, node: r2r::Node, width: usize) -> Vec<String> {
-        horizon_lines(
-            |ix| self.world.gt().caption(self.scan, node, ix).unwrap_or(""),
-            chars_for(width),
-        )
-    }
-}
-
-/// The strip of a step: the guidance, the prior mean, the samples and the ground truth.
-fn draw_step(
-    d: &DreamStep,
-    graph: &NavGraph,
-    args: &DreamArgs,
-    guided: f64,
-    categories: &Categories,
-    captions: &Captions<'_>,
-) -> image::RgbImage {
-    let mut panos = vec![(
-        format!(
-            "step {} ({}): guidance from {} ground-truth + {} predicted views, {guided:.0}% of pixels",
-            d.step,
-            graph.id(d.node),
-            args.context,
-            d.step - 1,
-        ),
-        upscale(&d.guidance.to_pano(), args.width),
-    )];
-    panos.push((
-        format!("prior mean (mIOU {})", pct(miou_against(&d.truth, &d.mean))),
-        upscale(&d.mean, args.width),
-    ));
-    for (s, p) in d.samples.iter().enumerate() {
-        panos.push((
-            format!("sample {} (mIOU {})", s + 1, pct(miou_against(&d.truth, p))),
-            upscale(p, args.width),
-        ));
-    }
-    panos.push(("ground truth".to_string(), upscale(&d.truth, args.width)));
-    let rows: Vec<Row<'_>> = panos
-        .iter()
-        .map(|(caption, pano)| Row {
-            caption: caption.clone(),
-            pano,
-        })
-        .collect();
-    let mut lines = vec![Vec::new(), captions.predicted(&d.mean_language, args.width)];
-    lines.extend(
-        d.sample_languages
-            .iter()
-            .map(|l| captions.predicted(l, args.width)),
-    );
-    if !d.mean_language.is_empty() {
-        lines.push(captions.real(d.node, args.width));
-    }
-    strip_with_captions(&rows, &lines, categories)
 }

@@ -1,26 +1,18 @@
 //! `vln-bench regress`: reruns a fixed subset of the planning cells and compares every
 //! episode with the committed tables in `results/regression/`.
 
-use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use harness::experiment::{default_plan, seconds, Experiment};
-use harness::planner::{PhaseClock, SourceKind};
-use harness::runs::record::EpisodeRecord;
+use harness::planner::PhaseClock;
+use harness::runs::regression::{cells, diff_tables, table, REGRESSION_EPISODES};
 use harness::runs::shard::Shard;
 use harness::timing::Timer;
-use r2r::metrics::nav_error::NE;
-use r2r::metrics::ndtw::NDTW;
-use r2r::metrics::spl::SPL;
-use r2r::metrics::success::SR;
 use r2r::Split;
 
 use super::args::{Globals, ModelsDir};
-
-/// The first this many val_unseen instructions.
-pub const REGRESSION_EPISODES: usize = 60;
 
 /// Arguments of `vln-bench regress`.
 #[derive(Debug, clap::Args)]
@@ -33,14 +25,6 @@ pub struct RegressArgs {
     dir: PathBuf,
     #[command(flatten)]
     models: ModelsDir,
-}
-
-/// The cells rerun: every registered source at every horizon.
-fn cells() -> Vec<(SourceKind, usize)> {
-    SourceKind::in_table_order()
-        .into_iter()
-        .flat_map(|o| (1..=3).map(move |h| (o, h)))
-        .collect()
 }
 
 pub fn run(g: &Globals, args: RegressArgs) -> Result<()> {
@@ -115,52 +99,4 @@ pub fn run(g: &Globals, args: RegressArgs) -> Result<()> {
         args.dir.display()
     );
     Ok(())
-}
-
-/// One CSV row per episode: the trajectory and the headline metrics at fixed precision.
-fn table(records: &[EpisodeRecord]) -> String {
-    let mut out = String::from("instr_id,trajectory,nav_error,success,spl,ndtw\n");
-    for r in records {
-        let traj: Vec<&str> = r.trajectory.iter().map(|s| s.viewpoint.as_str()).collect();
-        let m = r.metrics.as_ref();
-        let f = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:.6}"));
-        out.push_str(&format!(
-            "{},{},{},{},{},{}\n",
-            r.instr_id,
-            traj.join(" "),
-            f(m.map(|m| m[&NE])),
-            f(m.map(|m| m[&SR])),
-            f(m.map(|m| m[&SPL])),
-            f(m.map(|m| m[&NDTW])),
-        ));
-    }
-    out
-}
-
-/// The rows that differ, as `instr_id: was … now …`.
-fn diff_tables(old: &str, new: &str) -> Vec<String> {
-    let rows = |t: &str| -> BTreeMap<String, String> {
-        t.lines()
-            .skip(1)
-            .filter_map(|l| {
-                l.split_once(',')
-                    .map(|(id, rest)| (id.to_string(), rest.to_string()))
-            })
-            .collect()
-    };
-    let (a, b) = (rows(old), rows(new));
-    let mut out = Vec::new();
-    for (id, was) in &a {
-        match b.get(id) {
-            Some(now) if now == was => {}
-            Some(now) => out.push(format!("{id}: was {was} now {now}")),
-            None => out.push(format!("{id}: missing now")),
-        }
-    }
-    for (id, now) in &b {
-        if !a.contains_key(id) {
-            out.push(format!("{id}: new {now}"));
-        }
-    }
-    out
 }

@@ -1,8 +1,10 @@
 //! Runs that write their results as they go: one JSON line per finished episode, resumed
-//! after an interruption, split into shards and merged back.
+//! after an interruption, split into shards and merged back; and the [`regression`] tables
+//! a fixed subset of them is compared with.
 
 pub mod journal;
 pub mod record;
+pub mod regression;
 pub mod shard;
 
 use std::path::{Path, PathBuf};

@@ -18,6 +18,7 @@ use worldmodel::{
 };
 
 use super::World;
+use crate::markdown::Table;
 
 /// The throughput of one model at one batch size.
 #[derive(Debug, Serialize)]
@@ -271,6 +272,71 @@ pub fn measure(world: &World, model: &Pathdreamer, seconds: f64) -> Result<Repor
         throughput,
         batch_invariance: invariance,
     })
+}
+
+impl Report {
+    /// The measurements for people: a line each, and a table of the throughputs.
+    pub fn text(&self) -> String {
+        let mut lines = vec![
+            format!("threads: {}", self.threads),
+            format!(
+                "matmul peak (1024x1024 f32, best run): {:.1} GFLOP/s",
+                self.matmul_peak_gflops
+            ),
+            format!(
+                "re-projection of a {}-view history ({} points on average) into one target: median {:.3} ms, p90 {:.3} ms",
+                self.reprojection_history_views,
+                self.reprojection_points,
+                self.reprojection_ms_median,
+                self.reprojection_ms_p90
+            ),
+            format!(
+                "clone the cloud + add one predicted panorama + re-project: median {:.3} ms",
+                self.clone_and_add_predicted_ms_median
+            ),
+            format!(
+                "Structure Generator: {:.3} GFLOP per prediction (encoder, prior, decoder)",
+                self.sg_gflop_per_prediction
+            ),
+        ];
+        if let Some(v) = self.vg_gflop_per_prediction {
+            lines.push(format!(
+                "View Generator: {v:.3} GFLOP per prediction (36 views: encoder, prior, decoder)"
+            ));
+        }
+        let mut t = Table::labelled(&[
+            "model",
+            "batch",
+            "predictions/s",
+            "GFLOP/s",
+            "of matmul peak",
+        ]);
+        for r in &self.throughput {
+            let (gf, frac) = match r.gflops {
+                Some(g) => (
+                    format!("{g:.1}"),
+                    format!("{:.0}%", 100.0 * g / self.matmul_peak_gflops),
+                ),
+                None => ("—".into(), "—".into()),
+            };
+            t.row(&[
+                r.model.to_string(),
+                r.batch.to_string(),
+                format!("{:.1}", r.predictions_per_s),
+                gf,
+                frac,
+            ]);
+        }
+        let mut text = lines.join("\n") + "\n";
+        text.push_str(&t.finish());
+        for b in &self.batch_invariance {
+            text.push_str(&format!(
+                "both stages at batch {}: {} of {} predictions bit-identical to batch 1 (largest difference {:.1e})\n",
+                b.batch, b.identical, b.batch, b.max_abs_diff
+            ));
+        }
+        text
+    }
 }
 
 #[cfg(test)]

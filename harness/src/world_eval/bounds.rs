@@ -11,7 +11,8 @@ use worldmodel::sequences::Sequence;
 use worldmodel::structure::eval::Row;
 
 use super::language::{language_per_step_table, language_table};
-use super::{markdown_table, per_step_table, step_header, World};
+use super::table1::{markdown_table, per_step_table, step_header};
+use super::World;
 use crate::markdown::{Align, Table};
 use crate::progress::bar;
 use crate::report::pct_or_dash;

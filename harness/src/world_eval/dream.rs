@@ -1,17 +1,22 @@
 //! Diverse futures along a path (`vln-bench dream`): from the ground truth of the first
 //! viewpoints (panoramas and captions), the world model's prior-mean rollout and one rollout
-//! per prior sample, each sample's own predictions (both stages) joining its own memory.
+//! per prior sample, each sample's own predictions (both stages) joining its own memory; and
+//! the strip of pictures and captions drawn of each step.
 
 use std::sync::Arc;
 
 use anyhow::{anyhow, Result};
+use r2r::categories::Categories;
+use r2r::observation::language::{LanguageIndex, MAX_WORDS};
 use r2r::observation::pano::{SemanticPano, SoftPano};
 use r2r::{NavGraph, Node};
 use worldmodel::language::{dense, VIEW_BAGS};
 use worldmodel::structure_gen::Latent;
 use worldmodel::{Guidance, Pathdreamer, PointCloud};
 
-use super::World;
+use super::{miou_against, World};
+use crate::draw::{chars_for, horizon_lines, strip_with_captions, upscale, Row};
+use crate::report::pct_or_dash as pct;
 
 /// One predicted step of a path.
 pub struct DreamStep {
@@ -139,4 +144,93 @@ pub fn dream(
         })?;
     }
     Ok(())
+}
+
+/// What turns a language layer back into text.
+pub struct Captions<'a> {
+    /// The world (its real captions).
+    pub world: &'a World,
+    /// The train scans' captions, to decode predicted bags into.
+    pub index: &'a LanguageIndex,
+    /// The scan of the path.
+    pub scan: &'a str,
+}
+
+impl Captions<'_> {
+    /// The horizon lines of a predicted layer (none for an empty one).
+    fn predicted(&self, layer: &[f32], width: usize) -> Vec<String> {
+        if layer.is_empty() {
+            return Vec::new();
+        }
+        let texts: Vec<String> = (0..r2r::geometry::NUM_VIEWS)
+            .map(|ix| {
+                let bag = layer
+                    .get(ix * MAX_WORDS..(ix + 1) * MAX_WORDS)
+                    .unwrap_or(&[]);
+                self.index
+                    .nearest(bag)
+                    .map_or("(nothing)".to_string(), |(c, _)| format!("~ {c}"))
+            })
+            .collect();
+        horizon_lines(|ix| texts[ix].as_str(), chars_for(width))
+    }
+
+    /// The horizon lines of the real captions.
+    fn real(&self, node: r2r::Node, width: usize) -> Vec<String> {
+        horizon_lines(
+            |ix| self.world.gt().caption(self.scan, node, ix).unwrap_or(""),
+            chars_for(width),
+        )
+    }
+}
+
+/// The strip of a step: the guidance, the prior mean, the samples and the ground truth, each
+/// panorama `width` pixels wide, after `context` real viewpoints; `guided` is the guidance's
+/// share of pixels (percent).
+pub fn draw_step(
+    d: &DreamStep,
+    graph: &NavGraph,
+    (context, width): (usize, usize),
+    guided: f64,
+    categories: &Categories,
+    captions: &Captions<'_>,
+) -> image::RgbImage {
+    let mut panos = vec![(
+        format!(
+            "step {} ({}): guidance from {} ground-truth + {} predicted views, {guided:.0}% of pixels",
+            d.step,
+            graph.id(d.node),
+            context,
+            d.step - 1,
+        ),
+        upscale(&d.guidance.to_pano(), width),
+    )];
+    panos.push((
+        format!("prior mean (mIOU {})", pct(miou_against(&d.truth, &d.mean))),
+        upscale(&d.mean, width),
+    ));
+    for (s, p) in d.samples.iter().enumerate() {
+        panos.push((
+            format!("sample {} (mIOU {})", s + 1, pct(miou_against(&d.truth, p))),
+            upscale(p, width),
+        ));
+    }
+    panos.push(("ground truth".to_string(), upscale(&d.truth, width)));
+    let rows: Vec<Row<'_>> = panos
+        .iter()
+        .map(|(caption, pano)| Row {
+            caption: caption.clone(),
+            pano,
+        })
+        .collect();
+    let mut lines = vec![Vec::new(), captions.predicted(&d.mean_language, width)];
+    lines.extend(
+        d.sample_languages
+            .iter()
+            .map(|l| captions.predicted(l, width)),
+    );
+    if !d.mean_language.is_empty() {
+        lines.push(captions.real(d.node, width));
+    }
+    strip_with_captions(&rows, &lines, categories)
 }

@@ -9,6 +9,8 @@ pub mod bounds;
 pub mod diversity;
 pub mod dream;
 pub mod language;
+pub mod reproduce;
+pub mod table1;
 pub mod world_models;
 
 use std::collections::BTreeMap;
@@ -26,10 +28,7 @@ use worldmodel::structure::eval::{evaluate, Row};
 use worldmodel::structure::miou::Confusion;
 use worldmodel::{Stage, StructureGenerator, ViewGenerator, WorldModel};
 
-use crate::markdown::Table;
 use crate::progress::bar;
-use crate::report::pct_or_dash;
-use world_models::WorldModelKind;
 
 /// Where the shipped Structure Generator lives, relative to the repository root.
 pub const DEFAULT_CHECKPOINT: &str = "models/structure_gen.safetensors";
@@ -185,15 +184,6 @@ pub fn evaluate_rows(
     Ok(rows)
 }
 
-/// The paper's (1 step, 1–6 steps) for a row of Table 1: its model's name and context.
-pub fn paper_for_row(row: &Row, split: &str) -> Option<(f64, f64)> {
-    WorldModelKind::table1()
-        .into_iter()
-        .find(|m| m.structure_name() == Some(row.model.as_str()))
-        .and_then(|m| m.paper(split))
-        .and_then(|p| p.get(row.context.wrapping_sub(1)).copied())
-}
-
 /// The mIOU (void excluded) of a predicted panorama against the ground truth.
 pub fn miou_against(gt: &SemanticPano, pred: &SemanticPano) -> Option<f64> {
     let mut c = Confusion::new();
@@ -218,72 +208,4 @@ pub fn parse_contexts(list: &[usize]) -> Result<Vec<usize>> {
         anyhow::bail!("--context needs positive numbers of ground-truth viewpoints, e.g. 1,2,3");
     }
     Ok(list.to_vec())
-}
-
-/// The Markdown table of rows, with the paper's numbers beside when `split` is given.
-pub fn markdown_table(rows: &[Row], split: Option<&str>) -> String {
-    let mut header = vec![
-        "Model",
-        "Context",
-        "1 step",
-        "1–6 steps",
-        "1 step (void incl.)",
-        "1–6 steps (void incl.)",
-    ];
-    if split.is_some() {
-        header.extend(["Paper 1 step", "Paper 1–6 steps"]);
-    }
-    header.push("Sequences");
-    let mut t = Table::labelled(&header);
-    for r in rows {
-        let mut cells = row_cells(r, pct_or_dash);
-        if let Some(split) = split {
-            match paper_for_row(r, split) {
-                Some((a, b)) => cells.extend([format!("{a:.1}"), format!("{b:.1}")]),
-                None => cells.extend(["—".to_string(), "—".to_string()]),
-            }
-        }
-        cells.push(r.sequences.to_string());
-        t.row(&cells);
-    }
-    t.finish()
-}
-
-/// A row's model, context and its four mIOUs (1 step, 1–6 steps, each void excluded and
-/// included) written by `number`: the first cells of Table 1 as Markdown and as CSV.
-pub fn row_cells(r: &Row, number: impl Fn(Option<f64>) -> String) -> Vec<String> {
-    vec![
-        r.model.clone(),
-        r.context.to_string(),
-        number(r.step1),
-        number(r.steps1to6),
-        number(r.step1_void),
-        number(r.steps1to6_void),
-    ]
-}
-
-/// A header of `label` columns then `step 1` … `step n`.
-pub fn step_header(label: &[&str], steps: usize) -> Vec<String> {
-    label
-        .iter()
-        .map(|s| s.to_string())
-        .chain((1..=steps).map(|k| format!("step {k}")))
-        .collect()
-}
-
-/// The per-step mIOU (void excluded) of each row as a Markdown table.
-pub fn per_step_table(rows: &[Row]) -> String {
-    let steps = rows.iter().map(|r| r.per_step.len()).max().unwrap_or(0);
-    let mut t = Table::labelled(&step_header(&["Model", "Context"], steps));
-    for r in rows {
-        let mut cells = vec![r.model.clone(), r.context.to_string()];
-        cells.extend((0..steps).map(|k| {
-            r.per_step
-                .get(k)
-                .map(|p| format!("{} ({})", pct_or_dash(p.miou), p.sequences))
-                .unwrap_or_default()
-        }));
-        t.row(&cells);
-    }
-    t.finish()
 }

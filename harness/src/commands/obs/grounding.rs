@@ -6,35 +6,19 @@ use anyhow::Result;
 use r2r::categories::Categories;
 use r2r::connectivity::{load_graphs, read_scans};
 use r2r::observation::annotations::Annotations;
-use r2r::observation::grounding::{measure, Grounding};
+use r2r::observation::grounding::measure;
 use r2r::observation::lexicon::{ClassSet, Lexicon};
 use r2r::observation::painting::Layers;
 use r2r::observation::store::{default_cache_dir, GroundTruth, ObsSettings};
-use r2r::observation::word_grounding::{self, holdings_of, LayerGrounding};
+use r2r::observation::word_grounding::{self, holdings_of};
 use r2r::{DataDir, Dataset, Split};
-use serde::Serialize;
 
 use crate::commands::Globals;
-use harness::markdown::Table;
+use harness::grounding::{layers_text, settings_text, LayersJson, SettingRow};
 use harness::timing::Timer;
 
 /// Seed of the random walks.
 const SEED: u64 = 2021;
-
-#[derive(Serialize)]
-struct Row {
-    layers: String,
-    #[serde(flatten)]
-    grounding: Grounding,
-    gap: f64,
-    default: bool,
-}
-
-/// The JSON of the layer table.
-#[derive(Serialize)]
-struct LayersJson {
-    layers: Vec<LayerGrounding>,
-}
 
 /// What both tables read: the categories, the lexicon and the split (which needs gold).
 fn load(g: &Globals, split: Split) -> Result<(DataDir, Categories, Lexicon, Dataset)> {
@@ -75,30 +59,7 @@ pub fn run(g: &Globals, split: Split, json: bool) -> Result<()> {
             serde_json::to_string_pretty(&LayersJson { layers: rows })?
         );
     } else {
-        println!("grounding on {split}: the share of an instruction's words that each layer holds along the gold path vs a random walk,");
-        println!("and how often the neighbour whose observation holds the most of them is the gold next viewpoint");
-        let mut t = Table::labelled(&[
-            "layer",
-            "gold",
-            "random",
-            "next-step pick",
-            "chance",
-            "pick - chance",
-        ]);
-        for r in &rows {
-            t.row(&[
-                serde_json::to_value(r.layer)?
-                    .as_str()
-                    .unwrap_or("?")
-                    .to_string(),
-                format!("{:.3}", r.gold),
-                format!("{:.3}", r.random),
-                format!("{:.3}", r.next_step_pick),
-                format!("{:.3}", r.chance),
-                format!("{:+.3}", r.next_step_pick - r.chance),
-            ]);
-        }
-        print!("{t}");
+        print!("{}", layers_text(&split.to_string(), &rows)?);
     }
     Ok(())
 }
@@ -134,7 +95,7 @@ pub fn run_settings(g: &Globals, split: Split, json: bool) -> Result<()> {
             SEED,
         );
         timer.phase(&format!("layers {layers}"));
-        rows.push(Row {
+        rows.push(SettingRow {
             layers: layers.to_string(),
             gap: m.gap(),
             grounding: m,
@@ -144,32 +105,7 @@ pub fn run_settings(g: &Globals, split: Split, json: bool) -> Result<()> {
     if json {
         println!("{}", serde_json::to_string_pretty(&rows)?);
     } else {
-        println!("grounding on {split}: fraction of the object classes an instruction mentions that appear");
-        println!(
-            "along the gold path vs along a random walk of the same length from the same start"
-        );
-        let mut t = Table::labelled(&["layers", "instructions", "gold", "random", "gap"]);
-        for r in &rows {
-            t.row(&[
-                format!("{}{}", r.layers, if r.default { " (default)" } else { "" }),
-                r.grounding.instructions.to_string(),
-                format!("{:.3}", r.grounding.gold),
-                format!("{:.3}", r.grounding.random),
-                format!("{:.3}", r.gap),
-            ]);
-        }
-        print!("{t}");
-        if let Some(best) = rows.iter().max_by(|a, b| a.gap.total_cmp(&b.gap)) {
-            println!(
-                "largest gap: {}{}",
-                best.layers,
-                if best.default {
-                    " (the default)"
-                } else {
-                    " (NOT the default)"
-                }
-            );
-        }
+        print!("{}", settings_text(&split.to_string(), &rows));
     }
     Ok(())
 }

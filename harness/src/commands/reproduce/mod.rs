@@ -3,7 +3,6 @@
 
 mod vln;
 mod worldmodel;
-mod worldmodel_language;
 
 use anyhow::Result;
 

@@ -1,23 +1,13 @@
 //! `vln-bench train compat-match`: the weights of the compatibility ensemble's word-match
-//! head (`compat_model::word_match`), learned on the train split from the features alone,
-//! then scaled beside the members on val_seen, written into a copy of the ensemble.
-//! val_unseen takes no part.
+//! head, learned on train and scaled on val_seen, written into a copy of the ensemble
+//! (`harness::training::word_match`).
 
 use std::path::PathBuf;
 
 use anyhow::Result;
-use compat_model::distractors::{DistractorSet, DEFAULT_COUNT, DEFAULT_SEED};
-use compat_model::eval::EvalData;
-use compat_model::word_match::{WordMatch, FEATURE_NAMES, NUM_FEATURES};
-use compat_model::word_match_fit::FitSettings;
-use compat_model::Ensemble;
-use harness::compat_eval::{fit_word_match, load_model, DEFAULT_MODEL, WORD_MATCH_SCALES};
+use harness::compat_eval::DEFAULT_MODEL;
 use harness::lock::Lock;
-use harness::training::{sha256_of, with_facts, TrainingRun};
-use r2r::connectivity::load_graphs;
-use r2r::observation::fixed::Observations;
-use r2r::observation::store::GroundTruth;
-use r2r::{Dataset, Split};
+use harness::training::word_match::{fit, Options};
 
 use crate::commands::args::{Globals, Tokenizer};
 
@@ -35,91 +25,18 @@ pub struct CompatMatchArgs {
     tokenizer: Tokenizer,
 }
 
-fn weights_text(w: &[f32; NUM_FEATURES]) -> String {
-    FEATURE_NAMES
-        .iter()
-        .zip(w)
-        .map(|(n, x)| format!("{n} {x:.3}"))
-        .collect::<Vec<_>>()
-        .join(", ")
-}
-
-fn summary_text(s: &compat_model::metrics::Summary) -> String {
-    format!(
-        "auc {:.3} r_at_1 {:.3} progress_consistency {:.3}",
-        s.auc, s.r_at_1, s.progress_consistency
-    )
-}
-
 pub fn run(g: &Globals, args: CompatMatchArgs) -> Result<()> {
     let _lock = Lock::file(&args.out)?;
     let data = g.data()?;
-    let run = TrainingRun::start(&data);
-    let (model, tokenizer) = load_model(&args.ensemble, &args.tokenizer.tokenizer)?;
-    let train = Dataset::load(&data, Split::Train)?;
-    let val = Dataset::load(&data, Split::ValSeen)?;
-    let mut scans = train.scans();
-    scans.extend(val.scans());
-    scans.sort();
-    scans.dedup();
-    let graphs = load_graphs(&data, &scans)?;
-    let gt = GroundTruth::load_default(&data)?;
-    let obs = Observations::ground_truth(&gt, &graphs)?;
-    let train_set = DistractorSet::generate(&train, &graphs, DEFAULT_SEED, DEFAULT_COUNT)?;
-    let val_set = DistractorSet::generate(&val, &graphs, DEFAULT_SEED, DEFAULT_COUNT)?;
-    let head = WordMatch::new(tokenizer.caption_word_map(gt.vocab()), [0.0; NUM_FEATURES])?;
-    let data_of = |dataset, set| EvalData {
-        tokenizer: &tokenizer,
-        dataset,
-        graphs: &graphs,
-        obs: &obs,
-        set,
+    let options = Options {
+        ensemble: args.ensemble,
+        out: args.out,
+        tokenizer: args.tokenizer.tokenizer,
     };
-    let settings = FitSettings::default();
-    let fit = fit_word_match(
-        &model,
-        &head,
-        data_of(&train, &train_set),
-        data_of(&val, &val_set),
-        settings,
-    )?;
-    let head = head.with_weights(fit.best.weights)?;
-    let record = serde_json::json!({
-        "data": "the train split (ground-truth observations, distractor seed 2021) for the features' relative weights, the word-match features alone; val_seen (all of it, the same seed) for their scale beside the members; the members as trained",
-        "features": FEATURE_NAMES,
-        "weights": fit.best.weights,
-        "learned": fit.learned,
-        "fit": settings,
-        "scale": fit.best.scale,
-        "scales": WORD_MATCH_SCALES,
-        "selection": "the scale by auc + r_at_1 + progress_consistency on val_seen; of equal scores the smaller",
-        "val_seen": fit.best.summary,
-        "val_seen_members_alone": fit.without.summary,
-        "ensemble": args.ensemble.display().to_string(),
-        "ensemble_sha256": sha256_of(&args.ensemble),
-        "tokenizer_sha256": sha256_of(&args.tokenizer.tokenizer),
-        "wall_time_s": run.elapsed_s(),
-    });
-    Ensemble::save_with_word_match(
-        &args.ensemble,
-        &head,
-        with_facts(record, run.facts()),
-        &args.out,
-    )?;
-    for t in &fit.trials {
-        eprintln!("scale {:>4}: {}", t.scale, summary_text(&t.summary));
+    let fitted = fit(&data, &options)?;
+    for line in &fitted.trials {
+        eprintln!("{line}");
     }
-    println!(
-        "word-match weights ({}) learned on {} train instructions (loss {:.4} -> {:.4}), scale {} chosen on val_seen: {} (members alone: {}); written to {} in {:.0} s",
-        weights_text(&fit.best.weights),
-        fit.learned.instructions,
-        fit.learned.loss_start,
-        fit.learned.loss_end,
-        fit.best.scale,
-        summary_text(&fit.best.summary),
-        summary_text(&fit.without.summary),
-        args.out.display(),
-        run.elapsed_s()
-    );
+    println!("{}", fitted.summary);
     Ok(())
 }

@@ -10,10 +10,10 @@ use harness::timing::Timer;
 use harness::world_eval::language::{
     evaluate_language_rows, language_per_step_table, language_table,
 };
+use harness::world_eval::table1::{markdown_table, per_step_table};
 use harness::world_eval::world_models::{Checkpoints, WorldModelKind};
 use harness::world_eval::{
-    checkpoint_path, evaluate_rows, markdown_table, parse_contexts, per_step_table, Rows, World,
-    DEFAULT_VIEW_CHECKPOINT,
+    checkpoint_path, evaluate_rows, parse_contexts, Rows, World, DEFAULT_VIEW_CHECKPOINT,
 };
 
 use crate::commands::args::{Globals, Json, Layer, Sequences, SgCheckpoint};

@@ -1,7 +1,15 @@
-//! What every `vln-bench train …` command records beside the checkpoint it writes: the
-//! command line as users call it, the checksum of the data manifest (and of other inputs
-//! such as the tokenizer), the thread count and the wall time. The records' layouts are
-//! each model's own; the facts come from here.
+//! Training every shipped model: one runner per model ([`follower`], [`compat`] and its
+//! [`word_match`] head, [`structure_gen`], [`view_gen`]: its loop, validation, resume where
+//! it has one, log and record), which the `vln-bench train …` commands call; and what every
+//! record holds beside the checkpoint it describes — the command line as users call it, the
+//! checksum of the data manifest (and of other inputs such as the tokenizer), the thread
+//! count and the wall time.
+
+pub mod compat;
+pub mod follower;
+pub mod structure_gen;
+pub mod view_gen;
+pub mod word_match;
 
 use std::fs::File;
 use std::path::Path;

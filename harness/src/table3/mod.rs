@@ -2,7 +2,10 @@
 //! metrics with paired-bootstrap intervals over R2R paths, the share of the Repeated →
 //! Ground-truth success-rate gap that Pathdreamer closes, Ground truth minus Repeated, and
 //! Pathdreamer minus its re-projection alone (`reproduce vln`; the paper's numbers are in
-//! the sources' registry entries).
+//! the sources' registry entries). [`cells`] plans the cells, [`files`] writes the table.
+
+pub mod cells;
+pub mod files;
 
 use std::collections::BTreeMap;
 
