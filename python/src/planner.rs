@@ -23,6 +23,7 @@ use harness::experiment::{
     DEFAULT_FOLLOWER_WEIGHT, MAX_MOVES,
 };
 use harness::models::Models;
+use harness::planner::sources::registry::SOURCES;
 use harness::planner::sources::{Imagined, ObservationSource, Visited};
 use harness::planner::{PhaseClock, PlanSettings, SourceKind};
 use harness::runs::shard::Shard;
@@ -257,6 +258,16 @@ fn wants_path(object: &Bound<'_, PyAny>) -> PyResult<bool> {
     Ok(params >= 4)
 }
 
+/// The registered sources' names, as a sentence lists them ("a, b or c").
+fn source_names() -> String {
+    let names: Vec<&str> = SOURCES.iter().map(|s| s.name()).collect();
+    match names.split_last() {
+        Some((last, [])) => last.to_string(),
+        Some((last, rest)) => format!("{} or {last}", rest.join(", ")),
+        None => String::new(),
+    }
+}
+
 /// The look-ahead planner over a split, as `vln-bench run` runs it.
 #[pyclass(module = "vln_bench", name = "Experiment", frozen)]
 pub struct Experiment {
@@ -321,7 +332,8 @@ impl Experiment {
                 Some(
                     <SourceKind as clap::ValueEnum>::from_str(name, true).map_err(|_| {
                         value_error(format!(
-                            "unknown observation source {name:?} (expected gt, pathdreamer, guidance, repeated or blank)"
+                            "unknown observation source {name:?} (expected {})",
+                            source_names()
                         ))
                     })?,
                 )
