@@ -673,7 +673,12 @@ fn a_baseline_gets_paired_differences_on_real_data() {
     );
     let md = stdout(&eval(&["--format", "md"]));
     assert!(md.contains("| success_rate | 100.0 |"), "{md}");
-    assert!(md.contains("| 95% CI |"), "{md}");
+    // The columns are headed by the files' stems, as the summary's row is.
+    assert!(md.contains("| gold | 2349 |"), "{md}");
+    assert!(
+        md.contains("| Metric | gold | stop | Difference | 95% CI |"),
+        "{md}"
+    );
 }
 
 #[test]

@@ -113,9 +113,16 @@ pub fn compare(
 }
 
 /// The comparison as a Markdown table: per metric these episodes, the baseline, the
-/// difference and its interval (rates in percent, distances in metres).
-pub fn table(ours: &Summary, paired: &Paired) -> Table {
-    let mut t = Table::labelled(&["Metric", "This", "Baseline", "Difference", "95% CI"]);
+/// difference and its interval (rates in percent, distances in metres). The two value
+/// columns are headed by the runs' labels (`(baseline)` marks the second where they agree).
+pub fn table(labels: [&str; 2], ours: &Summary, paired: &Paired) -> Table {
+    let [ours_label, base_label] = labels;
+    let base_label = if base_label == ours_label {
+        format!("{base_label} (baseline)")
+    } else {
+        base_label.to_string()
+    };
+    let mut t = Table::labelled(&["Metric", ours_label, &base_label, "Difference", "95% CI"]);
     for metric in METRICS {
         let f = |x: f64| metric_cell(metric, x);
         let Some(d) = paired.difference.get(metric.mean_key) else {
@@ -199,6 +206,31 @@ mod tests {
         assert_eq!(
             q,
             compare(&episodes(&noisy), &episodes(&base), "new", "base").unwrap()
+        );
+    }
+
+    #[test]
+    fn the_table_is_headed_by_the_runs_labels() {
+        let d = dataset(2);
+        let (a, b) = (
+            episodes(&d, &[1.0; 6]),
+            episodes(&d, &[1.0, 0.0, 1.0, 0.0, 1.0, 0.0]),
+        );
+        let p = compare(&a, &b, "a", "b").unwrap();
+        let ours = Summary::of(a.iter().map(|(_, m)| m));
+        let text = table(["agent", "rival"], &ours, &p).to_string();
+        assert!(
+            text.starts_with("| Metric | agent | rival | Difference |"),
+            "{text}"
+        );
+        assert!(
+            text.contains("| success_rate | 100.0 | 50.0 | +50.0 |"),
+            "{text}"
+        );
+        let same = table(["agent", "agent"], &ours, &p).to_string();
+        assert!(
+            same.starts_with("| Metric | agent | agent (baseline) |"),
+            "{same}"
         );
     }
 

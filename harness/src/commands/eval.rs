@@ -116,7 +116,8 @@ pub fn run(g: &Globals, args: EvalArgs) -> Result<()> {
         Format::Md => {
             print!("{}", summary_table(&name, &summary));
             println!();
-            print!("{}", paired::table(&summary, &paired));
+            let base_name = label(base_path);
+            print!("{}", paired::table([&name, &base_name], &summary, &paired));
         }
     }
     std::mem::forget((ours, theirs, predictions, base, graphs));
