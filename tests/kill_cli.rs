@@ -132,9 +132,13 @@ fn kill_9_at_random_moments_never_leaves_what_a_rerun_refuses_or_trusts_wrongly(
     assert_eq!(run_result(&warm_dir), run_result(&whole));
     eprintln!("run: {cold:?} cold, {warm:?} warm");
     let killed = tmp.path().join("killed");
-    for _ in 0..8 {
+    // Some kills miss (the run ended first): each phase tries until its share lands, so the
+    // total does not hang on the machine's timing.
+    let (mut landed, mut tries) = (0, 0);
+    while landed < 7 && tries < 24 {
+        tries += 1;
         if kill_at_random(vb(&cache, &run_args(&killed, "1/1")), warm, &mut rng) {
-            kills += 1;
+            landed += 1;
         } else {
             // The rerun finished before its kill: it must hold the reference's records, and
             // the next one starts from nothing, so that it has work left to be killed in (a
@@ -146,6 +150,7 @@ fn kill_9_at_random_moments_never_leaves_what_a_rerun_refuses_or_trusts_wrongly(
             whole_files(&killed);
         }
     }
+    kills += landed;
     assert_ok(&vb(&cache, &run_args(&killed, "1/1")).output().unwrap());
     assert_eq!(run_result(&killed), run_result(&whole));
 
@@ -162,12 +167,15 @@ fn kill_9_at_random_moments_never_leaves_what_a_rerun_refuses_or_trusts_wrongly(
     assert_ok(&vb(&cache, &merge_args).output().unwrap());
     let took = t0.elapsed();
     assert_eq!(run_result(&merged), run_result(&whole));
-    for _ in 0..6 {
+    let (mut landed, mut tries) = (0, 0);
+    while landed < 3 && tries < 18 {
+        tries += 1;
         if kill_at_random(vb(&cache, &merge_args), took, &mut rng) {
-            kills += 1;
+            landed += 1;
         }
         whole_files(&merged);
     }
+    kills += landed;
     eprintln!("{kills} kills landed in run and merge");
     assert_ok(&vb(&cache, &merge_args).output().unwrap());
     assert_eq!(run_result(&merged), run_result(&whole));
@@ -278,14 +286,17 @@ fn kill_9_at_random_moments_never_leaves_what_a_rerun_refuses_or_trusts_wrongly(
     assert_ok(&vb(&cache, &wm(&wm_clean)).output().unwrap());
     let took = t0.elapsed();
     let wm_killed = tmp.path().join("wm_killed");
-    for _ in 0..4 {
+    let (mut landed, mut tries) = (0, 0);
+    while landed < 4 && tries < 12 {
+        tries += 1;
         if kill_at_random(vb(&cache, &wm(&wm_killed)), took, &mut rng) {
-            kills += 1;
+            landed += 1;
         }
         if wm_killed.is_dir() {
             whole_files(&wm_killed);
         }
     }
+    kills += landed;
     assert_ok(&vb(&cache, &wm(&wm_killed)).output().unwrap());
     for e in std::fs::read_dir(&wm_clean).unwrap() {
         let name = e.unwrap().file_name();
